@@ -1,0 +1,1 @@
+"""Statistics, tables and figures regenerated from a study's MCAP logs."""

@@ -1,0 +1,47 @@
+"""The `ilsa-study` command line.
+
+Commands live in `study.commands.*` (one module per area); each parses its options and hands off
+to the library. Every `IlsaError` becomes a one-line message on stderr with exit code 2.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import typer
+
+from ilsa.exceptions import IlsaError
+
+app = typer.Typer(
+    name="ilsa-study",
+    help="Run and analyse shared-autonomy user studies with ILSA.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+
+# Registration happens on import; keep these imports below `app`.
+from study.commands import learning  # noqa: E402,F401
+
+for _optional in ("study_cmds", "analysis_cmds"):
+    try:
+        __import__(f"study.commands.{_optional}")
+    except ModuleNotFoundError as _e:  # a command group not written yet
+        if _e.name != f"study.commands.{_optional}":
+            raise
+
+
+def main() -> None:
+    """Console-script entry point."""
+    try:
+        app()
+    except IlsaError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()
