@@ -21,9 +21,7 @@ app = typer.Typer(
 )
 
 # Registration happens on import; keep these imports below `app`.
-from study.commands import learning  # noqa: E402,F401
-
-for _optional in ("study_cmds", "analysis_cmds"):
+for _optional in ("learning", "study_cmds", "analysis_cmds"):
     try:
         __import__(f"study.commands.{_optional}")
     except ModuleNotFoundError as _e:  # a command group not written yet
