@@ -1,0 +1,184 @@
+"""The append-only audit trail: one JSON object per line, fsynced, SHA-256 hash-chained.
+
+Each event is `{"seq", "time_utc", "type", "data", "prev", "hash"}` where `prev` is the previous
+event's `hash` (the genesis `prev` is 64 zeros) and `hash` is the SHA-256 of the canonical JSON of
+the event without its `hash`. Nothing is ever rewritten: a correction is a new `correction` event
+pointing at the corrected event's `seq` and `hash`. Appends from parallel processes are serialised
+by an exclusive `flock` on the file.
+"""
+
+from __future__ import annotations
+
+import enum
+import fcntl
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from ilsa.exceptions import ConfigError, DataError
+from study.atomic import canonical_json
+
+GENESIS = "0" * 64
+TAIL_READ = 1 << 16
+"""Bytes read from the end of the file to find the last event [bytes] (an event is far smaller)."""
+
+
+class EventType(str, enum.Enum):
+    """Every kind of audit event."""
+
+    STUDY_CREATED = "study_created"
+    ALLOCATION_GENERATED = "allocation_generated"
+    BASE_MODEL = "base_model"
+    ENROLMENT = "enrolment"
+    CONSENT = "consent"
+    ALLOCATION_DRAW = "allocation_draw"
+    IDENTITY_STORED = "identity_stored"
+    SESSION_START = "session_start"
+    SESSION_RESUME = "session_resume"
+    TRIAL_START = "trial_start"
+    TRIAL_END = "trial_end"
+    TRIAL_ABORTED = "trial_aborted"
+    MODEL_UPDATE = "model_update"
+    QUESTIONNAIRE = "questionnaire"
+    FILE_COMPLETED = "file_completed"
+    DEVIATION = "deviation"
+    CORRECTION = "correction"
+    SESSION_END = "session_end"
+
+
+class DeviationKind(str, enum.Enum):
+    """Typed protocol deviations (what study platforms record as deviations)."""
+
+    PROTOCOL = "protocol"  # the protocol was not followed (wrong order, skipped trial, ...)
+    TECHNICAL = "technical"  # hardware/software failure, crash, restart
+    PARTICIPANT = "participant"  # participant request, break, discomfort
+    WITHDRAWAL = "withdrawal"  # participant withdrew consent
+    ADVERSE_EVENT = "adverse_event"  # anything that harmed or could have harmed someone
+    OTHER = "other"
+
+
+def deviation_kind(name: str) -> DeviationKind:
+    """Parse a deviation kind; an unknown name raises ConfigError listing the valid ones."""
+    try:
+        return DeviationKind(name)
+    except ValueError:
+        raise ConfigError(
+            f"unknown deviation kind {name!r}; valid: {', '.join(k.value for k in DeviationKind)}") from None
+
+
+def utc_now() -> str:
+    """ISO 8601 UTC time with microseconds."""
+    return datetime.now(timezone.utc).isoformat(timespec="microseconds")
+
+
+def event_hash(event: dict) -> str:
+    """SHA-256 of the canonical JSON of `event` without its `hash` key."""
+    body = {k: v for k, v in event.items() if k != "hash"}
+    return hashlib.sha256(canonical_json(body).encode("utf-8")).hexdigest()
+
+
+def _last_line(f) -> bytes | None:
+    f.seek(0, os.SEEK_END)
+    size = f.tell()
+    if size == 0:
+        return None
+    read = min(size, TAIL_READ)
+    while True:
+        f.seek(size - read)
+        block = f.read(read)
+        lines = block.rstrip(b"\n").split(b"\n")
+        if len(lines) > 1 or read == size:
+            return lines[-1]
+        read = min(size, read * 2)
+
+
+@dataclass
+class AuditLog:
+    """The audit trail of one study (`path` = DIR/audit.jsonl)."""
+
+    path: Path
+
+    def append(self, type: EventType | str, data: dict[str, Any] | None = None) -> dict:
+        """Append one event (locked, fsynced) and return it (with seq, prev and hash)."""
+        etype = EventType(type).value
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        with open(self.path, "a+b") as f:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+            try:
+                last = _last_line(f)
+                if last:
+                    try:
+                        prev_ev = json.loads(last)
+                    except json.JSONDecodeError:
+                        raise DataError(f"{self.path}: last line is not JSON; run `ilsa-study verify`") from None
+                    seq, prev = int(prev_ev["seq"]) + 1, str(prev_ev["hash"])
+                else:
+                    seq, prev = 0, GENESIS
+                event = {"seq": seq, "time_utc": utc_now(), "type": etype, "data": data or {}, "prev": prev}
+                event["hash"] = event_hash(event)
+                f.seek(0, os.SEEK_END)
+                f.write((canonical_json(event) + "\n").encode("utf-8"))
+                f.flush()
+                os.fsync(f.fileno())
+            finally:
+                fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+        return event
+
+    def deviation(self, kind: DeviationKind | str, note: str, participant: str | None = None,
+                  staff: str | None = None, **context: Any) -> dict:
+        """Record a typed deviation event with a free-text note."""
+        k = deviation_kind(kind.value if isinstance(kind, DeviationKind) else kind)
+        if not note.strip():
+            raise ConfigError("a deviation needs a non-empty --note")
+        return self.append(EventType.DEVIATION, {"kind": k.value, "note": note, "participant": participant,
+                                                 "staff": staff, **context})
+
+    def correction(self, seq: int, reason: str, changes: dict[str, Any], staff: str | None = None) -> dict:
+        """Record a correction of event `seq` (never rewrites it): the new event points at its hash."""
+        events = self.events()
+        if not 0 <= seq < len(events):
+            raise ConfigError(f"no audit event {seq}; valid: 0..{len(events) - 1}")
+        return self.append(EventType.CORRECTION, {"corrects_seq": seq, "corrects_hash": events[seq]["hash"],
+                                                  "reason": reason, "changes": changes, "staff": staff})
+
+    def events(self, type: EventType | str | None = None) -> list[dict]:
+        """All events (optionally of one type), in order. A damaged line raises DataError."""
+        if not self.path.exists():
+            return []
+        out = []
+        want = EventType(type).value if type is not None else None
+        with open(self.path, "rb") as f:
+            for n, line in enumerate(f):
+                try:
+                    ev = json.loads(line)
+                except json.JSONDecodeError:
+                    raise DataError(f"{self.path}: line {n + 1} is not JSON") from None
+                if want is None or ev.get("type") == want:
+                    out.append(ev)
+        return out
+
+    def verify(self) -> list[str]:
+        """Check the chain; returns a list of problems (empty when intact)."""
+        problems: list[str] = []
+        if not self.path.exists():
+            return [f"{self.path.name}: missing"]
+        prev = GENESIS
+        with open(self.path, "rb") as f:
+            for n, line in enumerate(f):
+                try:
+                    ev = json.loads(line)
+                except json.JSONDecodeError:
+                    problems.append(f"{self.path.name} line {n + 1}: not JSON")
+                    return problems
+                if ev.get("seq") != n:
+                    problems.append(f"{self.path.name} line {n + 1}: seq {ev.get('seq')} != {n}")
+                if ev.get("prev") != prev:
+                    problems.append(f"{self.path.name} line {n + 1}: prev does not match the hash of line {n}")
+                if event_hash(ev) != ev.get("hash"):
+                    problems.append(f"{self.path.name} line {n + 1}: hash does not match the content")
+                prev = ev.get("hash")
+        return problems

@@ -1,0 +1,491 @@
+"""Trial logs in MCAP, protobuf-encoded so that Rerun and Foxglove both decode them.
+
+One MCAP file per trial. Topics:
+
+| topic             | schema                       | when                                   |
+|-------------------|------------------------------|----------------------------------------|
+| /trial/metadata   | ilsa_study.TrialMetadata     | once, first                            |
+| /scene            | foxglove.SceneUpdate         | once: obstacles as cubes (Foxglove 3-D) |
+| /step             | ilsa_study.StepRecord        | every control step                     |
+| /tf               | foxglove.FrameTransforms     | every step: world -> ee and -> objects |
+| /ee_pose          | foxglove.PoseInFrame         | every step                             |
+| /events           | foxglove.Log                 | contacts, grasp/release, phases, pauses and overrides, success |
+| /trial/summary    | ilsa_study.TrialSummary      | once, last (absent: the trial was cut) |
+| /questionnaire    | ilsa_study.LikertAnswer      | questionnaire files only               |
+
+Message `log_time` is the trial's wall-clock start plus the *simulated* time of the step [ns], so
+a timeline in a viewer is simulated time.
+
+Crash safety: the file is written in zstd chunks and `flush()`ed (the open chunk is closed and
+written, the stream flushed to the OS) at safe points: after the metadata, every
+`flush_interval_s` of wall time (default 0.5 s), at every event, and at the end. A killed process
+loses at most the steps since the last flush; the footer and index are then missing, and
+`read_trial(..., recover=True)` returns every complete chunk by a front-to-back scan. Chunked
+rather than unchunked writing, because Rerun's MCAP importer only decodes chunked messages
+(checked with rerun 0.41: unchunked messages arrive as channel descriptions only).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from mcap.records import Footer, Message, Schema, Channel
+from mcap.stream_reader import StreamReader
+from mcap.well_known import MessageEncoding
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+from mcap_protobuf.schema import register_schema
+
+from ilsa.exceptions import DataError
+from study.logs import ilsa_study_pb2 as pb
+
+PROFILE = "ilsa-study"
+"""MCAP profile string written into every header."""
+FLUSH_INTERVAL_S = 0.5
+"""Default wall time between flushes [s]: a kill loses at most this much of a trial."""
+WORLD_FRAME = "world"
+EE_FRAME = "ee"
+EXECUTED_CODES = {"robot": 0, "paused": 1, "user": 2, "idle": 3}
+"""Plottable code of `Executed` values (StepRecord.executed_code)."""
+_COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
+METADATA_KEYS = ("participant", "group", "condition", "task", "trial", "layout", "seed", "model_hash",
+                 "software_version", "variant", "study_kind", "experiment", "operator_kind")
+"""Keys `TrialLog.metadata` always has (the analysis relies on them)."""
+_SUMMARY_FIELDS = ("completion_time_s", "success", "overrides", "pauses", "contacts", "steps", "override_steps",
+                   "pause_steps", "robot_steps", "contact_steps", "timed_out", "aborted")
+
+
+def rpy_to_quaternion(rpy: Any) -> tuple[float, float, float, float]:
+    """Extrinsic X-Y-Z angles [rad] (R = Rz Ry Rx, `ilsa.geometry`) -> unit quaternion (x, y, z, w)."""
+    r, p, y = (0.5 * float(v) for v in rpy)
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    # q = qz(yaw) * qy(pitch) * qx(roll)
+    w = cy * cp * cr + sy * sp * sr
+    x = cy * cp * sr - sy * sp * cr
+    yy = cy * sp * cr + sy * cp * sr
+    z = sy * cp * cr - cy * sp * sr
+    return x, yy, z, w
+
+
+def _to_dict(obj: Any) -> dict:
+    if obj is None:
+        return {}
+    if isinstance(obj, dict):
+        return dict(obj)
+    if hasattr(obj, "to_dict"):
+        return obj.to_dict()
+    raise TypeError(f"cannot turn {type(obj).__name__} into a dict")
+
+
+def _floats(v: Any) -> list[float]:
+    if v is None:
+        return []
+    return [float(x) for x in np.asarray(v, dtype=float).reshape(-1)]
+
+
+class _ProtoMcap:
+    """A chunked protobuf MCAP writer that registers one channel per topic on first use."""
+
+    def __init__(self, path: Path, compression: str, chunk_size: int) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = open(self.path, "wb")
+        if compression not in _COMPRESSION:
+            raise DataError(f"unknown MCAP compression {compression!r}; valid: {', '.join(_COMPRESSION)}")
+        self._w = McapWriter(self._f, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        self._w.start(profile=PROFILE, library="ilsa-study")
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self.closed = False
+
+    def write(self, topic: str, msg: Any, log_time_ns: int) -> None:
+        ch = self._channels.get(topic)
+        if ch is None:
+            name = type(msg).DESCRIPTOR.full_name
+            sid = self._schemas.get(name)
+            if sid is None:
+                sid = register_schema(self._w, type(msg))
+                self._schemas[name] = sid
+            ch = self._w.register_channel(topic=topic, message_encoding=MessageEncoding.Protobuf, schema_id=sid)
+            self._channels[topic] = ch
+        self._w.add_message(ch, log_time=log_time_ns, data=msg.SerializeToString(), publish_time=log_time_ns)
+
+    def metadata(self, name: str, data: dict[str, str]) -> None:
+        self._w.add_metadata(name, data)
+
+    def flush(self, fsync: bool = False) -> None:
+        self._w.flush()
+        if fsync:
+            os.fsync(self._f.fileno())
+
+    def finish(self) -> None:
+        if self.closed:
+            return
+        self._w.finish()
+        self._f.flush()
+        os.fsync(self._f.fileno())
+        self._f.close()
+        self.closed = True
+
+    def close_unfinished(self) -> None:
+        """Close the file without a footer (what a crash leaves, minus the open chunk)."""
+        if self.closed:
+            return
+        try:
+            self._w.flush()
+        finally:
+            self._f.close()
+            self.closed = True
+
+
+def metadata_message(meta: dict) -> pb.TrialMetadata:
+    """TrialMetadata from the metadata dict (see METADATA_KEYS)."""
+    m = pb.TrialMetadata(
+        participant=str(meta.get("participant", "")), group=str(meta.get("group", "")),
+        condition=str(meta.get("condition", "")), task=str(meta.get("task", "")), trial=int(meta.get("trial", 0)),
+        layout_json=json.dumps(meta.get("layout") or {}, sort_keys=True), seed=int(meta.get("seed", 0)),
+        model_hash=str(meta.get("model_hash") or ""), software_version=str(meta.get("software_version", "")),
+        variant=str(meta.get("variant") or ""), study_kind=str(meta.get("study_kind", "user_study")),
+        operator_kind=str(meta.get("operator_kind", "")), simulated=bool(meta.get("simulated", False)),
+        started_utc=str(meta.get("started_utc", "")), protocol_sha256=str(meta.get("protocol_sha256", "")))
+    if meta.get("experiment") is not None:
+        m.experiment = int(meta["experiment"])
+    return m
+
+
+def metadata_from_message(m: pb.TrialMetadata) -> dict:
+    """Inverse of `metadata_message`."""
+    try:
+        layout = json.loads(m.layout_json) if m.layout_json else {}
+    except json.JSONDecodeError:
+        layout = {}
+    return {"participant": m.participant, "group": m.group, "condition": m.condition, "task": m.task,
+            "trial": m.trial, "layout": layout, "seed": m.seed, "model_hash": m.model_hash or None,
+            "software_version": m.software_version, "variant": m.variant or None, "study_kind": m.study_kind,
+            "experiment": m.experiment if m.HasField("experiment") else None, "operator_kind": m.operator_kind,
+            "simulated": m.simulated, "started_utc": m.started_utc, "protocol_sha256": m.protocol_sha256}
+
+
+def summary_message(summary: Any) -> pb.TrialSummary:
+    """TrialSummary message from an `ilsa.records.TrialSummary` (or its dict)."""
+    d = _to_dict(summary)
+    known = {k: d[k] for k in _SUMMARY_FIELDS if k in d}
+    extra = {k: v for k, v in d.items() if k not in _SUMMARY_FIELDS}
+    m = pb.TrialSummary(extra_json=json.dumps(extra, sort_keys=True, default=str) if extra else "")
+    for k, v in known.items():
+        setattr(m, k, type(getattr(m, k))(v))
+    return m
+
+
+def summary_from_message(m: pb.TrialSummary) -> dict:
+    d: dict[str, Any] = {k: getattr(m, k) for k in _SUMMARY_FIELDS}
+    if m.extra_json:
+        d.update(json.loads(m.extra_json))
+    return d
+
+
+def step_message(rec: Any) -> pb.StepRecord:
+    """StepRecord message from an `ilsa.records.StepRecord`."""
+    ua = _floats(rec.user_action)
+    af = _floats(rec.a_f)
+    executed = getattr(rec.executed, "value", rec.executed)
+    m = pb.StepRecord(
+        t=float(rec.t), state=_floats(rec.state), user_action=ua, a_m=_floats(rec.a_m), a_f=af,
+        cosine=float(rec.cosine), executed=str(executed), executed_action=_floats(rec.executed_action),
+        gripper=float(rec.gripper), rotation_mode=bool(rec.rotation_mode), phase=int(rec.phase),
+        ee_pos=_floats(rec.ee_pos), ee_rpy=_floats(rec.ee_rpy), contacts=[str(c) for c in rec.contacts],
+        joints=_floats(rec.joints),
+        user_x=ua[0] if len(ua) > 0 else 0.0, user_y=ua[1] if len(ua) > 1 else 0.0,
+        user_z=ua[2] if len(ua) > 2 else 0.0, robot_x=af[0] if len(af) > 0 else 0.0,
+        robot_y=af[1] if len(af) > 1 else 0.0, robot_z=af[2] if len(af) > 2 else 0.0,
+        executed_code=EXECUTED_CODES.get(str(executed), -1), n_contacts=len(rec.contacts))
+    for name, pos in (rec.objects or {}).items():
+        p = _floats(pos)
+        m.objects.add(name=str(name), x=p[0], y=p[1], z=p[2])
+    return m
+
+
+def step_to_dict(m: pb.StepRecord) -> dict:
+    """StepRecord message -> the dict of `ilsa.records.StepRecord.to_dict`."""
+    return {"t": m.t, "state": list(m.state), "user_action": list(m.user_action), "a_m": list(m.a_m),
+            "a_f": list(m.a_f), "cosine": m.cosine, "executed": m.executed,
+            "executed_action": list(m.executed_action), "gripper": m.gripper, "rotation_mode": m.rotation_mode,
+            "phase": m.phase, "ee_pos": list(m.ee_pos), "ee_rpy": list(m.ee_rpy), "contacts": list(m.contacts),
+            "joints": list(m.joints), "objects": {o.name: [o.x, o.y, o.z] for o in m.objects}}
+
+
+def scene_message(boxes: list[Any], frame: str = WORLD_FRAME) -> SceneUpdate:
+    """foxglove.SceneUpdate with one cube entity per `ilsa.geometry.Box`."""
+    su = SceneUpdate()
+    for b in boxes:
+        e = su.entities.add(id=str(b.name), frame_id=frame, frame_locked=True)
+        c = e.cubes.add()
+        c.pose.position.x, c.pose.position.y, c.pose.position.z = (float(v) for v in b.center)
+        c.pose.orientation.w = 1.0
+        c.size.x, c.size.y, c.size.z = (2.0 * float(h) for h in b.half)
+        c.color.r, c.color.g, c.color.b, c.color.a = 0.6, 0.4, 0.2, 0.6
+    return su
+
+
+class TrialLogger:
+    """Writes one trial's MCAP log; use the instance as `run_trial(..., on_step=logger)`.
+
+    `metadata`: dict with METADATA_KEYS (plus simulated, started_utc, protocol_sha256);
+    `obstacles`: `ilsa.geometry.Box` list for the scene. Call `finish(summary)` at the end;
+    `close_aborted(reason)` on an interruption that Python still sees (Ctrl-C, an exception).
+    """
+
+    def __init__(self, path: str | Path, metadata: dict, obstacles: list[Any] | None = None,
+                 flush_interval_s: float = FLUSH_INTERVAL_S, compression: str = "zstd",
+                 chunk_size: int = 256 * 1024, start_ns: int | None = None) -> None:
+        self.path = Path(path)
+        self.metadata = dict(metadata)
+        self.flush_interval_s = float(flush_interval_s)
+        self.start_ns = int(start_ns if start_ns is not None else time.time_ns())
+        self._mc = _ProtoMcap(self.path, compression, chunk_size)
+        self._last_flush = time.monotonic()
+        self._prev_exec: str | None = None
+        self._prev_contacts: set[str] = set()
+        self._t_ns = self.start_ns
+        self.steps = 0
+        self._mc.write("/trial/metadata", metadata_message(self.metadata), self.start_ns)
+        self._mc.metadata("trial", {k: (json.dumps(v, sort_keys=True) if isinstance(v, (dict, list)) else str(v))
+                                    for k, v in self.metadata.items()})
+        if obstacles:
+            self._mc.write("/scene", scene_message(obstacles), self.start_ns)
+        self.event("trial start", level=Log.INFO)
+        self._mc.flush(fsync=True)
+
+    # -- the on_step sink ---------------------------------------------------------------------
+    def __call__(self, record: Any, obs: Any = None, events: Any = None) -> None:
+        self.on_step(record, obs, events)
+
+    def on_step(self, record: Any, obs: Any = None, events: Any = None) -> None:
+        """Log one control step (StepRecord, Observation, StepEvents)."""
+        t_ns = self.start_ns + int(round(float(record.t) * 1e9))
+        self._t_ns = t_ns
+        self._mc.write("/step", step_message(record), t_ns)
+        ft = FrameTransforms()
+        self._add_tf(ft, EE_FRAME, record.ee_pos, record.ee_rpy, t_ns)
+        objects = record.objects or (getattr(obs, "objects", None) or {})
+        for name, pos in objects.items():
+            self._add_tf(ft, str(name), pos, None, t_ns)
+        self._mc.write("/tf", ft, t_ns)
+        pose = PoseInFrame(frame_id=WORLD_FRAME)
+        pose.timestamp.FromNanoseconds(t_ns)
+        p = pose.pose
+        p.position.x, p.position.y, p.position.z = (float(v) for v in record.ee_pos)
+        p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = rpy_to_quaternion(record.ee_rpy)
+        self._mc.write("/ee_pose", pose, t_ns)
+        had_event = self._step_events(record, events, t_ns)
+        self.steps += 1
+        now = time.monotonic()
+        if had_event or now - self._last_flush >= self.flush_interval_s:
+            self._mc.flush()
+            self._last_flush = now
+
+    def _add_tf(self, ft: FrameTransforms, child: str, pos: Any, rpy: Any, t_ns: int) -> None:
+        tr = ft.transforms.add(parent_frame_id=WORLD_FRAME, child_frame_id=child)
+        tr.timestamp.FromNanoseconds(t_ns)
+        tr.translation.x, tr.translation.y, tr.translation.z = (float(v) for v in pos)
+        if rpy is None:
+            tr.rotation.w = 1.0
+        else:
+            tr.rotation.x, tr.rotation.y, tr.rotation.z, tr.rotation.w = rpy_to_quaternion(rpy)
+
+    def _step_events(self, record: Any, events: Any, t_ns: int) -> bool:
+        msgs: list[tuple[int, str]] = []
+        ex = str(getattr(record.executed, "value", record.executed))
+        if ex in ("paused", "user") and ex != self._prev_exec:
+            msgs.append((Log.WARNING if ex == "paused" else Log.INFO,
+                         "robot paused (disagreement)" if ex == "paused" else "user in control"))
+        if self._prev_exec in ("paused", "user") and ex == "robot":
+            msgs.append((Log.INFO, "robot resumed"))
+        self._prev_exec = ex
+        contacts = set(record.contacts)
+        for c in sorted(contacts - self._prev_contacts):
+            msgs.append((Log.WARNING, f"contact {c}"))
+        self._prev_contacts = contacts
+        if events is not None:
+            if getattr(events, "grasped", None):
+                msgs.append((Log.INFO, f"grasp {events.grasped}"))
+            if getattr(events, "released", None):
+                msgs.append((Log.INFO, f"release {events.released}"))
+            if getattr(events, "phase_done", None):
+                msgs.append((Log.INFO, f"phase {events.phase_done} done"))
+            if getattr(events, "success", False):
+                msgs.append((Log.INFO, "task success"))
+        for level, text in msgs:
+            self.event(text, level=level, t_ns=t_ns)
+        return bool(msgs)
+
+    def event(self, text: str, level: int = Log.INFO, t_ns: int | None = None) -> None:
+        """Log a free-text event on /events (foxglove.Log)."""
+        t = self._t_ns if t_ns is None else t_ns
+        msg = Log(level=level, message=text, name="trial")
+        msg.timestamp.FromNanoseconds(t)
+        self._mc.write("/events", msg, t)
+
+    def flush(self) -> None:
+        """Close the open chunk and hand it to the OS (and fsync)."""
+        self._mc.flush(fsync=True)
+
+    def finish(self, summary: Any) -> Path:
+        """Write the summary, the index and the footer; fsync and close. Returns the path."""
+        self.event("trial end", t_ns=self._t_ns)
+        self._mc.write("/trial/summary", summary_message(summary), self._t_ns)
+        self._mc.finish()
+        return self.path
+
+    def close_aborted(self, reason: str) -> Path:
+        """Mark the log as aborted (an event, no summary) and close it without a footer."""
+        try:
+            self.event(f"trial aborted: {reason}", level=Log.ERROR)
+        finally:
+            self._mc.close_unfinished()
+        return self.path
+
+    @property
+    def closed(self) -> bool:
+        return self._mc.closed
+
+
+class QuestionnaireLogger:
+    """Likert answers of one condition x task, as an MCAP file on /questionnaire."""
+
+    def __init__(self, path: str | Path, compression: str = "zstd") -> None:
+        self._mc = _ProtoMcap(Path(path), compression, 64 * 1024)
+        self.path = Path(path)
+
+    def answer(self, participant: str, group: str, condition: str, task: str, item: str, response: int,
+               simulated: bool, prompt: str = "", answered_utc: str = "") -> None:
+        msg = pb.LikertAnswer(participant=participant, group=group, condition=condition, task=task, item=item,
+                              response=int(response), simulated=bool(simulated), prompt=prompt,
+                              answered_utc=answered_utc)
+        self._mc.write("/questionnaire", msg, time.time_ns())
+        self._mc.flush()
+
+    def finish(self) -> Path:
+        self._mc.finish()
+        return self.path
+
+
+# -- reading ------------------------------------------------------------------------------------
+@dataclass
+class TrialLog:
+    """One trial read back from its MCAP file."""
+
+    path: Path
+    metadata: dict  # METADATA_KEYS (+ simulated, started_utc, protocol_sha256)
+    summary: dict | None  # TrialSummary.to_dict keys; None when the trial never finished
+    steps: list[dict] = field(default_factory=list)  # StepRecord.to_dict, in order
+    events: list[tuple[float, str]] = field(default_factory=list)  # (sim time [s], text)
+    recovered: bool = False  # the file had no footer (cut by a crash) and was read by a scan
+    aborted: bool = False  # no summary, summary.aborted, or an `.aborted` file name
+
+
+_DECODERS = {"ilsa_study.StepRecord": pb.StepRecord, "ilsa_study.TrialMetadata": pb.TrialMetadata,
+             "ilsa_study.TrialSummary": pb.TrialSummary, "ilsa_study.LikertAnswer": pb.LikertAnswer,
+             "foxglove.Log": Log}
+
+
+def _scan(path: Path, recover: bool) -> tuple[list[tuple[str, Any, int]], bool]:
+    """(topic, decoded message, log_time) for our topics, and whether the file was incomplete."""
+    out: list[tuple[str, Any, int]] = []
+    schemas: dict[int, str] = {}
+    channels: dict[int, tuple[str, str]] = {}
+    complete = False
+    try:
+        f = open(path, "rb")
+    except OSError as e:
+        raise DataError(f"cannot open trial log {path}: {e.strerror}") from None
+    with f:
+        try:
+            for rec in StreamReader(f, validate_crcs=True).records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec.name
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = (rec.topic, schemas.get(rec.schema_id, ""))
+                elif isinstance(rec, Message):
+                    topic, sname = channels.get(rec.channel_id, ("", ""))
+                    cls = _DECODERS.get(sname)
+                    if cls is not None:
+                        out.append((topic, cls.FromString(rec.data), rec.log_time))
+                elif isinstance(rec, Footer):
+                    complete = True
+        except Exception as e:  # noqa: BLE001 - a cut or damaged tail raises many kinds (McapError, EOF, struct)
+            if not recover:
+                raise DataError(f"trial log {path} is damaged ({e.__class__.__name__}: {e}); "
+                                "read it with recover=True") from None
+            if not out and not channels:
+                raise DataError(f"trial log {path} is not a readable MCAP file ({e.__class__.__name__})") from None
+    if not complete and not recover:
+        raise DataError(f"trial log {path} has no footer (cut by a crash); read it with recover=True")
+    return out, not complete
+
+
+def read_trial(path: str | Path, recover: bool = True) -> TrialLog:
+    """Read a trial log. With `recover`, a file cut by a crash yields every complete chunk
+    (`recovered=True`); an unreadable file raises DataError."""
+    path = Path(path)
+    msgs, incomplete = _scan(path, recover)
+    meta: dict | None = None
+    summary: dict | None = None
+    steps: list[dict] = []
+    events: list[tuple[float, str]] = []
+    start_ns = None
+    for topic, m, t_ns in msgs:
+        if topic == "/trial/metadata":
+            meta = metadata_from_message(m)
+            start_ns = t_ns
+        elif topic == "/step":
+            steps.append(step_to_dict(m))
+        elif topic == "/trial/summary":
+            summary = summary_from_message(m)
+        elif topic == "/events":
+            events.append(((t_ns - (start_ns or t_ns)) / 1e9, m.message))
+    if meta is None:
+        raise DataError(f"trial log {path} has no /trial/metadata message")
+    aborted = summary is None or bool(summary.get("aborted")) or ".aborted" in path.name
+    return TrialLog(path=path, metadata=meta, summary=summary, steps=steps, events=events,
+                    recovered=incomplete, aborted=aborted)
+
+
+def iter_trial_logs(study_dir: str | Path, include_aborted: bool = False) -> Iterator[Path]:
+    """Trial MCAP files under `study_dir/participants`, sorted. Aborted attempts
+    (`trial<k>.aborted<n>.mcap`) only with `include_aborted`; questionnaires never."""
+    root = Path(study_dir) / "participants"
+    if not root.is_dir():
+        return iter(())
+    files = sorted(p for p in root.glob("*/trials/**/*.mcap") if include_aborted or ".aborted" not in p.name)
+    return iter(files)
+
+
+def read_questionnaire_file(path: str | Path) -> list[dict]:
+    """The Likert answers in one questionnaire MCAP file."""
+    msgs, _ = _scan(Path(path), recover=True)
+    return [{"participant": m.participant, "group": m.group, "condition": m.condition, "task": m.task,
+             "item": m.item, "response": m.response, "simulated": m.simulated}
+            for topic, m, _ in msgs if topic == "/questionnaire"]
+
+
+def read_questionnaires(study_dir: str | Path) -> list[dict]:
+    """Every Likert answer of a study: dicts with participant, group, condition, task, item,
+    response (1..7), simulated."""
+    root = Path(study_dir) / "participants"
+    out: list[dict] = []
+    for p in sorted(root.glob("*/questionnaires/*.mcap")) if root.is_dir() else []:
+        out.extend(read_questionnaire_file(p))
+    return out

@@ -1,0 +1,121 @@
+"""The study-directory layout, in one place.
+
+    DIR/
+      protocol.toml              copy of the protocol the study was initialised with
+      study.json                 study record: protocol SHA-256, seed, allocation SHA-256, base models
+      allocation.json            the pre-generated allocation table (its SHA-256 is in study.json)
+      audit.jsonl                append-only, hash-chained audit trail (study.audit)
+      manifest.jsonl             SHA-256 of every completed file (study.manifest)
+      models/base/<task>.pt      pretrained base models
+      participants/<ID>/
+        state.json               session state (atomic), what `--resume` continues from
+        models/<cond>-<task>/update<k>.pt   checkpoint after the k-th update (atomic)
+        trials/<cond>/<task>/trial<k>.mcap  one MCAP log per trial (+ trial<k>.rrd, Rerun)
+        trials/<cond>/<task>/trial<k>.aborted<n>.mcap   an interrupted attempt, kept
+        questionnaires/<cond>-<task>.mcap   Likert answers
+      private/identities.json    optional; names <-> IDs, owner-only (0600); never in any log
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+from ilsa.exceptions import StudyError
+
+PARTICIPANT_ID_RE = re.compile(r"^P[0-9A-HJ-NP-Z]{6}$")
+"""Pseudonymous IDs: "P" + 6 characters of an unambiguous alphabet (no I, O)."""
+
+
+@dataclass(frozen=True)
+class StudyPaths:
+    """Paths inside one study directory."""
+
+    root: Path
+
+    @property
+    def protocol(self) -> Path:
+        return self.root / "protocol.toml"
+
+    @property
+    def study(self) -> Path:
+        return self.root / "study.json"
+
+    @property
+    def allocation(self) -> Path:
+        return self.root / "allocation.json"
+
+    @property
+    def audit(self) -> Path:
+        return self.root / "audit.jsonl"
+
+    @property
+    def manifest(self) -> Path:
+        return self.root / "manifest.jsonl"
+
+    @property
+    def lock(self) -> Path:
+        return self.root / ".study.lock"
+
+    @property
+    def base_models(self) -> Path:
+        return self.root / "models" / "base"
+
+    def base_model(self, task: str) -> Path:
+        return self.base_models / f"{task}.pt"
+
+    @property
+    def participants(self) -> Path:
+        return self.root / "participants"
+
+    def participant(self, pid: str) -> Path:
+        if not PARTICIPANT_ID_RE.match(pid):
+            raise StudyError(f"participant ID {pid!r} is not of the form P + 6 characters (e.g. P7K2M9Q)")
+        return self.participants / pid
+
+    def state(self, pid: str) -> Path:
+        return self.participant(pid) / "state.json"
+
+    def model_dir(self, pid: str, condition: str, task: str) -> Path:
+        return self.participant(pid) / "models" / f"{condition}-{task}"
+
+    def update_checkpoint(self, pid: str, condition: str, task: str, k: int) -> Path:
+        return self.model_dir(pid, condition, task) / f"update{k}.pt"
+
+    def trial_dir(self, pid: str, condition: str, task: str, experiment: int | None = None) -> Path:
+        base = self.participant(pid) / "trials"
+        if experiment is not None:
+            base = base / f"exp{experiment}"
+        return base / condition / task
+
+    def trial_mcap(self, pid: str, condition: str, task: str, trial: int, experiment: int | None = None) -> Path:
+        return self.trial_dir(pid, condition, task, experiment) / f"trial{trial}.mcap"
+
+    def questionnaire(self, pid: str, condition: str, task: str) -> Path:
+        return self.participant(pid) / "questionnaires" / f"{condition}-{task}.mcap"
+
+    @property
+    def private(self) -> Path:
+        return self.root / "private"
+
+    @property
+    def identities(self) -> Path:
+        return self.private / "identities.json"
+
+    def rel(self, path: Path) -> str:
+        """`path` relative to the study root, with forward slashes (as stored in the manifest)."""
+        return Path(path).resolve().relative_to(self.root.resolve()).as_posix()
+
+
+def rrd_for(mcap_path: Path) -> Path:
+    """The Rerun recording that accompanies a trial's MCAP log."""
+    return Path(mcap_path).with_suffix(".rrd")
+
+
+def study_paths(root: str | Path, must_exist: bool = True) -> StudyPaths:
+    """`StudyPaths` for `root`; with `must_exist`, a directory without study.json is an error."""
+    p = StudyPaths(Path(root))
+    if must_exist and not p.study.exists():
+        raise StudyError(f"{root} is not a study directory (no study.json); create one with `ilsa-study init`")
+    return p

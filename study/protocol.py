@@ -1,0 +1,324 @@
+"""Study protocols: a validated TOML file per study (`protocols/user_study.toml`,
+`protocols/ablation.toml`).
+
+`load_protocol(path)` parses and validates; any problem (TOML syntax, unknown key, wrong type,
+out-of-range value, unknown task/condition/variant name) raises `ConfigError` with ONE line naming
+the file, the key and what is allowed, which the CLI prints with exit code 2.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal, get_args, get_origin
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from ilsa.conditions import CONDITIONS
+from ilsa.exceptions import ConfigError
+from ilsa.questionnaire import LIKERT_ITEMS, LIKERT_MAX, LIKERT_MIN
+from ilsa.tasks import TASKS
+
+PAPER_TRIALS_PER_BLOCK = 4
+"""Trials per condition x task (paper §IV-A: "a complete experiment consists of four interactions")."""
+RELEASED_TIMEOUT_S = 300.0
+"""Trial time-out [s] (the authors' released code abandons a trial after 300 s)."""
+
+ABLATION_VARIANTS = ("ilsa", "static", "A", "B1", "B2", "B3", "B4", "C1", "C2")
+"""Learning variants of the core issue (paper §IV-B); checked again against `ilsa.variants` when present."""
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+
+class StudySection(_Model):
+    """[study]: what kind of study this is."""
+
+    kind: Literal["user_study", "ablation"] = Field(description="user_study (paper §IV-C) or ablation (§IV-B)")
+    name: str = Field(min_length=1, description="human-readable title")
+    version: str = Field(default="1", min_length=1, description="protocol version, recorded in every log")
+    consent_form_version: str = Field(default="1", min_length=1, description="consent form recorded at enrolment")
+
+
+class SeedsSection(_Model):
+    """[seeds]: where every random choice comes from."""
+
+    study: int = Field(default=0, ge=0, description="default study seed (`init --seed` overrides)")
+    layouts: Literal["per_participant", "shared"] = Field(
+        default="per_participant",
+        description="per_participant: each participant gets freshly sampled layouts; shared: everyone gets the same")
+
+
+class TasksSection(_Model):
+    """[tasks]: the tasks and the trial structure."""
+
+    names: list[str] = Field(min_length=1, description="tasks in the order they are run (ilsa.tasks)")
+    trials_per_block: int = Field(default=PAPER_TRIALS_PER_BLOCK, ge=1, le=50,
+                                  description="trials per condition x task (paper: 4)")
+    timeout_s: float = Field(default=RELEASED_TIMEOUT_S, gt=0, le=3600, description="trial time-out [s] (released code: 300)")
+    order: Literal["condition_major", "task_major"] = Field(
+        default="condition_major",
+        description="condition_major: all tasks under the first condition, then the second; task_major: the reverse")
+
+    @field_validator("names")
+    @classmethod
+    def _known_tasks(cls, v: list[str]) -> list[str]:
+        for n in v:
+            if n not in TASKS:
+                raise ValueError(f"unknown task {n!r}; allowed: {', '.join(TASKS.names())}")
+        if len(set(v)) != len(v):
+            raise ValueError(f"tasks repeat: {v}")
+        return v
+
+
+class GroupSection(_Model):
+    """[groups.NAME]: the two conditions a group does, counterbalanced."""
+
+    conditions: list[str] = Field(min_length=1, max_length=4, description="conditions of the group (ilsa.conditions)")
+
+    @field_validator("conditions")
+    @classmethod
+    def _known_conditions(cls, v: list[str]) -> list[str]:
+        for n in v:
+            if n not in CONDITIONS:
+                raise ValueError(f"unknown condition {n!r}; allowed: {', '.join(CONDITIONS.names())}")
+        if len(set(v)) != len(v):
+            raise ValueError(f"conditions repeat: {v}")
+        return v
+
+
+class AllocationSection(_Model):
+    """[allocation]: the pre-generated permuted-block allocation table."""
+
+    block_size: int = Field(default=4, ge=1, le=64,
+                            description="permuted block size; a multiple of the number of group x order cells")
+    slots: int = Field(default=40, ge=1, le=10000, description="table length (maximum enrolments)")
+
+
+class QuestionnaireSection(_Model):
+    """[questionnaire]: the Likert items asked after the last trial of each condition x task."""
+
+    items: list[str] = Field(default_factory=lambda: list(LIKERT_ITEMS), min_length=1,
+                             description="item keys (ilsa.questionnaire.LIKERT_ITEMS)")
+    after_trial: int = Field(default=PAPER_TRIALS_PER_BLOCK, ge=1, description="asked after this trial (paper: 4)")
+    scale: list[int] = Field(default_factory=lambda: [LIKERT_MIN, LIKERT_MAX], description="Likert range (paper: 1..7)")
+
+    @field_validator("items")
+    @classmethod
+    def _known_items(cls, v: list[str]) -> list[str]:
+        for n in v:
+            if n not in LIKERT_ITEMS:
+                raise ValueError(f"unknown Likert item {n!r}; allowed: {', '.join(LIKERT_ITEMS)}")
+        return v
+
+    @field_validator("scale")
+    @classmethod
+    def _paper_scale(cls, v: list[int]) -> list[int]:
+        if list(v) != [LIKERT_MIN, LIKERT_MAX]:
+            raise ValueError(f"scale must be [{LIKERT_MIN}, {LIKERT_MAX}] (ilsa.questionnaire), got {list(v)}")
+        return v
+
+
+class ModelSection(_Model):
+    """[model]: which model configuration and update variant the study uses."""
+
+    config: str = Field(default="default", min_length=1, description="named model config (ilsa.model configs)")
+    update_variant: str = Field(default="ilsa", description="variant used under the `ilsa` condition")
+
+
+class PretrainSection(_Model):
+    """[pretrain]: the budget for pretraining the base models at `init`."""
+
+    epochs: int = Field(default=300, ge=1, le=100000, description="epochs (released code: 300)")
+    steps_per_epoch: int = Field(default=100, ge=1, le=100000, description="gradient steps per epoch (released: 100)")
+    batch_size: int = Field(default=100, ge=1, le=100000, description="batch size (released: 100)")
+    n_trajectories: int = Field(default=50, ge=1, le=100000, description="kinematic trajectories per task (released: 50)")
+    seed: int = Field(default=0, ge=0, description="pretraining seed (data and weights)")
+
+
+class FinetuneSection(_Model):
+    """[finetune]: the budget of each incremental update."""
+
+    epochs: int = Field(default=10, ge=1, le=10000, description="epochs per update (paper: 10)")
+    steps_per_epoch: int | None = Field(default=None, ge=1, le=100000,
+                                        description="gradient steps per epoch; unset = one pass over the data")
+
+
+class SimSection(_Model):
+    """[sim]: simulator settings (ilsa.sim.SimConfig)."""
+
+    physics_dt: float = Field(default=0.002, gt=0, le=0.05, description="physics step [s] (reference facts §3: 2 ms)")
+    control_dt: float = Field(default=0.05, gt=0, le=1.0, description="control period [s] (20 Hz)")
+
+    @model_validator(mode="after")
+    def _ratio(self) -> SimSection:
+        if self.control_dt < self.physics_dt:
+            raise ValueError(f"control_dt {self.control_dt} must be >= physics_dt {self.physics_dt}")
+        return self
+
+
+class LoggingSection(_Model):
+    """[logging]: trial logs."""
+
+    rerun: bool = Field(default=True, description="also write a Rerun .rrd per trial")
+    flush_interval_s: float = Field(default=0.5, gt=0, le=1.0,
+                                    description="wall time between MCAP flushes [s] (a kill loses at most this)")
+    compression: Literal["zstd", "lz4", "none"] = Field(default="zstd", description="MCAP chunk compression")
+
+
+class AblationSection(_Model):
+    """[ablation]: the ablation design (paper §IV-B)."""
+
+    experiments: int = Field(default=5, ge=1, le=100, description="experiments per variant (paper: 5)")
+    variants: list[str] = Field(min_length=1, description="learning variants compared")
+    interleave: Literal["random", "fixed"] = Field(
+        default="random", description="random: the variant order is shuffled per experiment (paper: randomized, interleaved)")
+
+    @field_validator("variants")
+    @classmethod
+    def _known_variants(cls, v: list[str]) -> list[str]:
+        allowed = _variant_names()
+        for n in v:
+            if n not in allowed:
+                raise ValueError(f"unknown variant {n!r}; allowed: {', '.join(allowed)}")
+        if len(set(v)) != len(v):
+            raise ValueError(f"variants repeat: {v}")
+        return v
+
+
+def _variant_names() -> list[str]:
+    try:
+        from ilsa.variants import VARIANTS  # type: ignore[attr-defined]
+
+        return list(VARIANTS.names())
+    except (ImportError, AttributeError):
+        return list(ABLATION_VARIANTS)
+
+
+class Protocol(_Model):
+    """A whole study protocol."""
+
+    study: StudySection
+    seeds: SeedsSection = SeedsSection()
+    tasks: TasksSection
+    groups: dict[Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_-]{0,15}$")], GroupSection] = Field(
+        default_factory=dict)
+    allocation: AllocationSection = AllocationSection()
+    questionnaire: QuestionnaireSection = QuestionnaireSection()
+    model: ModelSection = ModelSection()
+    pretrain: PretrainSection = PretrainSection()
+    finetune: FinetuneSection = FinetuneSection()
+    sim: SimSection = SimSection()
+    logging: LoggingSection = LoggingSection()
+    ablation: AblationSection | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Protocol:
+        if self.study.kind == "user_study":
+            if not self.groups:
+                raise ValueError("a user_study needs at least one [groups.NAME] table")
+            cells = len(self.allocation_cells())
+            if self.allocation.block_size % cells:
+                raise ValueError(
+                    f"allocation.block_size {self.allocation.block_size} must be a multiple of the "
+                    f"{cells} group x order cells")
+            if self.questionnaire.after_trial > self.tasks.trials_per_block:
+                raise ValueError(
+                    f"questionnaire.after_trial {self.questionnaire.after_trial} exceeds "
+                    f"tasks.trials_per_block {self.tasks.trials_per_block}")
+        else:
+            if self.ablation is None:
+                raise ValueError("an ablation study needs an [ablation] table")
+        return self
+
+    def allocation_cells(self) -> list[tuple[str, tuple[str, ...]]]:
+        """The (group, condition order) cells the allocation table balances.
+
+        Each group contributes its conditions in the listed order and reversed (counterbalancing);
+        a one-condition group contributes one cell. Ablation studies have one cell.
+        """
+        if self.study.kind == "ablation":
+            assert self.ablation is not None
+            return [("ablation", tuple(self.ablation.variants))]
+        cells: list[tuple[str, tuple[str, ...]]] = []
+        for g, sec in self.groups.items():
+            order = tuple(sec.conditions)
+            cells.append((g, order))
+            if len(order) > 1 and order[::-1] != order:
+                cells.append((g, order[::-1]))
+        return cells
+
+
+def _loc(loc: tuple[Any, ...]) -> str:
+    return ".".join(str(p) for p in loc if not (isinstance(p, str) and p in ("function-after", "function-before")))
+
+
+def _allowed_keys(loc: tuple[Any, ...]) -> list[str]:
+    """The keys allowed in the table that holds the unknown key at `loc`."""
+    model: Any = Protocol
+    parts = loc[:-1]
+    i = 0
+    while i < len(parts):
+        field = model.model_fields.get(parts[i])
+        if field is None:
+            return []
+        ann = field.annotation
+        if get_origin(ann) is dict:  # [groups.NAME]: skip the name
+            model, i = GroupSection, i + 2
+            continue
+        model = next((a for a in (ann, *get_args(ann)) if isinstance(a, type) and issubclass(a, BaseModel)), None)
+        if model is None:
+            return []
+        i += 1
+    return list(model.model_fields)
+
+
+def _one_line(path: Path, err: ValidationError) -> str:
+    e = err.errors()[0]
+    loc = tuple(e.get("loc", ()))
+    key = _loc(loc) or "(top level)"
+    typ = e.get("type", "")
+    if typ == "extra_forbidden":
+        allowed = _allowed_keys(loc)
+        return f"protocol {path}: unknown key {key!r}; allowed: {', '.join(allowed) or '(none)'}"
+    if typ == "missing":
+        return f"protocol {path}: missing key {key!r}"
+    msg = str(e.get("msg", "invalid value")).replace("Value error, ", "")
+    got = e.get("input")
+    got_s = "" if isinstance(got, dict) else f" (got {got!r})"
+    return f"protocol {path}: key {key!r}: {msg}{got_s}".replace("\n", " ")
+
+
+def parse_protocol(data: dict, source: str | Path = "<protocol>") -> Protocol:
+    """Validate an already-parsed TOML mapping; raises ConfigError (one line) on any problem."""
+    try:
+        return Protocol.model_validate(data)
+    except ValidationError as err:
+        raise ConfigError(_one_line(Path(source), err)) from None
+
+
+def load_protocol(path: str | Path) -> Protocol:
+    """Read and validate a protocol TOML file; raises ConfigError (one line) naming file and key."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"protocol {path}: file not found") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(f"protocol {path}: cannot read ({e.__class__.__name__})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"protocol {path}: invalid TOML: {e}".replace("\n", " ")) from None
+    proto = parse_protocol(data, path)
+    for f in ("timeout_s",):
+        if not math.isfinite(getattr(proto.tasks, f)):
+            raise ConfigError(f"protocol {path}: key 'tasks.{f}' must be finite")
+    return proto
+
+
+def protocol_dict(p: Protocol) -> dict:
+    """The protocol as a plain JSON-able dict (for hashing and recording)."""
+    return p.model_dump(mode="json")
