@@ -1,1 +1,132 @@
-"""Statistics, tables and figures regenerated from a study's MCAP logs."""
+"""Statistics, tables and figures regenerated from a study's MCAP logs.
+
+`analyze(study_dir, out_dir)` reads only the trial logs and questionnaire answers in `study_dir`
+and writes, under `out_dir`:
+
+- `trials.csv`, `likert.csv`, `tests.csv`, `exclusions.csv`, each with a JSON codebook beside it;
+- `report.md` (the paper's tables, the tests, exclusions, methods and library versions);
+- `tables/*.tex` and `figures/*.png` (Fig. 4 completion times, Fig. 5 Likert medians, Fig. 3
+  ablation curves when the directory holds ablation data).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TextIO
+
+import pandas as pd
+
+from ilsa.exceptions import DataError
+
+__all__ = ["AnalysisResult", "analyze", "analyze_frames"]
+
+
+@dataclass
+class AnalysisResult:
+    """What `analyze` computed and wrote."""
+
+    out_dir: Path
+    loaded: "object"  # analysis.load.LoadedStudy
+    results: "object"  # analysis.results.StudyResults
+    files: dict[str, Path] = field(default_factory=dict)  # key -> written path
+
+    @property
+    def trials(self) -> pd.DataFrame:
+        return self.loaded.trials
+
+    @property
+    def likert(self) -> pd.DataFrame:
+        return self.loaded.likert
+
+    @property
+    def tests(self) -> pd.DataFrame:
+        return self.results.tests
+
+    @property
+    def exclusions(self) -> list:
+        return self.loaded.exclusions
+
+
+def analyze(
+    study_dir: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    *,
+    jobs: int | None = None,
+    log: TextIO | None = sys.stderr,
+) -> AnalysisResult:
+    """Analyse the study in `study_dir` into `out_dir` (created if needed).
+
+    jobs: worker processes for reading logs (default: CPUs available, at most 4).
+    log: where exclusions and recovered files are reported, one line each (None: nowhere; they are
+    in the report and `exclusions.csv` regardless).
+    Raises DataError when the directory is missing or holds no trial log, or when `out_dir` is an
+    existing file.
+    """
+    from analysis.load import load_study
+
+    loaded = load_study(study_dir, jobs=jobs)
+    if log is not None:
+        for e in loaded.exclusions:
+            print(f"excluded: {e.path}: {e.reason}", file=log)
+        for p in loaded.recovered:
+            print(f"recovered: {p} (lost footer/index rebuilt; included)", file=log)
+    return analyze_frames(loaded, out_dir, study_label=str(study_dir))
+
+
+def analyze_frames(loaded: object, out_dir: str | os.PathLike, *, study_label: str = "study") -> AnalysisResult:
+    """Compute and write every output from an already loaded study (`analysis.load.LoadedStudy`)."""
+    from analysis import codebook, figures, report, tables
+    from analysis.results import compute_results
+
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise DataError(f"output path {str(out)!r} is a file; give a directory")
+    (out / "tables").mkdir(parents=True, exist_ok=True)
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    res = compute_results(loaded.trials, loaded.likert)
+    files: dict[str, Path] = {}
+
+    files["trials"], files["trials_codebook"] = codebook.write_csv_with_sidecar(loaded.trials, out / "trials.csv", codebook.TRIALS_CODEBOOK)
+    files["likert"], files["likert_codebook"] = codebook.write_csv_with_sidecar(loaded.likert, out / "likert.csv", codebook.LIKERT_CODEBOOK)
+    files["tests"], files["tests_codebook"] = codebook.write_csv_with_sidecar(res.tests, out / "tests.csv", codebook.TESTS_CODEBOOK)
+    excl = pd.DataFrame([{"file": e.path, "reason": e.reason} for e in loaded.exclusions], columns=["file", "reason"])
+    files["exclusions"], files["exclusions_codebook"] = codebook.write_csv_with_sidecar(
+        excl, out / "exclusions.csv",
+        {"file": {"Description": "file (relative to the study directory) or 'questionnaire'"}, "reason": {"Description": "why it was left out"}},
+    )
+
+    tex_specs = {
+        "completion_times": (tables.completion_time_table(res.time_descriptives), "Completion time [s], mean $\\pm$ SD per trial", "tab:completion-times"),
+        "reductions": (tables.reduction_table(res.reductions), "Reduction of the mean completion time from trial 1 to trial 4", "tab:reductions"),
+        "differences": (tables.difference_table(res.differences), "ILSA vs teleoperation, mean over all four trials (G1)", "tab:differences"),
+        "tests": (tables.tests_table(res.tests), "Statistical tests (two-sided)", "tab:tests"),
+        "likert": (tables.likert_table(res.likert_summary), "Likert responses after trial 4, median [Q1, Q3]", "tab:likert"),
+    }
+    if len(res.ablation_descriptives):
+        tex_specs["ablation"] = (tables.ablation_table(res.ablation_descriptives, res.ablation_reductions), "Ablation: completion time [s], mean $\\pm$ SD per trial", "tab:ablation")
+    tex_rel: dict[str, str] = {}
+    for key, (frame, caption, label) in tex_specs.items():
+        p = out / "tables" / f"{key}.tex"
+        text = tables.to_latex(frame, caption=caption, label=label, caption_is_latex=True)
+        p.write_text(text, encoding="utf-8")
+        files[f"tex_{key}"] = p
+        tex_rel[key] = str(p.relative_to(out))
+
+    fig_rel: dict[str, str] = {}
+    user_desc = res.time_descriptives
+    if len(user_desc):
+        files["fig4"] = figures.fig4_completion_times(user_desc, out / "figures" / "fig4_completion_times.png")
+        fig_rel["fig4"] = str(files["fig4"].relative_to(out))
+    if len(res.likert_summary):
+        files["fig5"] = figures.fig5_likert_medians(res.likert_summary, out / "figures" / "fig5_likert_medians.png")
+        fig_rel["fig5"] = str(files["fig5"].relative_to(out))
+    if len(res.ablation_descriptives):
+        files["fig3"] = figures.fig3_ablation(res.ablation_descriptives, out / "figures" / "fig3_ablation.png")
+        fig_rel["fig3"] = str(files["fig3"].relative_to(out))
+
+    text = report.build_report(loaded, res, study_label, fig_rel, tex_rel)
+    files["report"] = report.write_report(text, out / "report.md")
+    return AnalysisResult(out_dir=out, loaded=loaded, results=res, files=files)

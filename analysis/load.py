@@ -1,0 +1,352 @@
+"""Study logs -> long DataFrames (one row per trial; one row per Likert answer).
+
+Reads only the MCAP logs of a study directory, through the reader API of `study.logs.mcap_log`
+(`iter_trial_logs`, `read_trial(path, recover=True)`, `read_questionnaires`). Nothing is dropped
+silently: every file or answer left out gets an `Exclusion` with its reason, and every file that
+was read only after recovery (lost footer/index) is listed in `recovered`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from ilsa.exceptions import ConfigError, DataError
+from ilsa.questionnaire import parse_likert
+
+TRIAL_COLUMNS: list[str] = [
+    "participant",
+    "group",
+    "condition",
+    "task",
+    "trial",
+    "completion_time_s",
+    "success",
+    "overrides",
+    "pauses",
+    "contacts",
+    "timed_out",
+    "study_kind",
+    "variant",
+    "experiment",
+    "layout",
+    "seed",
+    "model_hash",
+    "software_version",
+    "operator_kind",
+    "simulated",
+    "recovered",
+    "steps",
+    "file",
+]
+"""Columns of `trials.csv`, in order (documented in `analysis.codebook`)."""
+
+LIKERT_COLUMNS: list[str] = ["participant", "group", "condition", "task", "item", "response", "simulated"]
+"""Columns of `likert.csv`, in order."""
+
+REQUIRED_METADATA = ("condition", "task", "trial")
+REQUIRED_SUMMARY = ("completion_time_s", "success")
+SIMULATED_OPERATOR = "sim"
+"""`operator_kind` of the simulated participant (`ilsa-study session --operator sim`)."""
+
+USER_STUDY, ABLATION = "user_study", "ablation"
+
+
+@dataclass(frozen=True)
+class Exclusion:
+    """A file (or an answer in it) left out of the analysis, and why."""
+
+    path: str  # relative to the study directory when inside it
+    reason: str
+
+
+@dataclass
+class LoadedStudy:
+    """The study's data as long DataFrames plus what was left out."""
+
+    trials: pd.DataFrame  # TRIAL_COLUMNS, one row per included trial
+    likert: pd.DataFrame  # LIKERT_COLUMNS, one row per included answer
+    exclusions: list[Exclusion] = field(default_factory=list)
+    recovered: list[str] = field(default_factory=list)  # included files rebuilt by the recovering reader
+    n_files: int = 0  # trial log files found
+
+
+def _rel(path: Path, root: Path) -> str:
+    try:
+        return str(Path(path).resolve().relative_to(root.resolve()))
+    except ValueError:
+        return str(path)
+
+
+def _layout_text(layout: Any) -> str | None:
+    """The layout as one CSV cell: strings and numbers as is, dicts/lists as sorted JSON."""
+    if layout is None or layout == {} or layout == "":
+        return None
+    if isinstance(layout, (str, int)):
+        return str(layout)
+    return json.dumps(layout, sort_keys=True, default=str)
+
+
+def trial_row(log: Any, path: str) -> dict:
+    """One `trials.csv` row from a TrialLog (metadata, summary, recovered, steps). Raises
+    DataError naming the problem when the log cannot be used (no summary, aborted, missing keys)."""
+    meta = dict(log.metadata or {})
+    summary = dict(log.summary) if log.summary is not None else None
+    recovered = bool(getattr(log, "recovered", False))
+    if summary is None:
+        if recovered:
+            n = len(getattr(log, "steps", None) or [])
+            raise DataError(f"truncated: the log ends before the trial did (no summary; {n} complete steps recovered)")
+        raise DataError("no trial summary: the trial was aborted or never finished")
+    if summary.get("aborted") or getattr(log, "aborted", False):
+        raise DataError("aborted trial (partial log of an interrupted trial; a resumed session reruns it)")
+    missing = [k for k in REQUIRED_METADATA if meta.get(k) in (None, "")]
+    missing += [k for k in REQUIRED_SUMMARY if summary.get(k) is None]
+    if missing:
+        raise DataError(f"log lacks {', '.join(missing)}")
+    study_kind = meta.get("study_kind") or (ABLATION if meta.get("experiment") is not None and not meta.get("group") else USER_STUDY)
+    if study_kind not in (USER_STUDY, ABLATION):
+        raise DataError(f"unknown study_kind {study_kind!r}; valid: {USER_STUDY}, {ABLATION}")
+    t = float(summary["completion_time_s"])
+    if not math.isfinite(t) or t < 0:
+        raise DataError(f"completion_time_s {summary['completion_time_s']!r} is not a finite non-negative time")
+    try:
+        trial = int(meta["trial"])
+    except (TypeError, ValueError):
+        raise DataError(f"trial {meta['trial']!r} is not an integer") from None
+    participant = meta.get("participant")
+    if participant in (None, "") and study_kind == ABLATION:
+        participant = f"experiment-{meta.get('experiment')}"
+    if participant in (None, ""):
+        raise DataError("log lacks participant")
+    condition = str(meta["condition"])
+    variant = meta.get("variant") or (condition if study_kind == ABLATION else None)
+    experiment = meta.get("experiment")
+    layout = meta.get("layout")
+    steps = getattr(log, "steps", None)
+    n_steps = summary.get("steps")
+    if n_steps is None and steps is not None:
+        n_steps = len(steps)
+    return {
+        "participant": str(participant),
+        "group": meta.get("group") or None,
+        "condition": condition,
+        "task": str(meta["task"]),
+        "trial": trial,
+        "completion_time_s": t,
+        "success": bool(summary["success"]),
+        "overrides": int(summary.get("overrides", 0) or 0),
+        "pauses": int(summary.get("pauses", 0) or 0),
+        "contacts": int(summary.get("contacts", 0) or 0),
+        "timed_out": bool(summary.get("timed_out", False)),
+        "study_kind": study_kind,
+        "variant": None if variant is None else str(variant),
+        "experiment": None if experiment is None else int(experiment),
+        "layout": _layout_text(layout),
+        "seed": meta.get("seed"),
+        "model_hash": meta.get("model_hash") or None,
+        "software_version": meta.get("software_version") or None,
+        "operator_kind": meta.get("operator_kind") or None,
+        "simulated": bool(meta["simulated"]) if meta.get("simulated") is not None else meta.get("operator_kind") == SIMULATED_OPERATOR,
+        "recovered": recovered,
+        "steps": None if n_steps is None else int(n_steps),
+        "file": path,
+    }
+
+
+def trials_frame(rows: Iterable[dict]) -> pd.DataFrame:
+    """A typed `trials` DataFrame (TRIAL_COLUMNS) from row dicts, sorted by study_kind, task,
+    group, condition, participant/experiment and trial."""
+    df = pd.DataFrame(list(rows), columns=TRIAL_COLUMNS)
+    for col in ("trial", "overrides", "pauses", "contacts"):
+        df[col] = df[col].astype("int64")
+    for col in ("experiment", "steps", "seed"):
+        df[col] = pd.to_numeric(df[col], errors="coerce").astype("Int64")
+    for col in ("success", "timed_out", "simulated", "recovered"):
+        df[col] = df[col].astype(bool)
+    df["completion_time_s"] = df["completion_time_s"].astype(float)
+    df = df.sort_values(["study_kind", "task", "group", "condition", "experiment", "participant", "trial"], na_position="first")
+    return df.reset_index(drop=True)
+
+
+def likert_frame(rows: Iterable[dict]) -> pd.DataFrame:
+    """A typed `likert` DataFrame (LIKERT_COLUMNS) from answer dicts."""
+    df = pd.DataFrame(list(rows), columns=LIKERT_COLUMNS)
+    df["response"] = df["response"].astype("int64")
+    df["simulated"] = df["simulated"].astype(bool)
+    return df.sort_values(["task", "group", "condition", "participant", "item"]).reset_index(drop=True)
+
+
+def drop_duplicate_trials(trials: pd.DataFrame) -> tuple[pd.DataFrame, list[Exclusion]]:
+    """Keep one row per (study_kind, participant, experiment, condition, task, trial): the one from
+    the last file in path order; every other copy becomes an Exclusion naming the kept file."""
+    keys = ["study_kind", "participant", "experiment", "condition", "task", "trial"]
+    ordered = trials.sort_values("file", kind="stable")
+    dup = ordered.duplicated(keys, keep="last")
+    exclusions = []
+    if dup.any():
+        kept = ordered.loc[~ordered.duplicated(keys, keep="last")].set_index(keys)["file"]
+        for _, r in ordered.loc[dup].iterrows():
+            exclusions.append(Exclusion(r["file"], f"duplicate of {kept.loc[tuple(r[keys])]} (same participant, condition, task, trial)"))
+    out = trials.loc[~trials.index.isin(ordered.index[dup])]
+    return out.reset_index(drop=True), exclusions
+
+
+def _reader_api() -> tuple[Callable, Callable, Callable]:
+    try:
+        from study.logs import mcap_log
+    except ImportError as e:  # pragma: no cover - only while the log package is missing
+        raise DataError(f"the MCAP log reader (study.logs.mcap_log) is not available: {e}") from e
+    return mcap_log.iter_trial_logs, mcap_log.read_trial, mcap_log.read_questionnaires
+
+
+def _read_one(path: str) -> tuple[str, dict | None, str | None]:
+    """Read one log into a row (worker function; module level so it pickles)."""
+    _, read_trial, _ = _reader_api()
+    try:
+        log = read_trial(Path(path), recover=True)
+    except DataError as e:
+        return path, None, f"unreadable: {e}"
+    except Exception as e:  # a damaged file must never stop the analysis; the reason is reported
+        return path, None, f"unreadable ({type(e).__name__}): {e}"
+    try:
+        return path, trial_row(log, path), None
+    except DataError as e:
+        return path, None, str(e)
+
+
+def _map_paths(paths: list[str], jobs: int) -> Iterator[tuple[str, dict | None, str | None]]:
+    if jobs <= 1 or len(paths) < 2 * jobs:
+        yield from map(_read_one, paths)
+        return
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=jobs) as ex:
+        yield from ex.map(_read_one, paths, chunksize=max(1, len(paths) // (4 * jobs)))
+
+
+QUESTIONNAIRE_GLOB = "participants/*/questionnaires/*.mcap"
+"""Where the study platform keeps questionnaire files (study.paths.StudyPaths.questionnaire)."""
+
+
+def _read_answers(root: Path, read_questionnaires: Callable) -> tuple[list[dict], list[Exclusion]]:
+    """Every answer; when the whole-study reader fails on a damaged file, read file by file so
+    that only the damaged file is excluded (with its reason)."""
+    try:
+        return list(read_questionnaires(root)), []
+    except DataError:
+        pass
+    from study.logs.mcap_log import read_questionnaire_file
+
+    answers: list[dict] = []
+    exclusions: list[Exclusion] = []
+    for p in sorted(root.glob(QUESTIONNAIRE_GLOB)):
+        try:
+            got = read_questionnaire_file(p)
+        except DataError as e:
+            exclusions.append(Exclusion(_rel(p, root), f"questionnaire unreadable: {e}"))
+            continue
+        answers += [dict(a, file=str(p)) for a in got]
+    return answers, exclusions
+
+
+def default_jobs() -> int:
+    """Worker processes for reading logs: the CPUs this process may use, at most 4."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - non-Linux
+        n = os.cpu_count() or 1
+    return max(1, min(4, n))
+
+
+def load_study(study_dir: str | os.PathLike, *, jobs: int | None = None) -> LoadedStudy:
+    """Read every trial log and questionnaire answer of `study_dir` into a LoadedStudy.
+
+    Raises DataError when the directory does not exist or holds no trial log at all; a damaged,
+    truncated-beyond-recovery, aborted or duplicated file is excluded with its reason.
+    """
+    root = Path(study_dir)
+    if not root.exists():
+        raise DataError(f"study directory {str(root)!r} does not exist")
+    if not root.is_dir():
+        raise DataError(f"{str(root)!r} is not a directory; give the study directory")
+    iter_trial_logs, _, read_questionnaires = _reader_api()
+    try:  # aborted attempts too: they are excluded with their reason, never silently skipped
+        found = iter_trial_logs(root, include_aborted=True)
+    except TypeError:  # a reader without the keyword
+        found = iter_trial_logs(root)
+    paths = sorted(str(p) for p in found)
+    if not paths:
+        raise DataError(f"no trial logs (*.mcap) found under {str(root)!r}")
+    rows: list[dict] = []
+    exclusions: list[Exclusion] = []
+    recovered: list[str] = []
+    for path, row, reason in _map_paths(paths, default_jobs() if jobs is None else jobs):
+        rel = _rel(Path(path), root)
+        if row is None:
+            exclusions.append(Exclusion(rel, reason or "unreadable"))
+            continue
+        row["file"] = rel
+        if row["recovered"]:
+            recovered.append(rel)
+        rows.append(row)
+    trials = trials_frame(rows)
+    trials, dups = drop_duplicate_trials(trials)
+    exclusions += dups
+    recovered = [r for r in recovered if r in set(trials["file"])]
+
+    answers: list[dict] = []
+    raw_answers, q_excl = _read_answers(root, read_questionnaires)
+    exclusions += q_excl
+    for a in raw_answers:
+        src = _rel(Path(a["file"]), root) if a.get("file") else "questionnaire"
+        try:
+            response = parse_likert(str(a.get("item")), a.get("response"))
+        except ConfigError as e:
+            exclusions.append(Exclusion(src, f"questionnaire answer of participant {a.get('participant')} excluded: {e}"))
+            continue
+        missing = [k for k in ("participant", "condition", "task") if a.get(k) in (None, "")]
+        if missing:
+            exclusions.append(Exclusion(src, f"questionnaire answer lacks {', '.join(missing)}"))
+            continue
+        answers.append(
+            {
+                "participant": str(a["participant"]),
+                "group": a.get("group") or None,
+                "condition": str(a["condition"]),
+                "task": str(a["task"]),
+                "item": str(a["item"]),
+                "response": response,
+                "simulated": bool(a.get("simulated", False)),
+            }
+        )
+    likert = likert_frame(answers)
+    dup = likert.duplicated(["participant", "condition", "task", "item"], keep="last")
+    for _, r in likert.loc[dup].iterrows():
+        exclusions.append(
+            Exclusion("questionnaire", f"repeated answer of {r['participant']} for {r['condition']}/{r['task']}/{r['item']}: the last one is kept")
+        )
+    likert = likert.loc[~dup].reset_index(drop=True)
+    return LoadedStudy(trials=trials, likert=likert, exclusions=exclusions, recovered=recovered, n_files=len(paths))
+
+
+__all__ = [
+    "ABLATION",
+    "Exclusion",
+    "LIKERT_COLUMNS",
+    "LoadedStudy",
+    "TRIAL_COLUMNS",
+    "USER_STUDY",
+    "drop_duplicate_trials",
+    "likert_frame",
+    "load_study",
+    "trial_row",
+    "trials_frame",
+]

@@ -1,0 +1,187 @@
+"""The paper's result tables computed from the long `trials` and `likert` frames.
+
+User study (§IV-C): completion-time mean and SD per task x group x condition x trial; reduction
+from trial 1 to trial 4; the ILSA-vs-teleop mean difference over all four trials; the pooled
+Wilcoxon (participant x trial pairs, as published) and, beyond the paper, a Wilcoxon on
+per-participant means; Mann-Whitney U at trial 4 (teleop G1 vs G2; ILSA vs static); Likert median
+and IQR per item and condition, Wilcoxon per item ILSA vs teleop with Holm correction across the 7
+items. Ablation (§IV-B): mean and SD per variant per trial, reduction per variant, the variant
+with the lowest mean per trial, and (beyond the paper) ILSA vs each variant over trials 2-4.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from analysis import stats
+from analysis.load import ABLATION, USER_STUDY
+from ilsa.questionnaire import LIKERT_ITEMS
+
+ILSA, TELEOP, STATIC = "ilsa", "teleop", "static"
+G1, G2 = "G1", "G2"
+"""Condition and group names (ilsa.conditions; paper §IV-C: G1 = ILSA + teleop, G2 = teleop + static)."""
+
+FIRST_TRIAL, LAST_TRIAL = 1, 4
+"""Trials compared by the reduction and the trial-4 tests (paper §IV-B/C: 4 trials per task)."""
+
+ABLATION_LATE_TRIALS = (2, 3, 4)
+"""Trials over which the paper ranks the ablation variants ("from trial 2 to trial 4", §IV-B)."""
+
+DV = "completion_time_s"
+
+TESTS_COLUMNS: list[str] = [
+    "test",
+    "source",
+    "task",
+    "item",
+    "comparison",
+    "procedure",
+    "statistic_name",
+    "statistic",
+    "p_value",
+    "p_holm",
+    "n",
+    "n_a",
+    "n_b",
+    "effect_size_name",
+    "effect_size",
+    "mean_a",
+    "mean_b",
+    "median_a",
+    "median_b",
+    "method",
+    "note",
+    "library_versions",
+]
+"""Columns of `tests.csv` (documented in `analysis.codebook`)."""
+
+PAPER, EXTRA = "paper", "beyond paper"
+
+
+@dataclass
+class StudyResults:
+    """Every result table (all new DataFrames; the inputs are not modified)."""
+
+    time_descriptives: pd.DataFrame  # task, group, condition, trial, n, mean, sd, median, min, max
+    reductions: pd.DataFrame  # task, group, condition, first_trial, last_trial, mean_first, mean_last, reduction, reduction_pct
+    differences: pd.DataFrame  # task, comparison, n_a, n_b, mean_a, mean_b, diff [s], diff_pct [%]
+    tests: pd.DataFrame  # TESTS_COLUMNS
+    likert_summary: pd.DataFrame  # task, group, condition, item, n, median, q1, q3, iqr
+    ablation_descriptives: pd.DataFrame  # task, variant, trial, n, mean, sd, ...
+    ablation_reductions: pd.DataFrame  # task, variant, ..., reduction_pct
+    ablation_ranking: pd.DataFrame  # task, trial, variant, mean, rank (1 = lowest mean)
+
+
+def _test_rows(frame: pd.DataFrame, test: str, source: str, task: str, item: str | None = None) -> pd.DataFrame:
+    out = frame.copy()
+    out.insert(0, "test", test)
+    out.insert(1, "source", source)
+    out.insert(2, "task", task)
+    out.insert(3, "item", item)
+    out["p_holm"] = np.nan
+    return out
+
+
+def _label(frame: pd.DataFrame, comparison: str) -> pd.DataFrame:
+    out = frame.copy()
+    out["comparison"] = comparison
+    return out
+
+
+def completion_time_tests(trials: pd.DataFrame) -> pd.DataFrame:
+    """The completion-time tests per task (see module docstring), TESTS_COLUMNS."""
+    rows = []
+    for task in sorted(trials["task"].unique()):
+        t = trials.loc[trials["task"] == task]
+        g1 = t.loc[t["group"] == G1]
+        pooled = stats.wilcoxon_test(g1, DV, "condition", "participant", ILSA, TELEOP, pair_by=("trial",))
+        rows.append(_test_rows(_label(pooled, "ilsa vs teleop (G1, participant x trial pairs, trials 1-4 pooled)"), "time_pooled_wilcoxon", PAPER, task))
+        means = stats.per_subject_means(g1, DV, "participant", ["condition"])
+        per_p = stats.wilcoxon_test(means, DV, "condition", "participant", ILSA, TELEOP)
+        rows.append(_test_rows(_label(per_p, "ilsa vs teleop (G1, per-participant means over trials 1-4)"), "time_participant_mean_wilcoxon", EXTRA, task))
+        last = t.loc[t["trial"] == LAST_TRIAL]
+        tele = last.loc[last["condition"] == TELEOP]
+        mwu_tele = stats.mannwhitney_test(tele, DV, "group", G1, G2)
+        rows.append(_test_rows(_label(mwu_tele, f"teleop G1 vs teleop G2 (trial {LAST_TRIAL})"), "trial4_teleop_groups_mwu", PAPER, task))
+        sa = last.loc[((last["condition"] == ILSA) & (last["group"] == G1)) | ((last["condition"] == STATIC) & (last["group"] == G2))]
+        mwu_sa = stats.mannwhitney_test(sa, DV, "condition", ILSA, STATIC)
+        rows.append(_test_rows(_label(mwu_sa, f"ilsa (G1) vs static (G2) (trial {LAST_TRIAL})"), "trial4_ilsa_vs_static_mwu", PAPER, task))
+    if not rows:
+        return pd.DataFrame(columns=TESTS_COLUMNS)
+    return pd.concat(rows, ignore_index=True)[TESTS_COLUMNS]
+
+
+def likert_tests(likert: pd.DataFrame) -> pd.DataFrame:
+    """Wilcoxon per Likert item ILSA vs teleop (G1 participants) per task; `p_holm` adjusts
+    across the items of one task (the paper's 7). TESTS_COLUMNS."""
+    rows = []
+    for task in sorted(likert["task"].unique()):
+        g1 = likert.loc[(likert["task"] == task) & (likert["group"] == G1)]
+        items = [i for i in LIKERT_ITEMS if i in set(g1["item"])] + sorted(set(g1["item"]) - set(LIKERT_ITEMS))
+        for item in items:
+            res = stats.wilcoxon_test(g1.loc[g1["item"] == item], "response", "condition", "participant", ILSA, TELEOP)
+            rows.append(_test_rows(_label(res, "ilsa vs teleop (G1, after trial 4)"), "likert_wilcoxon", PAPER, task, item))
+    if not rows:
+        return pd.DataFrame(columns=TESTS_COLUMNS)
+    out = pd.concat(rows, ignore_index=True)
+    out = stats.add_holm(out, family=["test", "task"], out_col="p_holm")
+    return out[TESTS_COLUMNS]
+
+
+def ablation_tests(abl: pd.DataFrame) -> pd.DataFrame:
+    """Beyond the paper: ILSA vs each other variant over trials 2-4, Wilcoxon paired by
+    experiment x trial (same layouts within an experiment, paper §IV-B), Holm across variants."""
+    rows = []
+    for task in sorted(abl["task"].unique()):
+        a = abl.loc[(abl["task"] == task) & abl["trial"].isin(ABLATION_LATE_TRIALS)]
+        if ILSA not in set(a["variant"]):
+            continue
+        for other in sorted(set(a["variant"]) - {ILSA}):
+            res = stats.wilcoxon_test(a, DV, "variant", "experiment", ILSA, other, pair_by=("trial",))
+            rows.append(_test_rows(_label(res, f"ilsa vs {other} (experiment x trial pairs, trials 2-4)"), "ablation_wilcoxon", EXTRA, task))
+    if not rows:
+        return pd.DataFrame(columns=TESTS_COLUMNS)
+    out = pd.concat(rows, ignore_index=True)
+    out = stats.add_holm(out, family=["test", "task"], out_col="p_holm")
+    return out[TESTS_COLUMNS]
+
+
+def ablation_ranking(desc: pd.DataFrame) -> pd.DataFrame:
+    """Rank of each variant's mean per task x trial (1 = lowest mean completion time)."""
+    out = desc[["task", "trial", "variant", "mean", "sd"]].copy()
+    out["rank"] = out.groupby(["task", "trial"])["mean"].rank(method="min").astype("Int64")
+    return out.sort_values(["task", "trial", "rank"]).reset_index(drop=True)
+
+
+def compute_results(trials: pd.DataFrame, likert: pd.DataFrame) -> StudyResults:
+    """Every table of the report from the long frames (`analysis.load` columns)."""
+    user = trials.loc[trials["study_kind"] == USER_STUDY]
+    abl = trials.loc[trials["study_kind"] == ABLATION]
+    keys = ["task", "group", "condition"]
+    desc = stats.describe(user, DV, [*keys, "trial"])
+    red = stats.percent_reduction(user, DV, keys, trial="trial", first=FIRST_TRIAL, last=LAST_TRIAL)
+    g1 = user.loc[user["group"] == G1]
+    diff = stats.mean_difference(g1, DV, "condition", ILSA, TELEOP, by=["task"])
+    likert_user = likert
+    lik = stats.likert_summary(likert_user, "response", ["task", "group", "condition", "item"])
+    order = {k: i for i, k in enumerate(LIKERT_ITEMS)}
+    lik = lik.sort_values(["task", "group", "condition", "item"], key=lambda s: s.map(order).fillna(len(order)) if s.name == "item" else s)
+    lik = lik.reset_index(drop=True)
+    abl_desc = stats.describe(abl, DV, ["task", "variant", "trial"])
+    abl_red = stats.percent_reduction(abl, DV, ["task", "variant"], trial="trial", first=FIRST_TRIAL, last=LAST_TRIAL)
+    parts = [completion_time_tests(user), likert_tests(likert_user), ablation_tests(abl)]
+    parts = [p for p in parts if len(p)]
+    tests = pd.concat(parts, ignore_index=True)[TESTS_COLUMNS] if parts else pd.DataFrame(columns=TESTS_COLUMNS)
+    return StudyResults(
+        time_descriptives=desc,
+        reductions=red,
+        differences=diff,
+        tests=tests,
+        likert_summary=lik,
+        ablation_descriptives=abl_desc,
+        ablation_reductions=abl_red,
+        ablation_ranking=ablation_ranking(abl_desc),
+    )

@@ -1,0 +1,34 @@
+"""`ilsa-study analyze`: statistics, tables and figures from a study directory's logs."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ilsa.exceptions import IlsaError
+from study.cli import app
+
+
+@app.command()
+def analyze(
+    study_dir: Annotated[Path, typer.Argument(help="Study directory whose MCAP trial logs are analysed.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory (created if missing).")],
+    jobs: Annotated[int, typer.Option(help="Worker processes for reading logs (0: CPUs available, at most 4).", min=0)] = 0,
+) -> None:
+    """Analyse a study from its logs alone: trials.csv, likert.csv, tests.csv (each with a JSON
+    codebook), report.md, tables/*.tex and figures/*.png under OUT. Excluded or recovered files
+    are listed on stderr and in the report."""
+    from analysis import analyze as run_analysis
+
+    try:
+        result = run_analysis(study_dir, out, jobs=jobs or None, log=sys.stderr)
+    except IlsaError as e:  # one line, exit 2, also when the app is invoked without `main()`
+        print(f"error: {e}", file=sys.stderr)
+        raise typer.Exit(2) from None
+    t = result.trials
+    print(f"analysed {len(t)} trials ({t['participant'].nunique()} participants/experiments), {len(result.likert)} Likert answers; {len(result.exclusions)} excluded")
+    print(f"report: {result.files['report']}")
+    print(f"tables: {result.out_dir / 'tables'}  figures: {result.out_dir / 'figures'}")
