@@ -1,0 +1,136 @@
+"""Gamepad operator (SDL through pygame; `pip install 'ilsa-study[gamepad]'`), with the paper's
+mapping (§III-B): one stick commands x/y, the other z; buttons toggle the gripper and rotation mode.
+
+Default mapping (an Xbox-style pad as SDL reports it):
+- left stick up/down -> +x/-x (forward/back), left stick left/right -> +y/-y;
+- right stick up/down -> +z/-z;
+- in rotation mode: left stick left/right -> roll, left stick up/down -> pitch, right stick -> yaw;
+- button A (0): gripper toggle; button B (1): rotation mode toggle; Back (6): quit.
+Stick axes with |value| < 0.25 read as 0 (`ilsa.operators.base.DEAD_ZONE`, the released code).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ilsa.exceptions import ConfigError, OperatorError
+from ilsa.operators.base import DEAD_ZONE, UserInput, apply_dead_zone
+
+if TYPE_CHECKING:
+    from ilsa.records import StepRecord
+    from ilsa.robot import Observation, StepEvents
+    from ilsa.tasks.base import Layout, TaskSpec
+
+
+@dataclass(frozen=True)
+class GamepadConfig:
+    """Axis and button numbers as SDL reports them, and the dead zone."""
+
+    index: int = 0  # which gamepad, 0 = the first one SDL finds
+    left_x: int = 0  # left stick horizontal axis (right = +1)
+    left_y: int = 1  # left stick vertical axis (down = +1)
+    right_y: int = 4  # right stick vertical axis (down = +1); 3 on some pads
+    right_x: int = 3  # right stick horizontal axis
+    button_gripper: int = 0  # A
+    button_rotation: int = 1  # B
+    button_quit: int = 6  # Back / View
+    dead_zone: float = DEAD_ZONE  # released code
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.dead_zone < 1.0:
+            raise ConfigError(f"gamepad dead_zone must be in [0, 1), got {self.dead_zone}")
+
+
+def _import_pygame() -> Any:
+    try:
+        import pygame  # type: ignore[import-not-found]
+    except ImportError:
+        raise OperatorError("the gamepad operator needs pygame, which is not installed; "
+                            "install it with: pip install 'ilsa-study[gamepad]'") from None
+    return pygame
+
+
+def sticks_to_axes(lx: float, ly: float, rx: float, ry: float, rotation_mode: bool,
+                   dead_zone: float = DEAD_ZONE) -> tuple[np.ndarray, np.ndarray]:
+    """Raw stick values (SDL: right and down positive) -> (translation (3,), rotation (3,)).
+
+    Translation: x = -ly (push forward), y = -lx (push left), z = -ry (push up); rotation mode:
+    roll = -lx, pitch = -ly, yaw = -rx. The dead zone is applied per axis.
+    """
+    raw = apply_dead_zone(np.array([lx, ly, rx, ry], dtype=float), dead_zone)
+    lx, ly, rx, ry = raw
+    if rotation_mode:
+        return np.zeros(3), np.array([-lx, -ly, -rx]) + 0.0
+    return np.array([-ly, -lx, -ry]) + 0.0, np.zeros(3)
+
+
+class GamepadOperator:
+    """Polls a gamepad once per control step and paces `act` to real time."""
+
+    kind = "gamepad"
+
+    def __init__(self, config: GamepadConfig | None = None, realtime: bool = True) -> None:
+        self.config = config or GamepadConfig()
+        self.realtime = realtime
+        pg = _import_pygame()
+        self._pg = pg
+        pg.init()
+        pg.joystick.init()
+        n = pg.joystick.get_count()
+        if n == 0:
+            raise OperatorError("no gamepad found: connect one (SDL saw 0 joysticks) or use "
+                                "--operator keyboard / --operator sim")
+        if not 0 <= self.config.index < n:
+            raise OperatorError(f"gamepad index {self.config.index} is out of range; SDL sees {n} "
+                                f"gamepad(s): valid indices 0..{n - 1}")
+        self._js = pg.joystick.Joystick(self.config.index)
+        self._js.init()
+        self._buttons: dict[int, bool] = {}
+        self._mode = False
+        self._dt = 0.05
+        self._deadline = 0.0
+
+    def reset(self, task: TaskSpec, layout: Layout, condition: str, control_dt: float,
+              rng: np.random.Generator | None = None) -> None:
+        self._dt = float(control_dt)
+        self._mode = False
+        self._buttons = {}
+        self._pg.event.pump()
+        self._deadline = time.monotonic() + self._dt
+
+    def _pressed(self, button: int) -> bool:
+        """True on the step a button goes down (edge, not level)."""
+        down = bool(self._js.get_button(button))
+        was = self._buttons.get(button, False)
+        self._buttons[button] = down
+        return down and not was
+
+    def act(self, obs: Observation, events: StepEvents, last: StepRecord | None) -> UserInput:
+        c = self.config
+        self._pg.event.pump()
+        if self._pressed(c.button_rotation):
+            self._mode = not self._mode
+        toggle = self._pressed(c.button_gripper)
+        quit_ = self._pressed(c.button_quit)
+        a = self._js.get_axis
+        trans, rot = sticks_to_axes(a(c.left_x), a(c.left_y), a(c.right_x), a(c.right_y),
+                                    self._mode, c.dead_zone)
+        if self.realtime:
+            wait = self._deadline - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+                self._deadline += self._dt
+            else:
+                self._deadline = time.monotonic() + self._dt
+        return UserInput(translation=trans, rotation=rot, rotation_mode=self._mode,
+                         gripper_toggle=toggle, quit=quit_)
+
+    def close(self) -> None:
+        try:
+            self._js.quit()
+        except Exception:
+            pass

@@ -1,0 +1,169 @@
+"""Keyboard operator: a person at a plain terminal (a local console, ssh or tmux), paced in real time.
+
+Keys (translation mode; in rotation mode the same keys command roll, pitch and yaw):
+
+| key   | axis | meaning                     |   | key     | meaning                          |
+|-------|------|-----------------------------|---|---------|----------------------------------|
+| w / s | x    | forward / back              |   | space   | toggle the gripper               |
+| a / d | y    | left / right                |   | tab     | toggle rotation mode             |
+| r / f | z    | up / down                   |   | x       | stop all motion now              |
+| 1..9, 0 | -  | stick magnitude 0.1..0.9, 1 |   | q       | quit the trial (recorded aborted)|
+
+A terminal reports key presses, not releases, so a press moves its axis for `hold_s`; holding the
+key down keeps it moving through the terminal's auto-repeat (`KEY_HOLD_S` covers the usual
+auto-repeat delays). The terminal is put in cbreak mode (no echo, no line buffering) for the trial
+and restored on `close()`, also after an exception.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import sys
+import time
+from typing import IO, TYPE_CHECKING
+
+import numpy as np
+
+from ilsa.exceptions import ConfigError, OperatorError
+from ilsa.operators.base import UserInput
+
+if TYPE_CHECKING:
+    from ilsa.records import StepRecord
+    from ilsa.robot import Observation, StepEvents
+    from ilsa.tasks.base import Layout, TaskSpec
+
+KEY_HOLD_S = 0.7
+"""[s] how long one key press keeps its axis moving: longer than common auto-repeat delays (X11's
+default is 660 ms, Windows' 500 ms), so a held key moves without a stutter."""
+AXIS_KEYS: dict[str, tuple[int, float]] = {
+    "w": (0, +1.0), "s": (0, -1.0),
+    "a": (1, +1.0), "d": (1, -1.0),
+    "r": (2, +1.0), "f": (2, -1.0),
+}
+"""Key -> (axis, sign)."""
+HELP = "w/s x  a/d y  r/f z  space grip  tab rot  1-0 speed  x stop  q quit"
+
+
+class KeyboardOperator:
+    """Reads keys from a terminal without blocking; `act` waits out the rest of the control period.
+
+    `fd`: the terminal's file descriptor (default: standard input); `out`: where the status line
+    goes (default: standard error); `hold_s`: [s] motion per key press; `magnitude`: initial stick
+    magnitude in (0, 1]; `realtime`: pace `act` to one control period per call.
+    """
+
+    kind = "keyboard"
+
+    def __init__(self, fd: int | None = None, out: IO[str] | None = None, hold_s: float = KEY_HOLD_S,
+                 magnitude: float = 1.0, realtime: bool = True, status: bool = True) -> None:
+        if not 0.0 < magnitude <= 1.0:
+            raise ConfigError(f"keyboard magnitude must be in (0, 1], got {magnitude}")
+        if hold_s <= 0:
+            raise ConfigError(f"keyboard hold_s must be > 0 s, got {hold_s}")
+        self.fd = sys.stdin.fileno() if fd is None else fd
+        if not os.isatty(self.fd):
+            raise OperatorError("the keyboard operator needs a terminal, but its input is not a TTY "
+                                "(run it in a terminal or under tmux, or use --operator sim)")
+        self.out = out if out is not None else sys.stderr
+        self.hold_s, self.magnitude, self.realtime, self.status = hold_s, magnitude, realtime, status
+        self._saved: list | None = None
+        self._held_until = np.zeros(3)  # [s, monotonic] per axis
+        self._sign = np.zeros(3)
+        self._mode = False
+        self._deadline = 0.0
+        self._dt = 0.05
+
+    # -- terminal ---------------------------------------------------------------------------
+    def _enter(self) -> None:
+        if self._saved is not None:
+            return
+        import termios
+        import tty
+
+        self._saved = termios.tcgetattr(self.fd)
+        tty.setcbreak(self.fd)
+
+    def close(self) -> None:
+        """Restore the terminal settings and end the status line."""
+        if self._saved is not None:
+            import termios
+
+            termios.tcsetattr(self.fd, termios.TCSADRAIN, self._saved)
+            self._saved = None
+            if self.status:
+                self.out.write("\n")
+                self.out.flush()
+
+    def __del__(self) -> None:  # a crash must not leave the terminal without echo
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    def _read_keys(self) -> str:
+        chunks = []
+        while select.select([self.fd], [], [], 0)[0]:
+            data = os.read(self.fd, 1024)
+            if not data:
+                break
+            chunks.append(data.decode("utf-8", errors="ignore"))
+        return "".join(chunks)
+
+    # -- operator ---------------------------------------------------------------------------
+    def reset(self, task: TaskSpec, layout: Layout, condition: str, control_dt: float,
+              rng: np.random.Generator | None = None) -> None:
+        self._enter()
+        self._task, self._condition, self._dt = task, condition, float(control_dt)
+        self._held_until[:] = 0.0
+        self._sign[:] = 0.0
+        self._mode = False
+        self._read_keys()  # drop keys typed before the trial
+        self._deadline = time.monotonic() + self._dt
+
+    def act(self, obs: Observation, events: StepEvents, last: StepRecord | None) -> UserInput:
+        toggle = quit_ = False
+        now = time.monotonic()
+        for ch in self._read_keys():
+            c = ch.lower()
+            if c in AXIS_KEYS:
+                axis, sign = AXIS_KEYS[c]
+                self._sign[axis] = sign
+                self._held_until[axis] = now + self.hold_s
+            elif c == " ":
+                toggle = not toggle
+            elif c == "\t":
+                self._mode = not self._mode
+                self._held_until[:] = 0.0
+            elif c == "x":
+                self._held_until[:] = 0.0
+            elif c == "q":
+                quit_ = True
+            elif c.isdigit():
+                self.magnitude = 1.0 if c == "0" else int(c) / 10.0
+        sticks = np.where(self._held_until > now, self._sign * self.magnitude, 0.0)
+        ui = UserInput(translation=np.zeros(3) if self._mode else sticks,
+                       rotation=sticks if self._mode else np.zeros(3),
+                       rotation_mode=self._mode, gripper_toggle=toggle, quit=quit_)
+        if self.status:
+            self._show(obs, last, ui)
+        if self.realtime:
+            wait = self._deadline - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+                self._deadline += self._dt
+            else:  # fell behind: restart the clock rather than rush to catch up
+                self._deadline = time.monotonic() + self._dt
+        return ui
+
+    def _show(self, obs: Observation, last: StepRecord | None, ui: UserInput) -> None:
+        names = getattr(self._task, "phase_names", ())
+        phase = names[obs.phase] if 0 <= obs.phase < len(names) else str(obs.phase)
+        executed = last.executed.value if last is not None else "-"
+        grip = "closed" if (last.gripper if last is not None else obs.gripper) >= 0.5 else "open"
+        p = obs.ee_pos
+        line = (f"\r[{self._condition}] t={obs.time_s:6.1f}s {phase:<13} "
+                f"{'ROT' if ui.rotation_mode else 'XYZ'} x{self.magnitude:.1f} grip={grip:<6} "
+                f"exec={executed:<6} ee=({p[0]:+.3f},{p[1]:+.3f},{p[2]:+.3f}) | {HELP}")
+        self.out.write(line)
+        self.out.flush()

@@ -1,0 +1,462 @@
+"""The simulated participant: the stand-in for a person in simulated studies.
+
+It knows the task and its obstacles (what a participant sees in the scene), and drives the robot
+the way the paper's users did, through the same 3-D stick input a person produces:
+
+- **Route.** At the start of every phase it takes the task's collision-free via points
+  (`TaskSpec.safe_route`) followed by the phase target, and pushes the stick toward the next one.
+  It skips a via point when the straight line to the one after it is clear of the obstacles by
+  `CLEARANCE` (a person goes straight when the way is clear).
+- **Sticks.** One stick for x/y and one for z (paper §III-B). Each stick is pushed with magnitude
+  `speed`, eased off proportionally inside `slow_radius` of the waypoint (speed-accuracy trade-off,
+  Fitts 1954) but never below `MIN_PUSH` while the waypoint is not reached (a user learns the dead
+  zone). Gaussian noise is added per axis and the device's dead zone (0.25, released code) applied.
+- **Final approach.** A phase target is reached by aimed submovements (Woodworth 1899; Meyer et
+  al. 1988): each aims at the target as perceived, with an error whose SD per axis is `perception`
+  times the remaining distance (endpoint spread grows with movement amplitude, Schmidt et al. 1979);
+  when the participant believes it has arrived it looks again (`reaction_s`) and, if it is not
+  within `align_tol`, starts a new submovement. A robot that stops on its own at the target (shared
+  autonomy), or does not move although it was commanded to (blocked, e.g. at the drawer's end
+  stop), ends the submovement at once: the participant sees it.
+- **Reaction delay.** Every input reaches the device `reaction_s` late (a FIFO of control steps);
+  human simple visual reaction time is about 0.2-0.3 s (Welford 1980; Jensen 2006).
+- **Gripper.** At a phase target it dwells `decision_s` (checking the alignment), then toggles the
+  gripper if the phase ends with the other gripper state. If the phase does not advance within
+  `GRASP_CHECK_S` it toggles back and retries with half the alignment tolerance.
+- **Rotation.** Orientation is corrected in rotation mode when the error to the phase's target
+  orientation exceeds `rot_tol` at the target (the pour is a roll to the pour angle); entering or
+  leaving rotation mode costs `mode_switch_s` of no input (mode switching takes a large share of
+  assistive-arm teleoperation time, Herlant et al. 2016).
+- **Persistence.** In shared autonomy the participant keeps pushing its own direction. If the robot
+  pauses it pushes through the pause (so the arbitration turns the disagreement into an override),
+  except that with probability 1 - `persistence` it first hesitates `hesitation_s` (once per route
+  segment). When the robot has drifted more than `deviation_tol` off the route and the straight line
+  back to the waypoint is not clear, it steers back to the route; after a contact it backs away from
+  the obstacle for `BACKOFF_S`. When the robot's motion agrees with its route it just keeps pushing
+  toward the waypoint and lets the robot drive.
+
+`ParticipantProfile.sample(rng)` draws the parameters of one simulated person; the ranges are stated
+next to each field. Every record the participant makes carries `kind = "simulated"`.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from ilsa.exceptions import ConfigError
+from ilsa.geometry import Box, wrap_angle
+from ilsa.operators.base import DEAD_ZONE, UserInput, apply_dead_zone
+from ilsa.questionnaire import LIKERT_ITEMS, LIKERT_MAX, LIKERT_MIN
+from ilsa.records import Executed, StepRecord
+from ilsa.robot import Observation, StepEvents
+from ilsa.state import POS_STEP
+from ilsa.tasks.base import Layout, TaskSpec
+
+OPERATOR_KIND = "simulated"
+MIN_PUSH = DEAD_ZONE + 0.05
+"""Smallest stick deflection the participant uses while still moving: just past the dead zone."""
+CLEARANCE = 0.05
+"""[m] margin by which a straight line must miss every obstacle to count as clear (about the
+half-width of the Gen3's two-finger gripper)."""
+VIA_TOL = 0.025
+"""[m] distance at which a via point (not the phase target) counts as passed."""
+ROT_SLOW = 0.3
+"""[rad] orientation error below which the rotation stick is eased off."""
+GRASP_CHECK_S = 1.0
+"""[s] time after a gripper toggle within which the participant expects the phase to advance."""
+BACKOFF_S = 0.5
+"""[s] how long the participant backs away from an obstacle after touching it."""
+MIN_ALIGN_TOL = 0.004
+"""[m] the finest alignment a participant aims for on retries."""
+STOPPED_FRACTION = 0.25
+"""The robot counts as stopped when it moved less than this fraction of the commanded translation
+(plus `STOPPED_SLACK`) in a step that executed a motion (the policy's or the user's)."""
+STOPPED_SLACK = 2e-4
+"""[m] per-step motion a person cannot see."""
+
+
+@dataclass(frozen=True)
+class ParticipantProfile:
+    """One simulated person's parameters (the defaults are a typical novice)."""
+
+    perception: float = 0.08  # endpoint error SD per axis / distance to the target; 0.04-0.12
+    speed: float = 0.75  # stick deflection when far from a waypoint, 0..1; sampled 0.55-0.95
+    noise: float = 0.08  # std of the stick noise per axis; sampled 0.03-0.15 (lower with skill)
+    reaction_s: float = 0.25  # input delay [s]; sampled N(0.25, 0.05) clipped to 0.15-0.40
+    slow_radius: float = 0.06  # [m] distance inside which it eases off; sampled 0.04-0.09
+    align_tol: float = 0.012  # [m] alignment it accepts at a target; sampled 0.008-0.016 (skill)
+    rot_tol: float = 0.15  # [rad] orientation error it accepts at a target (about 9 degrees)
+    mode_switch_s: float = 1.0  # [s] lost per rotation-mode switch; sampled lognormal, median 1 s
+    decision_s: float = 0.5  # [s] dwell at a target before toggling the gripper; sampled 0.3-0.8
+    persistence: float = 0.8  # probability of pushing through a pause at once; sampled 0.5-1.0
+    hesitation_s: float = 0.6  # [s] released stick after a pause when not persisting; 0.3-1.0
+    deviation_tol: float = 0.03  # [m] off-route drift it tolerates when the way back is blocked
+    leniency: float = 0.0  # questionnaire bias in scale points; sampled N(0, 0.5)
+    likert_noise: float = 0.5  # std of the answer noise in scale points
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not np.isfinite(v):
+                raise ConfigError(f"ParticipantProfile.{f.name} must be finite, got {v!r}")
+        if not 0.0 < self.speed <= 1.0:
+            raise ConfigError(f"ParticipantProfile.speed must be in (0, 1], got {self.speed}")
+        if not 0.0 <= self.persistence <= 1.0:
+            raise ConfigError(f"ParticipantProfile.persistence must be in [0, 1], got {self.persistence}")
+        for name in ("perception", "noise", "reaction_s", "mode_switch_s", "decision_s", "hesitation_s", "likert_noise"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"ParticipantProfile.{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("slow_radius", "align_tol", "rot_tol", "deviation_tol"):
+            if getattr(self, name) <= 0:
+                raise ConfigError(f"ParticipantProfile.{name} must be > 0, got {getattr(self, name)}")
+
+    @classmethod
+    def sample(cls, rng: np.random.Generator) -> ParticipantProfile:
+        """One person's parameters from `rng`: a latent skill in [0, 1] sets noise and precision
+        together; speed, reaction time, mode-switch cost and patience vary independently."""
+        skill = float(rng.uniform(0.0, 1.0))
+        return cls(
+            perception=0.12 - 0.08 * skill,
+            speed=float(rng.uniform(0.55, 0.95)),
+            noise=0.15 - 0.12 * skill,
+            reaction_s=float(np.clip(rng.normal(0.25, 0.05), 0.15, 0.40)),
+            slow_radius=float(rng.uniform(0.04, 0.09)),
+            align_tol=0.016 - 0.008 * skill,
+            mode_switch_s=float(np.clip(rng.lognormal(0.0, 0.3), 0.5, 2.5)),
+            decision_s=float(rng.uniform(0.3, 0.8)),
+            persistence=float(rng.uniform(0.5, 1.0)),
+            hesitation_s=float(rng.uniform(0.3, 1.0)),
+            leniency=float(rng.normal(0.0, 0.5)),
+        )
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Experience:
+    """What a participant experienced in one condition x task (means per trial), which the
+    questionnaire answers are drawn from."""
+
+    condition: str
+    completion_time_s: float  # mean completion time [s]
+    pauses: float = 0.0  # mean pause episodes per trial
+    overrides: float = 0.0  # mean override episodes per trial
+    contacts: float = 0.0  # mean obstacle-contact onsets per trial
+    mode_switches: float = 0.0  # mean rotation-mode switches per trial
+    success_rate: float = 1.0  # fraction of trials completed
+
+    @classmethod
+    def from_results(cls, condition: str, results: list) -> Experience:
+        """Means over `results` (a list of `ilsa.trial.TrialResult`)."""
+        if not results:
+            raise ConfigError("Experience.from_results needs at least one trial result")
+        s = [r.summary for r in results]
+        switches = [sum(1 for a, b in zip(r.records, r.records[1:]) if a.rotation_mode != b.rotation_mode)
+                    + (1 if r.records and r.records[0].rotation_mode else 0) for r in results]
+        return cls(
+            condition=condition,
+            completion_time_s=float(np.mean([x.completion_time_s for x in s])),
+            pauses=float(np.mean([x.pauses for x in s])),
+            overrides=float(np.mean([x.overrides for x in s])),
+            contacts=float(np.mean([x.contacts for x in s])),
+            mode_switches=float(np.mean(switches)),
+            success_rate=float(np.mean([x.success for x in s])),
+        )
+
+
+LIKERT_REFERENCE_TIME_S = 60.0
+"""[s] completion time that feels neither slow nor fast (the order of the paper's trial times)."""
+LIKERT_BASE = 5.0
+"""Answer (1-7) of a participant whose trials went without pauses, overrides, contacts or delay."""
+LIKERT_WEIGHTS: dict[str, dict[str, float]] = {
+    # scale points per unit of: pauses, overrides, contacts, mode switches (per trial),
+    # extra time (per reference time beyond it, negative when faster), failed-trial fraction.
+    # Each item falls with the experiences a person would plausibly blame for it.
+    "feel_in_control": {"pauses": -0.25, "overrides": -0.20, "contacts": -0.20, "time": -0.3, "fail": -1.5},
+    "low_mental_effort": {"overrides": -0.15, "contacts": -0.10, "switches": -0.25, "time": -0.8, "fail": -1.0},
+    "intuitiveness": {"pauses": -0.20, "overrides": -0.15, "switches": -0.20, "time": -0.4, "fail": -1.0},
+    "ease_of_task_completion": {"pauses": -0.10, "contacts": -0.20, "switches": -0.10, "time": -1.0, "fail": -2.0},
+    "smooth_motions": {"pauses": -0.30, "overrides": -0.10, "contacts": -0.25, "switches": -0.15, "time": -0.3},
+    "precise_motions": {"contacts": -0.35, "overrides": -0.10, "time": -0.3, "fail": -1.0},
+    "no_errors": {"pauses": -0.20, "contacts": -0.45, "overrides": -0.15, "fail": -2.0},
+}
+
+
+class SimulatedParticipant:
+    """A scripted, seeded participant (see the module docstring for its behaviour).
+
+    `profile`: the person's parameters; `rng`: its noise source (a trial's `reset(..., rng=)`
+    replaces it for that trial so a seeded trial repeats exactly).
+    """
+
+    kind = OPERATOR_KIND
+
+    def __init__(self, profile: ParticipantProfile | None = None, rng: np.random.Generator | None = None) -> None:
+        self.profile = profile or ParticipantProfile()
+        self.rng = rng if rng is not None else np.random.default_rng(0)
+        self._trial_rng = self.rng
+        self._task: TaskSpec | None = None
+        self._layout: Layout | None = None
+
+    # -- trial set-up -----------------------------------------------------------------------
+    def reset(self, task: TaskSpec, layout: Layout, condition: str, control_dt: float,
+              rng: np.random.Generator | None = None) -> None:
+        if control_dt <= 0:
+            raise ConfigError(f"control_dt must be > 0 s, got {control_dt}")
+        self._task, self._layout, self._condition, self._dt = task, layout, condition, float(control_dt)
+        self._trial_rng = rng if rng is not None else self.rng
+        self._phases = task.phases(layout)
+        n_delay = int(round(self.profile.reaction_s / self._dt))
+        self._queue: deque[UserInput] = deque([UserInput()] * n_delay)
+        self._phase = -1
+        self._mode = False  # rotation mode as the participant has set it
+        self._grip = 0.0  # gripper state as the participant has commanded it
+        self._busy_until = -1.0  # no input until then (mode switch, hesitation, dwell)
+        self._pending: str | None = None  # action to take when the busy time ends
+        self._backoff_until = -1.0
+        self._backoff_dir = np.zeros(3)
+        self._await_until: float | None = None  # waiting for the phase to advance after a toggle
+        self._hesitated = False
+        self._was_paused = False
+        self._aim: np.ndarray | None = None  # perceived phase target of the current submovement
+
+    def close(self) -> None:
+        pass
+
+    # -- control ---------------------------------------------------------------------------
+    def act(self, obs: Observation, events: StepEvents, last: StepRecord | None) -> UserInput:
+        """The device input for the next step: the decision made `reaction_s` ago."""
+        if self._task is None:
+            raise ConfigError("SimulatedParticipant.act called before reset")
+        self._queue.append(self._decide(obs, events, last))
+        return self._queue.popleft()
+
+    def _new_phase(self, obs: Observation) -> None:
+        assert self._task is not None and self._layout is not None
+        self._phase = obs.phase
+        p = self._phases[min(obs.phase, len(self._phases) - 1)]
+        vias = self._task.safe_route(self._layout, obs.phase, np.asarray(obs.ee_pos, float))
+        self._route = [np.asarray(obs.ee_pos, float)] + [np.asarray(v, float) for v in vias] + [p.target_pos]
+        self._idx = 1
+        self._tol = self.profile.align_tol
+        self._await_until = None
+        self._hesitated = False
+        self._aim = None
+
+    def _hold(self) -> UserInput:
+        return UserInput(rotation_mode=self._mode)
+
+    def _obstacles(self, obs: Observation) -> list[Box]:
+        assert self._task is not None and self._layout is not None
+        return self._task.obstacles(self._layout, drawer_opening=obs.drawer_opening)
+
+    def _clear(self, a: np.ndarray, b: np.ndarray, obstacles: list[Box]) -> bool:
+        return not any(o.inflated(CLEARANCE).segment_hits(a, b) for o in obstacles)
+
+    def _decide(self, obs: Observation, events: StepEvents, last: StepRecord | None) -> UserInput:
+        prof, t = self.profile, float(obs.time_s)
+        pos = np.asarray(obs.ee_pos, dtype=float)
+        if obs.phase != self._phase:
+            self._new_phase(obs)
+        phase = self._phases[min(obs.phase, len(self._phases) - 1)]
+
+        if t < self._busy_until:
+            return self._hold()
+        if self._pending is not None:  # the busy time ends with a button press
+            action, self._pending = self._pending, None
+            if action == "mode":
+                self._mode = not self._mode
+                return UserInput(rotation_mode=self._mode)
+            if action == "grip":
+                if np.linalg.norm(self._route[-1] - pos) > 1.5 * self._tol:
+                    return self._hold()  # drifted off the target during the dwell: re-align first
+                self._grip = 1.0 - self._grip
+                self._await_until = t + prof.reaction_s + GRASP_CHECK_S
+                return UserInput(rotation_mode=self._mode, gripper_toggle=True)
+
+        if self._await_until is not None:  # toggled the gripper; wait for the phase to advance
+            if t < self._await_until:
+                return self._hold()
+            self._await_until = None  # it did not: undo the toggle and retry more precisely
+            self._tol = max(MIN_ALIGN_TOL, self._tol / 2)
+            self._grip = 1.0 - self._grip
+            return UserInput(rotation_mode=self._mode, gripper_toggle=True)
+
+        # translation: follow the route to the phase target
+        final = self._route[-1]
+        while self._idx < len(self._route) - 1:
+            if np.linalg.norm(self._route[self._idx] - pos) < VIA_TOL:
+                self._idx += 1
+                self._hesitated = False
+            elif self._idx + 1 < len(self._route) - 1 and self._clear(pos, self._route[self._idx + 1], self._obstacles(obs)):
+                self._idx += 1  # the straight line to the next via point is clear: skip this one
+            else:
+                break
+        last_leg = self._idx == len(self._route) - 1
+        if not last_leg:
+            goal, tol, need_move = self._route[self._idx], VIA_TOL, True
+        else:  # the final approach: aimed submovements at the perceived target
+            tol = self._tol
+            if self._aim is not None:
+                stopped = last is not None and _stopped(last, pos)
+                if np.linalg.norm(self._aim - pos) <= tol:  # believes it has arrived: look again
+                    self._aim = None
+                    self._busy_until = t + prof.reaction_s
+                    return self._hold()
+                if stopped:  # the robot stopped (at the target, or blocked): look again now
+                    self._aim = None
+            need_move = self._aim is not None or np.linalg.norm(final - pos) > tol
+            if need_move and self._aim is None:
+                dist = float(np.linalg.norm(final - pos))
+                self._aim = final + self._trial_rng.normal(0.0, prof.perception * dist, size=3)
+            goal = self._aim if self._aim is not None else final
+        if need_move:
+            if self._mode:  # back to translation mode first
+                return self._switch_mode(t)
+            return self._translate(obs, events, last, pos, goal, tol)
+
+        # orientation at the target
+        err = wrap_angle(np.asarray(phase.target_rpy, float) - np.asarray(obs.ee_rpy, float))
+        if np.max(np.abs(err)) > prof.rot_tol:
+            if not self._mode:
+                return self._switch_mode(t)
+            mag = prof.speed * np.minimum(1.0, np.abs(err) / ROT_SLOW)
+            mag = np.where(np.abs(err) > prof.rot_tol, np.maximum(mag, MIN_PUSH), 0.0)
+            rot = self._noisy(np.sign(err) * mag)
+            return UserInput(rotation=rot, rotation_mode=True)
+
+        # gripper at the target
+        if abs(phase.gripper_after - self._grip) > 0.5:
+            self._busy_until = t + prof.decision_s
+            self._pending = "grip"
+        return self._hold()
+
+    def _switch_mode(self, t: float) -> UserInput:
+        self._busy_until = t + self.profile.mode_switch_s
+        self._pending = "mode"
+        return self._hold()
+
+    def _noisy(self, stick: np.ndarray) -> np.ndarray:
+        """Human noise on the deflected axes, then the device's clip and dead zone."""
+        s = np.asarray(stick, dtype=float)
+        moving = s != 0
+        noise = self._trial_rng.normal(0.0, self.profile.noise, size=3)
+        return apply_dead_zone(np.clip(np.where(moving, s + noise, 0.0), -1.0, 1.0))
+
+    def _translate(self, obs: Observation, events: StepEvents, last: StepRecord | None,
+                   pos: np.ndarray, goal: np.ndarray, tol: float) -> UserInput:
+        prof, t = self.profile, float(obs.time_s)
+        obstacles = self._obstacles(obs)
+        if events.new_contacts:
+            self._backoff_dir = self._away_from(pos, events.new_contacts, obstacles)
+            self._backoff_until = t + BACKOFF_S
+            self._aim = None  # a touch is news about where things are: look again afterwards
+        if t < self._backoff_until:
+            return UserInput(translation=self._noisy(prof.speed * self._backoff_dir))
+
+        paused = last is not None and last.executed == Executed.PAUSED
+        onset, self._was_paused = paused and not self._was_paused, paused
+        if onset and not self._hesitated:  # the first pause on this segment: hesitate, or persist
+            self._hesitated = True
+            if self._trial_rng.uniform() > prof.persistence:
+                self._busy_until = t + prof.hesitation_s
+                return self._hold()
+
+        aim = goal
+        prev = self._route[self._idx - 1]
+        closest = _closest_on_segment(prev, goal, pos)
+        if np.linalg.norm(pos - closest) > prof.deviation_tol and not self._clear(pos, goal, obstacles):
+            aim = closest  # drifted off the route and the way on is blocked: steer back
+        d = aim - pos
+        stick = np.zeros(3)
+        dxy, dz = d[:2], d[2]
+        nxy = float(np.linalg.norm(dxy))
+        dist = float(np.linalg.norm(goal - pos))
+        # eased off near the waypoint, except through a pause: pushing through means pushing firmly
+        floor = prof.speed if paused else MIN_PUSH
+        if nxy > tol / 2:
+            m = max(floor, prof.speed * min(1.0, nxy / prof.slow_radius))
+            stick[:2] = m * dxy / nxy
+        if abs(dz) > tol / 2:
+            m = max(floor, prof.speed * min(1.0, abs(dz) / prof.slow_radius))
+            stick[2] = m * np.sign(dz)
+        if dist <= tol / 2 and not np.any(stick):
+            return self._hold()
+        return UserInput(translation=self._noisy(stick))
+
+    def _away_from(self, pos: np.ndarray, names: tuple[str, ...], obstacles: list[Box]) -> np.ndarray:
+        """Unit direction from the touched obstacles (nearest if unnamed) toward the tool (3,)."""
+        touched = [o for o in obstacles if o.name in names]
+        if not touched and obstacles:
+            touched = [min(obstacles, key=lambda o: np.linalg.norm(_closest_on_box(o, pos) - pos))]
+        v = np.zeros(3)
+        for o in touched:
+            c = _closest_on_box(o, pos)
+            d = pos - c
+            n = float(np.linalg.norm(d))
+            if n < 1e-6:  # inside the box: leave through the nearest face
+                rel = pos - np.asarray(o.center)
+                pen = np.asarray(o.half) - np.abs(rel)
+                k = int(np.argmin(pen))
+                d = np.zeros(3)
+                d[k] = 1.0 if rel[k] >= 0 else -1.0
+                n = 1.0
+            v += d / n
+        n = float(np.linalg.norm(v))
+        return v / n if n > 1e-9 else np.array([0.0, 0.0, 1.0])
+
+    # -- questionnaire ---------------------------------------------------------------------
+    def answer_likert(self, experience: Experience, rng: np.random.Generator | None = None) -> dict[str, int]:
+        """The 7 Likert answers (1-7) drawn from `experience`: `LIKERT_BASE` plus the person's
+        leniency plus `LIKERT_WEIGHTS` times the experience, plus noise, rounded and clipped."""
+        g = rng if rng is not None else self.rng
+        x = {
+            "pauses": experience.pauses,
+            "overrides": experience.overrides,
+            "contacts": experience.contacts,
+            "switches": experience.mode_switches,
+            "time": experience.completion_time_s / LIKERT_REFERENCE_TIME_S - 1.0,
+            "fail": 1.0 - experience.success_rate,
+        }
+        out: dict[str, int] = {}
+        for item in LIKERT_ITEMS:
+            w = LIKERT_WEIGHTS[item]
+            latent = LIKERT_BASE + self.profile.leniency + sum(w.get(k, 0.0) * v for k, v in x.items())
+            latent += g.normal(0.0, self.profile.likert_noise)
+            out[item] = int(np.clip(np.rint(latent), LIKERT_MIN, LIKERT_MAX))
+        return out
+
+    def likert_record(self, experience: Experience, rng: np.random.Generator | None = None) -> dict:
+        """The answers with their provenance: `{"operator_kind": "simulated", "answers": ...,
+        "experience": ..., "profile": ...}`."""
+        return {"operator_kind": OPERATOR_KIND, "answers": self.answer_likert(experience, rng),
+                "experience": asdict(experience), "profile": self.profile.to_dict()}
+
+
+def _stopped(last: StepRecord, pos: np.ndarray) -> bool:
+    """True if the last step executed a motion (robot or user) but the tool hardly moved."""
+    if last.executed not in (Executed.ROBOT, Executed.USER) or last.rotation_mode:
+        return False
+    commanded = float(np.linalg.norm(np.asarray(last.executed_action[:3]))) * POS_STEP
+    moved = float(np.linalg.norm(pos - np.asarray(last.ee_pos)))
+    return moved < STOPPED_FRACTION * commanded + STOPPED_SLACK
+
+
+def _closest_on_segment(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """The point of segment a-b (each (3,)) nearest to p."""
+    d = b - a
+    L2 = float(d @ d)
+    if L2 < 1e-12:
+        return a.copy()
+    s = float(np.clip((p - a) @ d / L2, 0.0, 1.0))
+    return a + s * d
+
+
+def _closest_on_box(box: Box, p: np.ndarray) -> np.ndarray:
+    """The point of `box` nearest to p (3,) (p itself if inside)."""
+    c, h = np.asarray(box.center), np.asarray(box.half)
+    return np.clip(p, c - h, c + h)
