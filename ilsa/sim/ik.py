@@ -1,0 +1,130 @@
+"""Damped-least-squares inverse kinematics of the tool-centre-point site (`mj_jacSite`).
+
+One solve maps a target TCP pose (position [m], rotation matrix) to joint positions [rad] of the
+six arm joints, starting from given joint positions; joint limits are respected by clipping every
+iterate into the range (minus `limit_margin`). The robot uses it once per control step with a
+target one command delta away from the measured pose (a few iterations suffice), and at reset with
+many iterations from a fixed seed posture.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ilsa.exceptions import ConfigError
+
+
+@dataclass(frozen=True)
+class IKConfig:
+    """Settings of the damped-least-squares solver."""
+
+    damping: float = 0.01
+    """lambda of DLS [m]: dq = J^T (J J^T + lambda^2 I)^-1 e; keeps steps bounded near singularities."""
+    rot_weight: float = 0.25
+    """[m/rad] weight of the orientation error against the position error (0.25 m: 1 rad ~ 25 cm)."""
+    iterations: int = 3
+    """Iterations per control step (a 5 mm / 0.04 rad step converges in 1-2)."""
+    reset_iterations: int = 400
+    """Iterations for a reset solve from the seed posture."""
+    tol_pos: float = 2e-4
+    """[m] stop when the position error is below this ..."""
+    tol_rot: float = 2e-3
+    """[rad] ... and the orientation error below this."""
+    max_iter_step: float = 0.25
+    """[rad] largest joint change in one iteration (keeps long reset solves on one branch)."""
+    limit_margin: float = 0.02
+    """[rad] distance kept from each joint limit."""
+
+    def __post_init__(self) -> None:
+        if self.damping < 0 or self.rot_weight <= 0 or self.iterations < 1 or self.reset_iterations < 1:
+            raise ConfigError(
+                f"IKConfig needs damping >= 0, rot_weight > 0, iterations >= 1, reset_iterations >= 1; got "
+                f"damping={self.damping}, rot_weight={self.rot_weight}, iterations={self.iterations}, "
+                f"reset_iterations={self.reset_iterations}")
+
+
+def rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
+    """Rotation vector w (3,) [rad], world frame, with expm([w]x) @ current = target (both (3, 3))."""
+    r = target @ current.T
+    cos = np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0)
+    axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    angle = np.arccos(cos)
+    s = np.sin(angle)
+    if angle < 1e-6:
+        return 0.5 * axis
+    if s > 1e-6:
+        return axis * (angle / (2.0 * s))
+    # angle ~ pi: axis from the diagonal of (r + I) / 2
+    m = (r + np.eye(3)) / 2.0
+    k = int(np.argmax(np.diag(m)))
+    v = m[:, k] / np.sqrt(max(m[k, k], 1e-12))
+    return v * angle
+
+
+class DampedLeastSquaresIK:
+    """DLS IK for one site of `model` over the given hinge joints (their qpos/dof addresses).
+
+    It owns a private `MjData`, so solving never disturbs the simulation state.
+    """
+
+    def __init__(self, model: mujoco.MjModel, site: str, joints: tuple[str, ...], config: IKConfig = IKConfig()):
+        self.model = model
+        self.config = config
+        self.data = mujoco.MjData(model)
+        self.site_id = model.site(site).id
+        self.qadr = np.array([model.jnt_qposadr[model.joint(j).id] for j in joints])
+        self.dadr = np.array([model.jnt_dofadr[model.joint(j).id] for j in joints])
+        limited = np.array([bool(model.jnt_limited[model.joint(j).id]) for j in joints])
+        rng = np.array([model.jnt_range[model.joint(j).id] for j in joints])
+        m = config.limit_margin
+        self.lo = np.where(limited, rng[:, 0] + m, -np.inf)
+        self.hi = np.where(limited, rng[:, 1] - m, np.inf)
+        self._jacp = np.zeros((3, model.nv))
+        self._jacr = np.zeros((3, model.nv))
+        self._w = np.array([1.0, 1.0, 1.0, config.rot_weight, config.rot_weight, config.rot_weight])
+        self.n_iterations = 0  # total iterations done (for benchmarks)
+
+    def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Joint positions (6,) [rad] -> TCP position (3,) [m] and rotation matrix (3, 3)."""
+        self.data.qpos[self.qadr] = q
+        mujoco.mj_kinematics(self.model, self.data)
+        return self.data.site_xpos[self.site_id].copy(), self.data.site_xmat[self.site_id].reshape(3, 3).copy()
+
+    def solve(self, q0: np.ndarray, target_pos: np.ndarray, target_rot: np.ndarray,
+              iterations: int | None = None) -> tuple[np.ndarray, float, float]:
+        """Joint positions (6,) reaching (target_pos (3,) [m], target_rot (3, 3)) from q0 (6,).
+
+        Returns (q, position error [m], orientation error [rad]) of the final iterate.
+        """
+        cfg = self.config
+        n = cfg.iterations if iterations is None else iterations
+        q = np.clip(np.array(q0, dtype=float), self.lo, self.hi)
+        lam2 = cfg.damping ** 2
+        ep, er = np.inf, np.inf
+        for _ in range(n):
+            self.data.qpos[self.qadr] = q
+            mujoco.mj_kinematics(self.model, self.data)
+            pos = self.data.site_xpos[self.site_id]
+            rot = self.data.site_xmat[self.site_id].reshape(3, 3)
+            e = np.concatenate([target_pos - pos, rotation_error(target_rot, rot)])
+            ep, er = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
+            if ep < cfg.tol_pos and er < cfg.tol_rot:
+                break
+            mujoco.mj_comPos(self.model, self.data)
+            mujoco.mj_jacSite(self.model, self.data, self._jacp, self._jacr, self.site_id)
+            jac = np.vstack([self._jacp[:, self.dadr], self._jacr[:, self.dadr]]) * self._w[:, None]  # (6, 6)
+            ew = e * self._w
+            dq = jac.T @ np.linalg.solve(jac @ jac.T + lam2 * np.eye(6), ew)
+            big = np.max(np.abs(dq))
+            if big > cfg.max_iter_step:
+                dq *= cfg.max_iter_step / big
+            q = np.clip(q + dq, self.lo, self.hi)
+            self.n_iterations += 1
+        else:
+            pos, rot = self.fk(q)
+            ep = float(np.linalg.norm(target_pos - pos))
+            er = float(np.linalg.norm(rotation_error(target_rot, rot)))
+        return q, ep, er
