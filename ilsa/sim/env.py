@@ -8,8 +8,8 @@ One control step (`SimConfig.control_dt`, 50 ms by default):
 3. IK: damped least squares (`ilsa.sim.ik`) from the measured joints to that pose; the joint change
    is scaled down uniformly (keeping the Cartesian direction) so no joint exceeds the Gen3 speed
    limit (0.8727 rad/s) over the period; joint limits are respected by the solver.
-4. Physics: the joint position servos' targets ramp linearly from the previous targets to the new
-   ones over the period, in `SimConfig.checks_per_step` chunks of physics steps; after each chunk
+4. Physics: the joint position servos' targets ramp linearly from the measured joints to the new
+   targets over the period (the velocity servos get the ramp's speed as feed-forward), in `SimConfig.checks_per_step` chunks of physics steps; after each chunk
    the contacts are read (so brief touches inside the period are not missed).
 5. Gripper: its state g (0 open .. 1 closed, what `Observation.gripper` reports) moves toward the
    command at 1 / `GRIPPER.stroke_time` per second; the fingers are position-servoed to g (and stop
@@ -54,6 +54,9 @@ GRASP_GAP_ABOVE = 0.004
 """[m] ... or this much outside it (fingers touching but not yet squeezing)."""
 GRASP_SQUEEZE = 0.002
 """[m] per finger: how far past the contact the finger targets stay while holding (a light grip)."""
+SPEED_MARGIN = 0.97
+"""Fraction of the joint speed limit the IK step may use: the servos overshoot a saturated ramp by
+~1-2 % (measured), so commanding 97 % keeps the measured joint speed within the Gen3 limit."""
 GRIPPER_CLOSED = 0.5
 """Gripper commands >= this close the gripper (and may grasp), below it open (and release)."""
 
@@ -170,7 +173,7 @@ class MujocoRobot:
         self._act_fingers = np.array([m.actuator(f"a_finger_{s}").id for s in ("left", "right")])
         self._finger_q = np.array([m.jnt_qposadr[m.joint(f"finger_{s}").id] for s in ("left", "right")])
         self._half_open = GRIPPER.open_gap / 2
-        self._max_dq = cfg.joint_speed_limit * cfg.control_dt
+        self._max_dq = SPEED_MARGIN * cfg.joint_speed_limit * cfg.control_dt
 
         q0, ep, er = self.ik.solve(np.asarray(cfg.seed_posture, float), np.asarray(layout.start_pos, float),
                                    rpy_to_matrix(np.zeros(3)), cfg.ik.reset_iterations)
@@ -335,15 +338,14 @@ class MujocoRobot:
             fingers = np.minimum(fingers, self._finger_hold)
 
         # physics with a ramped servo target, contacts read after each chunk
-        prev = d.ctrl[self._act_arm].copy()
         d.ctrl[self._act_fingers] = fingers
         k = cfg.checks_per_step
         n = cfg.substeps // k
         touched: set[str] = set()
         t_contacts = 0.0
-        d.ctrl[self._act_vel] = (q_t - prev) / cfg.control_dt
+        d.ctrl[self._act_vel] = dq / cfg.control_dt  # velocity feed-forward, within the speed limit
         for i in range(1, k + 1):
-            d.ctrl[self._act_arm] = prev + (q_t - prev) * (i / k)
+            d.ctrl[self._act_arm] = q_meas + dq * ((i - 0.5) / k)  # chunk mid-point of the ramp
             mujoco.mj_step(m, d, n)
             if timing:
                 tc = time.perf_counter()
