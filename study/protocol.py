@@ -122,28 +122,56 @@ class QuestionnaireSection(_Model):
 
 
 class ModelSection(_Model):
-    """[model]: which model configuration and update variant the study uses."""
+    """[model]: which model configuration, training recipe and update variant the study uses."""
 
-    config: str = Field(default="default", min_length=1, description="named model config (ilsa.model configs)")
+    config: str = Field(default="default", min_length=1, description="named model config (ilsa.model.MODEL_CONFIGS)")
+    train_config: str = Field(default="default", min_length=1,
+                              description="named training recipe (ilsa.training.TRAIN_CONFIGS)")
     update_variant: str = Field(default="ilsa", description="variant used under the `ilsa` condition")
+
+    @field_validator("config")
+    @classmethod
+    def _known_model(cls, v: str) -> str:
+        return _check_name(v, "ilsa.model", "MODEL_CONFIGS", "model config")
+
+    @field_validator("train_config")
+    @classmethod
+    def _known_train(cls, v: str) -> str:
+        return _check_name(v, "ilsa.training", "TRAIN_CONFIGS", "train config")
+
+    @field_validator("update_variant")
+    @classmethod
+    def _known_variant(cls, v: str) -> str:
+        allowed = _variant_names()
+        if v not in allowed:
+            raise ValueError(f"unknown variant {v!r}; allowed: {', '.join(allowed)}")
+        return v
+
+
+def _check_name(v: str, module: str, attr: str, what: str) -> str:
+    try:
+        reg = getattr(__import__(module, fromlist=[attr]), attr)
+    except (ImportError, AttributeError):
+        return v  # the learning core is not installed: checked when it is used
+    if v not in reg:
+        raise ValueError(f"unknown {what} {v!r}; allowed: {', '.join(reg.names())}")
+    return v
 
 
 class PretrainSection(_Model):
     """[pretrain]: the budget for pretraining the base models at `init`."""
 
-    epochs: int = Field(default=300, ge=1, le=100000, description="epochs (released code: 300)")
-    steps_per_epoch: int = Field(default=100, ge=1, le=100000, description="gradient steps per epoch (released: 100)")
-    batch_size: int = Field(default=100, ge=1, le=100000, description="batch size (released: 100)")
-    n_trajectories: int = Field(default=50, ge=1, le=100000, description="kinematic trajectories per task (released: 50)")
+    steps: int | None = Field(default=None, ge=1, le=1_000_000,
+                              description="gradient steps; unset = the training recipe's pretrain_steps")
+    batch_size: int | None = Field(default=None, ge=1, le=100_000, description="unset = the recipe's (released: 100)")
+    n_trajectories: int = Field(default=50, ge=1, le=100_000, description="kinematic trajectories per task (released: 50)")
     seed: int = Field(default=0, ge=0, description="pretraining seed (data and weights)")
 
 
 class FinetuneSection(_Model):
     """[finetune]: the budget of each incremental update."""
 
-    epochs: int = Field(default=10, ge=1, le=10000, description="epochs per update (paper: 10)")
-    steps_per_epoch: int | None = Field(default=None, ge=1, le=100000,
-                                        description="gradient steps per epoch; unset = one pass over the data")
+    epochs: int = Field(default=10, ge=0, le=10_000, description="epochs per update (paper: 10)")
 
 
 class SimSection(_Model):

@@ -1,0 +1,193 @@
+"""Study commands: init, enroll, session, deviation, status, verify, replay, simulate.
+
+Each parses its options and hands off to `study.management`, `study.session` or `study.simulate`.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from ilsa.exceptions import ConfigError, StudyError
+from study.cli import app
+
+
+@app.command()
+def init(
+    directory: Annotated[Path, typer.Argument(help="new study directory")],
+    protocol: Annotated[Path, typer.Option(help="protocol TOML (protocols/user_study.toml, protocols/ablation.toml)")],
+    seed: Annotated[Optional[int], typer.Option(help="study seed (default: the protocol's seeds.study)")] = None,
+    checkpoint_cereal: Annotated[Optional[Path], typer.Option(help="reuse this base checkpoint for the cereal task")] = None,
+    checkpoint_pill: Annotated[Optional[Path], typer.Option(help="reuse this base checkpoint for the pill task")] = None,
+    base: Annotated[Optional[Path], typer.Option(help="reuse base checkpoints DIR/<task>.pt (e.g. another study's models/base)")] = None,
+) -> None:
+    """Create a study directory: protocol copy, seeded allocation table (SHA-256 recorded), base models."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from study.management import init_study
+    from study.protocol import load_protocol
+    from study.session import pretrain_base_model
+
+    proto = load_protocol(protocol)
+    checkpoints = {k: v for k, v in (("cereal", checkpoint_cereal), ("pill", checkpoint_pill)) if v is not None}
+    for task in checkpoints:
+        if task not in proto.tasks.names:
+            raise ConfigError(f"--checkpoint-{task} given, but the protocol's tasks are {', '.join(proto.tasks.names)}")
+    console = Console(stderr=True)
+
+    def make(task: str, out: Path) -> None:
+        with Progress(TextColumn(f"pretraining {task}"), BarColumn(),
+                      TextColumn("{task.completed}/{task.total} loss {task.fields[loss]:.4f}"), TimeElapsedColumn(),
+                      console=console) as bar:
+            tid = bar.add_task(task, total=None, loss=float("nan"))
+            pretrain_base_model(proto, task, out,
+                                progress=lambda s, n, loss: bar.update(tid, completed=s, total=n, loss=float(loss)))
+
+    study = init_study(directory, protocol, seed=seed, checkpoints=checkpoints, base_dir=base, make_base_model=make)
+    typer.echo(f"study initialised at {directory} (seed {study.seed}, allocation sha256 "
+               f"{study.record['allocation_sha256'][:12]}...)")
+
+
+@app.command()
+def enroll(
+    directory: Annotated[Path, typer.Argument(help="study directory")],
+    staff: Annotated[str, typer.Option(help="initials of the staff member taking consent")] = "NA",
+    consent_form: Annotated[Optional[str], typer.Option(help="consent form version (default: the protocol's)")] = None,
+    participant_id: Annotated[Optional[str], typer.Option("--id", help="use this pre-assigned pseudonymous ID (P + 6 characters)")] = None,
+    identity: Annotated[Optional[str], typer.Option(help="store a name for the ID in the owner-only identity file (never logged)")] = None,
+) -> None:
+    """Enrol a participant: a random pseudonymous ID, consent event, the next allocation drawn in order.
+
+    The new ID is the last line of standard output.
+    """
+    from study.audit import EventType
+    from study.identity import store_identity
+    from study.management import enroll as do_enroll
+    from study.management import open_study
+
+    state = do_enroll(directory, staff=staff, consent_form_version=consent_form, participant_id=participant_id)
+    pid = state["participant"]
+    if identity:
+        study = open_study(directory)
+        store_identity(study.paths, pid, identity)
+        study.audit.append(EventType.IDENTITY_STORED, {"participant": pid})
+    typer.echo(f"group {state['group']}, order {' -> '.join(state['order'])}")
+    typer.echo(pid)
+
+
+@app.command()
+def session(
+    directory: Annotated[Path, typer.Argument(help="study directory")],
+    participant: Annotated[str, typer.Option(help="participant ID (from `enroll`)")],
+    operator: Annotated[str, typer.Option(help="sim, keyboard or gamepad")] = "sim",
+    resume: Annotated[bool, typer.Option("--resume", help="continue at the first trial not completed")] = False,
+    rerun: Annotated[Optional[bool], typer.Option("--rerun/--no-rerun", help="write Rerun recordings (default: protocol)")] = None,
+    max_trials: Annotated[Optional[int], typer.Option(help="stop after this many trials (pilots; resume later)")] = None,
+) -> None:
+    """Run a participant's whole session per protocol (or continue it with --resume)."""
+    from study.session import OPERATOR_CHOICES, SessionOptions, run_session
+
+    if operator not in OPERATOR_CHOICES:
+        raise ConfigError(f"unknown operator {operator!r}; valid: {', '.join(OPERATOR_CHOICES)}")
+    if max_trials is not None and max_trials < 1:
+        raise ConfigError(f"--max-trials must be >= 1, got {max_trials}")
+    run_session(directory, participant, SessionOptions(operator=operator, resume=resume, rerun=rerun,
+                                                       max_trials=max_trials))
+
+
+@app.command()
+def deviation(
+    directory: Annotated[Path, typer.Argument(help="study directory")],
+    note: Annotated[str, typer.Option(help="what happened")],
+    participant: Annotated[Optional[str], typer.Option(help="participant ID, if it concerns one")] = None,
+    kind: Annotated[str, typer.Option(help="protocol, technical, participant, withdrawal, adverse_event, other")] = "other",
+    staff: Annotated[Optional[str], typer.Option(help="initials of the staff member")] = None,
+) -> None:
+    """Record a typed protocol deviation with a note (any time, also while a session runs)."""
+    from study.management import record_deviation
+
+    ev = record_deviation(directory, participant, note, kind=kind, staff=staff)
+    typer.echo(f"deviation recorded (audit event {ev['seq']})")
+
+
+@app.command()
+def status(directory: Annotated[Path, typer.Argument(help="study directory")]) -> None:
+    """Participants, groups, condition orders and progress."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from study.management import open_study, participant_states, progress_of
+
+    study = open_study(directory)
+    states = participant_states(study)
+    table = Table(title=f"{study.protocol.study.name} ({study.paths.root})")
+    for col in ("participant", "group", "order", "status", "trials", "next"):
+        table.add_column(col)
+    for s in states:
+        done, total = progress_of(s)
+        nxt = next((f"{b['key']} trial {min(set(range(1, b['trials'] + 1)) - set(b['completed']))}"
+                    for b in s["blocks"] if len(b["completed"]) < b["trials"]), "-")
+        table.add_row(s["participant"], s["group"], " -> ".join(s["order"]) if study.protocol.study.kind == "user_study"
+                      else f"{len(s['order'])} variants", s["status"], f"{done}/{total}", nxt)
+    Console().print(table)
+    slots = len(study.table())
+    typer.echo(f"{len(states)} enrolled, {slots - len(states)} allocation slots left")
+
+
+@app.command()
+def verify(directory: Annotated[Path, typer.Argument(help="study directory")]) -> None:
+    """Check the audit chain and every manifest hash; exit code 1 on any problem."""
+    from study.management import verify_study
+
+    rep = verify_study(directory)
+    if rep.ok:
+        typer.echo(f"ok: audit chain of {rep.audit_events} events intact, {rep.files_checked} files match the manifest")
+        return
+    for p in rep.problems:
+        typer.echo(f"FAIL {p}")
+    typer.echo(f"{len(rep.problems)} problem(s)")
+    raise typer.Exit(1)
+
+
+@app.command()
+def replay(
+    trial: Annotated[Path, typer.Argument(help="a trial's .mcap or .rrd")],
+    save: Annotated[Optional[Path], typer.Option(help="write the recording here instead of opening the viewer")] = None,
+) -> None:
+    """Open a trial's Rerun recording in the viewer, or save it (rebuilt from the MCAP if needed)."""
+    from study.logs.replay import recording_for
+
+    rrd = recording_for(trial, save)
+    if save is not None:
+        typer.echo(f"saved {rrd}")
+        return
+    exe = shutil.which("rerun")
+    if exe is None:
+        raise StudyError("the rerun viewer is not on PATH; use --save FILE.rrd and open it elsewhere")
+    sys.exit(subprocess.call([exe, str(rrd)]))
+
+
+@app.command()
+def simulate(
+    directory: Annotated[Path, typer.Argument(help="study directory (initialised with `init`)")],
+    participants: Annotated[int, typer.Option(help="number of simulated participants to enrol and run")],
+    jobs: Annotated[int, typer.Option(help="parallel processes")] = 1,
+    rerun: Annotated[Optional[bool], typer.Option("--rerun/--no-rerun", help="write Rerun recordings (default: protocol)")] = None,
+) -> None:
+    """A whole simulated study: enrolment and sessions of simulated participants, in parallel."""
+    from study.simulate import simulate_study
+
+    if participants < 1:
+        raise ConfigError(f"--participants must be >= 1, got {participants}")
+    if jobs < 1:
+        raise ConfigError(f"--jobs must be >= 1, got {jobs}")
+    ids = simulate_study(directory, participants, jobs=jobs, rerun=rerun)
+    typer.echo(f"simulated {len(ids)} participants")
+    for pid in ids:
+        typer.echo(pid)

@@ -1,0 +1,290 @@
+"""Study management: `init` (directory, allocation table, base models), `enroll`, `status`,
+`verify`, deviations. The session runner lives in `study.session`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import secrets
+import shutil
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ilsa.exceptions import DataError, StudyError
+from study import allocation as alloc
+from study.atomic import sha256_file, write_bytes_atomic, write_json_atomic
+from study.audit import AuditLog, EventType, utc_now
+from study.manifest import add_file, verify_manifest
+from study.paths import PARTICIPANT_ID_RE, StudyPaths, study_paths
+from study.protocol import Protocol, load_protocol
+
+ID_ALPHABET = "0123456789ABCDEFGHJKLMNPQRSTUVWXYZ"
+"""Characters of pseudonymous IDs (no I or O, which read as 1 and 0)."""
+ID_LENGTH = 6
+SEED_DOMAIN_PARTICIPANT = 7
+"""Spawn key separating participant seeds from other seeds derived from the study seed."""
+
+
+def software_version() -> str:
+    """The installed ilsa-study version."""
+    try:
+        return importlib_metadata.version("ilsa-study")
+    except importlib_metadata.PackageNotFoundError:
+        return "unknown"
+
+
+@dataclass
+class Study:
+    """An opened study directory: its paths, protocol, study record and audit trail."""
+
+    paths: StudyPaths
+    protocol: Protocol
+    record: dict
+    audit: AuditLog
+
+    @property
+    def seed(self) -> int:
+        return int(self.record["seed"])
+
+    def table(self) -> list[alloc.Slot]:
+        return alloc.load_table(self.paths.allocation, self.record["allocation_sha256"])
+
+
+def open_study(root: str | Path) -> Study:
+    """Open an initialised study directory (StudyError if it is not one)."""
+    paths = study_paths(root)
+    try:
+        record = json.loads(paths.study.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as e:
+        raise DataError(f"cannot read {paths.study}: {e}") from None
+    protocol = load_protocol(paths.protocol)
+    return Study(paths, protocol, record, AuditLog(paths.audit))
+
+
+@contextlib.contextmanager
+def study_lock(paths: StudyPaths) -> Iterator[None]:
+    """An exclusive lock on the study (enrolment draws must be serialised across processes)."""
+    paths.root.mkdir(parents=True, exist_ok=True)
+    with open(paths.lock, "a+b") as f:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+
+# ------------------------------------------------------------------------------------------- init
+BaseModelMaker = Callable[[str, Path], None]
+"""make(task, out_path): write a base checkpoint for `task` to `out_path` atomically."""
+
+
+def init_study(root: str | Path, protocol_path: str | Path, seed: int | None = None,
+               checkpoints: dict[str, Path] | None = None, base_dir: str | Path | None = None,
+               make_base_model: BaseModelMaker | None = None) -> Study:
+    """Create a study directory: protocol copy, allocation table (SHA-256 recorded), base models.
+
+    Base model per task, first that applies: `checkpoints[task]`, `base_dir/<task>.pt`, else
+    `make_base_model(task, path)` (pretraining; see `study.session.pretrain_base_model`).
+    """
+    paths = StudyPaths(Path(root))
+    if paths.study.exists():
+        raise StudyError(f"{root} already holds a study (study.json exists); choose a new directory")
+    if paths.root.exists() and any(p for p in paths.root.iterdir() if p.name != ".study.lock"):
+        raise StudyError(f"{root} is not empty; `init` needs a new or empty directory")
+    protocol = load_protocol(protocol_path)
+    seed = protocol.seeds.study if seed is None else int(seed)
+    if seed < 0:
+        raise StudyError(f"--seed must be >= 0, got {seed}")
+    paths.root.mkdir(parents=True, exist_ok=True)
+    audit = AuditLog(paths.audit)
+    proto_bytes = Path(protocol_path).read_bytes()
+    write_bytes_atomic(paths.protocol, proto_bytes)
+    cells = protocol.allocation_cells()
+    slots = protocol.allocation.slots if protocol.study.kind == "user_study" else max(1, protocol.allocation.slots)
+    block = protocol.allocation.block_size if protocol.study.kind == "user_study" else 1
+    table = alloc.generate_table(cells, slots, block, seed)
+    doc = alloc.table_to_json(table, seed, block)
+    table_sha = alloc.table_sha256(doc)
+    write_json_atomic(paths.allocation, doc)
+    audit.append(EventType.STUDY_CREATED, {"protocol_sha256": sha256_file(paths.protocol), "seed": seed,
+                                           "kind": protocol.study.kind, "protocol_version": protocol.study.version,
+                                           "software_version": software_version(),
+                                           "protocol_source": Path(protocol_path).name})
+    audit.append(EventType.ALLOCATION_GENERATED, {"sha256": table_sha, "slots": len(table), "block_size": block,
+                                                  "seed": seed, "cells": [[g, list(o)] for g, o in cells]})
+    add_file(paths, paths.protocol, "protocol", audit)
+    add_file(paths, paths.allocation, "allocation", audit)
+    base: dict[str, dict] = {}
+    for task in protocol.tasks.names:
+        out = paths.base_model(task)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        src = None
+        if checkpoints and task in checkpoints:
+            src = Path(checkpoints[task])
+        elif base_dir is not None:
+            src = Path(base_dir) / f"{task}.pt"
+        if src is not None:
+            if not src.is_file():
+                raise StudyError(f"base checkpoint for {task} not found: {src}")
+            write_bytes_atomic(out, src.read_bytes())
+            how = f"copied from {src.name}"
+        else:
+            if make_base_model is None:
+                raise StudyError(f"no base model for {task}: give --checkpoint-{task}, --base DIR, or let init pretrain")
+            make_base_model(task, out)
+            how = "pretrained"
+        sha = sha256_file(out)
+        base[task] = {"path": paths.rel(out), "sha256": sha, "how": how}
+        audit.append(EventType.BASE_MODEL, {"task": task, **base[task]})
+        add_file(paths, out, "base_model", audit)
+    record = {"protocol_sha256": sha256_file(paths.protocol), "seed": seed, "kind": protocol.study.kind,
+              "allocation_sha256": table_sha, "created_utc": utc_now(), "software_version": software_version(),
+              "base_models": base, "name": protocol.study.name}
+    write_json_atomic(paths.study, record)
+    return Study(paths, protocol, record, audit)
+
+
+# ----------------------------------------------------------------------------------------- enroll
+def participant_seed(study_seed: int, index: int) -> int:
+    """The seed of the participant enrolled `index`-th (0-based): independent of names and jobs."""
+    return int(np.random.SeedSequence([study_seed, SEED_DOMAIN_PARTICIPANT, index]).generate_state(1)[0])
+
+
+def new_participant_id(rng: np.random.Generator | None = None) -> str:
+    """A random pseudonymous ID "P" + 6 characters (never derived from a name).
+
+    `rng`: a seeded generator for reproducible simulated studies; None uses the OS's entropy.
+    """
+    if rng is None:
+        return "P" + "".join(secrets.choice(ID_ALPHABET) for _ in range(ID_LENGTH))
+    return "P" + "".join(ID_ALPHABET[int(i)] for i in rng.integers(0, len(ID_ALPHABET), ID_LENGTH))
+
+
+def enrolled_ids(study: Study) -> list[str]:
+    return [e["data"]["participant"] for e in study.audit.events(EventType.ENROLMENT)]
+
+
+def enroll(root: str | Path, staff: str, consent_form_version: str | None = None,
+           participant_id: str | None = None, id_rng: np.random.Generator | None = None,
+           simulated: bool = False) -> dict:
+    """Enrol one participant: new ID, consent event, next allocation slot, session plan.
+
+    Returns the participant's initial state (see `study.session.initial_state`).
+    """
+    from study.session import initial_state, save_state
+
+    if not staff.strip():
+        raise StudyError("enrolment needs the staff member's initials (--staff)")
+    study = open_study(root)
+    with study_lock(study.paths):
+        ids = enrolled_ids(study)
+        if participant_id is not None:
+            if not PARTICIPANT_ID_RE.match(participant_id):
+                raise StudyError(f"participant ID {participant_id!r} is not of the form P + 6 characters")
+            if participant_id in ids or study.paths.participant(participant_id).exists():
+                raise StudyError(f"{participant_id} is already enrolled; an ID is never enrolled twice")
+            pid = participant_id
+        else:
+            for _ in range(1000):
+                pid = new_participant_id(id_rng)
+                if pid not in ids and not study.paths.participant(pid).exists():
+                    break
+            else:  # pragma: no cover - 34^6 IDs
+                raise StudyError("could not draw a fresh participant ID")
+        table = study.table()
+        draws = study.audit.events(EventType.ALLOCATION_DRAW)
+        slot = alloc.next_slot(table, len(draws))
+        form = consent_form_version or study.protocol.study.consent_form_version
+        pseed = participant_seed(study.seed, slot.index)
+        study.audit.append(EventType.ENROLMENT, {"participant": pid, "index": slot.index, "simulated": simulated})
+        study.audit.append(EventType.CONSENT, {"participant": pid, "form_version": form, "staff": staff,
+                                               "time_utc": utc_now()})
+        study.audit.append(EventType.ALLOCATION_DRAW, {"participant": pid, **slot.to_dict(),
+                                                       "table_sha256": study.record["allocation_sha256"]})
+        state = initial_state(study, pid, slot, pseed, simulated=simulated)
+        save_state(study.paths, state)
+    return state
+
+
+# ----------------------------------------------------------------------------------------- status
+def participant_states(study: Study) -> list[dict]:
+    """Every participant's session state, in enrolment order."""
+    from study.session import load_state
+
+    return [load_state(study.paths, pid) for pid in enrolled_ids(study)]
+
+
+def progress_of(state: dict) -> tuple[int, int]:
+    """(completed trials, planned trials) of a participant."""
+    done = sum(len(b["completed"]) for b in state["blocks"])
+    total = sum(b["trials"] for b in state["blocks"])
+    return done, total
+
+
+# ----------------------------------------------------------------------------------------- verify
+@dataclass
+class VerifyReport:
+    files_checked: int
+    audit_events: int
+    problems: list[str]
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def verify_study(root: str | Path) -> VerifyReport:
+    """Check the audit chain, every manifest hash, the allocation table and the protocol copy."""
+    study = open_study(root)
+    problems = list(study.audit.verify())
+    events = study.audit.events() if not problems else []
+    n, mp = verify_manifest(study.paths, events if events else None)
+    problems += mp
+    try:
+        alloc.load_table(study.paths.allocation, study.record["allocation_sha256"])
+    except DataError as e:
+        problems.append(str(e))
+    if sha256_file(study.paths.protocol) != study.record["protocol_sha256"]:
+        problems.append("protocol.toml does not match the SHA-256 recorded in study.json")
+    created = [e for e in events if e["type"] == EventType.ALLOCATION_GENERATED.value]
+    if created and created[0]["data"]["sha256"] != study.record["allocation_sha256"]:
+        problems.append("study.json's allocation SHA-256 differs from the audit trail's")
+    return VerifyReport(n, len(study.audit.events()) if not study.audit.verify() else 0, problems)
+
+
+def record_deviation(root: str | Path, participant: str | None, note: str, kind: str = "other",
+                     staff: str | None = None) -> dict:
+    """A typed deviation event (any time, from any terminal: appends are locked)."""
+    study = open_study(root)
+    if participant is not None and participant not in enrolled_ids(study):
+        raise StudyError(f"unknown participant {participant!r}; enrolled: {', '.join(enrolled_ids(study)) or '(none)'}")
+    return study.audit.deviation(kind, note, participant=participant, staff=staff)
+
+
+def copy_file_atomic(src: Path, dst: Path) -> None:
+    """Copy `src` to `dst` atomically (used for checkpoints)."""
+    tmp = dst.with_name(f".{dst.name}.copy.tmp")
+    shutil.copyfile(src, tmp)
+    from study.atomic import replace_atomic
+
+    replace_atomic(tmp, dst)
+
+
+def as_jsonable(obj: Any) -> Any:
+    """Numpy scalars/arrays -> Python (for audit payloads)."""
+    if isinstance(obj, dict):
+        return {str(k): as_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [as_jsonable(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    return obj

@@ -1,0 +1,535 @@
+"""The session runner: one participant's whole session per protocol, crash-safe and resumable.
+
+Plan (fixed at enrolment, stored in the participant's state file):
+- user study: the participant's conditions in the allocated order; under each, every task
+  (`tasks.order = "condition_major"`; "task_major" swaps the loops); each condition x task is a
+  *block* of `trials_per_block` trials on layouts `task.sample_layouts(block_seed, n)`, where
+  `block_seed` comes from the participant's seed (or the study seed with `seeds.layouts = "shared"`);
+- ablation: experiments 1..E; in each, every variant in a seeded random order, all variants of an
+  experiment on the same layouts (from the study seed and the experiment number).
+
+Per trial: the policy is the base model (trial 1, and always under `static`) or the checkpoint of
+the last completed update; the trial streams into its MCAP log (and a Rerun recording); when it
+ends the log is finished, hashed into the manifest, the audit trail gets `trial_end`, and the state
+file is rewritten atomically. Under an updating condition the model is then updated on every
+trajectory of the block so far (`Variant.prepare` of each trial's records, read back from the
+logs) and the checkpoint written atomically. After trial `questionnaire.after_trial` the Likert
+items are asked.
+
+Resume: the first trial not completed runs again; a partial log left by a kill is renamed
+`trial<k>.aborted<n>.mcap` (kept, hashed, audited as `trial_aborted`); an update that did not
+finish is redone from the logs; the model is the checkpoint of the last completed update.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from ilsa.exceptions import ConfigError, DataError, StudyError
+from ilsa.questionnaire import LIKERT_PROMPTS, parse_likert
+from ilsa.records import Executed, StepRecord, TrialSummary
+from study.atomic import sha256_file, write_json_atomic
+from study.audit import EventType, utc_now
+from study.logs.mcap_log import QuestionnaireLogger, TrialLogger, read_trial
+from study.manifest import add_file
+from study.paths import StudyPaths, rrd_for
+
+OPERATOR_CHOICES = ("sim", "keyboard", "gamepad")
+"""`--operator` values (the CLI's names; the simulated operator's own kind is "simulated")."""
+
+
+class SessionInterrupted(StudyError):
+    """The session stopped before the end (operator quit, Ctrl-C); continue with --resume."""
+
+
+# ------------------------------------------------------------------------------------------ plan
+def _seed(*parts: int) -> int:
+    return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1)[0])
+
+
+def plan_blocks(protocol: Any, study_seed: int, pseed: int, order: tuple[str, ...]) -> list[dict]:
+    """The blocks of a session (see the module docstring). Each block is a JSON-able dict."""
+    n = protocol.tasks.trials_per_block
+    blocks: list[dict] = []
+    if protocol.study.kind == "ablation":
+        ab = protocol.ablation
+        for e in range(1, ab.experiments + 1):
+            variants = list(order)
+            if ab.interleave == "random":
+                rng = np.random.default_rng(np.random.SeedSequence([pseed, 11, e]))
+                variants = [variants[int(i)] for i in rng.permutation(len(variants))]
+            for task_i, task in enumerate(protocol.tasks.names):
+                lseed = _seed(study_seed if protocol.seeds.layouts == "shared" else pseed, 13, e, task_i)
+                for v in variants:
+                    cond = "static" if v == "static" else "ilsa"
+                    blocks.append(_block(cond, task, n, lseed, variant=v, experiment=e))
+        return blocks
+    pairs = [(c, t) for c in order for t in protocol.tasks.names]
+    if protocol.tasks.order == "task_major":
+        pairs = [(c, t) for t in protocol.tasks.names for c in order]
+    for c, t in pairs:
+        base = study_seed if protocol.seeds.layouts == "shared" else pseed
+        lseed = _seed(base, 17, sorted(protocol.tasks.names).index(t), _cond_code(c))
+        variant = protocol.model.update_variant if c == "ilsa" else ("static" if c == "static" else None)
+        blocks.append(_block(c, t, n, lseed, variant=variant, experiment=None))
+    return blocks
+
+
+def _cond_code(c: str) -> int:
+    return sum((i + 1) * ord(ch) for i, ch in enumerate(c))
+
+
+def _block(cond: str, task: str, n: int, lseed: int, variant: str | None, experiment: int | None) -> dict:
+    name = variant if experiment is not None else cond
+    key = f"exp{experiment}/{name}/{task}" if experiment is not None else f"{cond}/{task}"
+    return {"key": key, "condition": cond, "task": task, "variant": variant, "experiment": experiment,
+            "dir_name": name, "layout_seed": lseed, "trials": n, "completed": [], "updates_done": 0,
+            "checkpoint": None, "checkpoint_sha256": None, "questionnaire_done": False, "aborted_attempts": {}}
+
+
+def initial_state(study: Any, pid: str, slot: Any, pseed: int, simulated: bool = False) -> dict:
+    """A new participant's state (written by `enroll`)."""
+    return {"participant": pid, "group": slot.group, "order": list(slot.order), "slot": slot.index,
+            "seed": pseed, "simulated": simulated, "status": "enrolled", "enrolled_utc": utc_now(),
+            "started_utc": None, "completed_utc": None, "operator": None,
+            "blocks": plan_blocks(study.protocol, study.seed, pseed, tuple(slot.order))}
+
+
+def save_state(paths: StudyPaths, state: dict) -> None:
+    """Rewrite the state file atomically."""
+    write_json_atomic(paths.state(state["participant"]), state)
+
+
+def load_state(paths: StudyPaths, pid: str) -> dict:
+    p = paths.state(pid)
+    if not p.exists():
+        raise StudyError(f"unknown participant {pid!r} (no {p.relative_to(paths.root)}); enrol with `ilsa-study enroll`")
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as e:
+        raise DataError(f"{p} is damaged ({e})") from None
+
+
+# -------------------------------------------------------------------------------- learning adapters
+def _train_config(protocol: Any, **override: Any) -> Any:
+    from ilsa.training import clone_config, get_train_config
+
+    cfg = get_train_config(protocol.model.train_config)
+    changes = {k: v for k, v in override.items() if v is not None}
+    return clone_config(cfg, **changes) if changes else cfg
+
+
+def kinematic_data(protocol: Any, task_name: str) -> Any:
+    """The pretraining trajectories of `task_name` (regenerated from the protocol's seed)."""
+    from ilsa.kinematic import generate_kinematic
+    from ilsa.tasks import get_task
+
+    return generate_kinematic(get_task(task_name), n=protocol.pretrain.n_trajectories, seed=protocol.pretrain.seed)
+
+
+def pretrain_base_model(protocol: Any, task: str, out: Path, progress: Callable[[int, int, float], None] | None = None) -> None:
+    """Pretrain the base model of `task` per the protocol and write the checkpoint atomically."""
+    from ilsa.checkpoint import save_checkpoint
+    from ilsa.model import get_model_config
+    from ilsa.training import pretrain
+
+    cfg = _train_config(protocol, pretrain_steps=protocol.pretrain.steps, batch_size=protocol.pretrain.batch_size)
+    model, normalizer, stats = pretrain(task, get_model_config(protocol.model.config), seed=protocol.pretrain.seed,
+                                        data=kinematic_data(protocol, task), train_config=cfg, progress=progress)
+    save_checkpoint(out, model, normalizer, stats)
+
+
+def records_from_dicts(steps: list[dict]) -> list[StepRecord]:
+    """StepRecords rebuilt from `TrialLog.steps`."""
+    out = []
+    for d in steps:
+        d = dict(d)
+        d["executed"] = Executed(d["executed"])
+        out.append(StepRecord(**d))
+    return out
+
+
+# ------------------------------------------------------------------------------------- operators
+def make_operator(kind: str, pseed: int) -> Any:
+    """The operator for `--operator`; the simulated participant's profile comes from `pseed`."""
+    if kind not in OPERATOR_CHOICES:
+        raise ConfigError(f"unknown operator {kind!r}; valid: {', '.join(OPERATOR_CHOICES)}")
+    if kind == "sim":
+        from ilsa.operators.simulated import ParticipantProfile, SimulatedParticipant
+
+        rng = np.random.default_rng(np.random.SeedSequence([pseed, 19]))
+        return SimulatedParticipant(ParticipantProfile.sample(rng), rng=rng)
+    from ilsa.operators import OPERATORS  # type: ignore[attr-defined]
+
+    return OPERATORS.get(kind)()
+
+
+def make_robot(protocol: Any, task_name: str) -> Any:
+    from ilsa.sim import MujocoRobot, SimConfig
+    from ilsa.tasks import get_task
+
+    return MujocoRobot(get_task(task_name), SimConfig(physics_dt=protocol.sim.physics_dt,
+                                                      control_dt=protocol.sim.control_dt))
+
+
+# ---------------------------------------------------------------------------------- questionnaires
+LikertSource = Callable[[str, str], str]
+"""ask(item, prompt) -> the raw answer typed by the participant."""
+
+
+def ask_likert_terminal(items: list[str], ask: LikertSource, tell: Callable[[str], None]) -> dict[str, int]:
+    """Ask every item until a valid answer (1..7) is given; invalid answers are re-asked."""
+    out: dict[str, int] = {}
+    for item in items:
+        while True:
+            raw = ask(item, LIKERT_PROMPTS.get(item, item))
+            try:
+                out[item] = parse_likert(item, raw)
+                break
+            except ConfigError as e:
+                tell(f"{e}; please answer again")
+    return out
+
+
+def _input_ask(item: str, prompt: str) -> str:
+    try:
+        return input(f"{prompt} [1 = strongly disagree .. 7 = strongly agree]: ")
+    except EOFError:
+        raise SessionInterrupted("no terminal input for the questionnaire; resume with --resume") from None
+
+
+# --------------------------------------------------------------------------------------- runner
+@dataclass
+class SessionOptions:
+    """How `run_session` behaves (the CLI fills these)."""
+
+    operator: str = "sim"
+    resume: bool = False
+    rerun: bool | None = None  # None: the protocol's logging.rerun
+    max_trials: int | None = None  # stop (as an interruption) after this many trials; for tests/pilots
+    likert_ask: LikertSource | None = None  # None: input() at the terminal
+    quiet: bool = False
+
+
+class _Console:
+    def __init__(self, quiet: bool) -> None:
+        from rich.console import Console
+
+        self.c = Console(stderr=True, quiet=quiet)
+
+    def print(self, *a: Any, **k: Any) -> None:
+        self.c.print(*a, **k)
+
+
+def run_session(root: str | Path, pid: str, opts: SessionOptions | None = None) -> dict:
+    """Run (or resume) participant `pid`'s session; returns the final state."""
+    from study.management import open_study
+
+    opts = opts or SessionOptions()
+    study = open_study(root)
+    paths, protocol, audit = study.paths, study.protocol, study.audit
+    state = load_state(paths, pid)
+    con = _Console(opts.quiet)
+    if state["status"] == "completed":
+        raise StudyError(f"the session of {pid} is complete; nothing to resume")
+    if state["status"] == "in_progress" and not opts.resume:
+        raise StudyError(f"the session of {pid} was started before; continue it with --resume")
+    if state["status"] == "enrolled" and opts.resume:
+        raise StudyError(f"the session of {pid} has not started; run it without --resume")
+    if opts.operator not in OPERATOR_CHOICES:
+        raise ConfigError(f"unknown operator {opts.operator!r}; valid: {', '.join(OPERATOR_CHOICES)}")
+    use_rerun = protocol.logging.rerun if opts.rerun is None else opts.rerun
+    operator = make_operator(opts.operator, state["seed"])
+    ev = EventType.SESSION_RESUME if opts.resume else EventType.SESSION_START
+    audit.append(ev, {"participant": pid, "operator": opts.operator, "pid_os": os.getpid()})
+    if state["status"] == "enrolled":
+        state["status"], state["started_utc"] = "in_progress", utc_now()
+    state["operator"] = opts.operator
+    save_state(paths, state)
+    robots: dict[str, Any] = {}
+    kinematic: dict[str, Any] = {}
+    trials_run = 0
+    # SIGTERM behaves like Ctrl-C: the partial log is closed cleanly and kept
+    old_term = signal.signal(signal.SIGTERM, _raise_interrupt)
+    try:
+        for bi, block in enumerate(state["blocks"]):
+            for k in range(1, block["trials"] + 1):
+                if k not in block["completed"]:
+                    if opts.max_trials is not None and trials_run >= opts.max_trials:
+                        raise SessionInterrupted(f"stopped after {trials_run} trials (--max-trials); "
+                                                 "continue with --resume")
+                    _run_one_trial(study, state, bi, k, operator, robots, use_rerun, con)
+                    trials_run += 1
+                if _updates(block) and block["updates_done"] < k:
+                    _update_model(study, state, bi, k, kinematic, con)
+                if k == protocol.questionnaire.after_trial and not block["questionnaire_done"]:
+                    _questionnaire(study, state, bi, operator, opts, con)
+        state["status"], state["completed_utc"] = "completed", utc_now()
+        save_state(paths, state)
+        audit.append(EventType.SESSION_END, {"participant": pid, "status": "completed"})
+        con.print(f"[bold green]session of {pid} complete[/]")
+        return state
+    except KeyboardInterrupt:
+        audit.append(EventType.SESSION_END, {"participant": pid, "status": "interrupted"})
+        raise SessionInterrupted(f"session of {pid} interrupted; continue with "
+                                 f"`ilsa-study session {root} --participant {pid} --operator {opts.operator} --resume`") from None
+    except SessionInterrupted:
+        audit.append(EventType.SESSION_END, {"participant": pid, "status": "interrupted"})
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, old_term)
+        for r in robots.values():
+            try:
+                r.close()
+            except Exception:  # noqa: BLE001 - closing must not hide the real error
+                pass
+        try:
+            operator.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+def _raise_interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def _updates(block: dict) -> bool:
+    if block["condition"] == "teleop" or block["variant"] in (None, "static"):
+        return False
+    from ilsa.variants import get_variant
+
+    return get_variant(block["variant"]).updates
+
+
+def _trial_path(paths: StudyPaths, pid: str, block: dict, k: int) -> Path:
+    return paths.trial_mcap(pid, block["dir_name"], block["task"], k, block["experiment"])
+
+
+def _keep_aborted(study: Any, state: dict, block: dict, k: int) -> None:
+    """A trial log left behind by an interruption: rename to .aborted<n>, hash, audit."""
+    paths = study.paths
+    path = _trial_path(paths, state["participant"], block, k)
+    if not path.exists():
+        return
+    n = int(block["aborted_attempts"].get(str(k), 0)) + 1
+    dst = path.with_name(f"trial{k}.aborted{n}.mcap")
+    os.replace(path, dst)
+    rrd = rrd_for(path)
+    if rrd.exists():
+        os.replace(rrd, rrd_for(dst))
+    try:
+        log = read_trial(dst, recover=True)
+        steps = len(log.steps)
+    except DataError:
+        steps = 0
+    entry = add_file(paths, dst, "trial_aborted", study.audit)
+    study.audit.append(EventType.TRIAL_ABORTED, {"participant": state["participant"], "block": block["key"],
+                                                 "trial": k, "path": entry["path"], "steps_kept": steps})
+    block["aborted_attempts"][str(k)] = n
+    save_state(paths, state)
+
+
+def _policy_for(study: Any, block: dict) -> tuple[Any, str | None]:
+    if block["condition"] == "teleop":
+        return None, None
+    from ilsa.policy import Policy
+
+    if block["checkpoint"] and block["condition"] != "static":
+        path = study.paths.root / block["checkpoint"]
+    else:
+        path = study.paths.base_model(block["task"])
+    sha = sha256_file(path)
+    return Policy.from_checkpoint(path), sha
+
+
+def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robots: dict, use_rerun: bool,
+                   con: _Console) -> None:
+    from ilsa.tasks import get_task
+    from ilsa.trial import run_trial
+    from study.logs.rerun_log import RerunTrialRecorder
+    from study.management import software_version
+
+    paths, protocol, audit = study.paths, study.protocol, study.audit
+    block = state["blocks"][bi]
+    pid = state["participant"]
+    _keep_aborted(study, state, block, k)
+    task = get_task(block["task"])
+    layout = task.sample_layouts(block["layout_seed"], block["trials"])[k - 1]
+    if block["task"] not in robots:
+        robots[block["task"]] = make_robot(protocol, block["task"])
+    robot = robots[block["task"]]
+    policy, model_hash = _policy_for(study, block)
+    meta = {"participant": pid, "group": state["group"], "condition": block["condition"], "task": block["task"],
+            "trial": k, "layout": layout.to_dict(), "seed": layout.seed, "model_hash": model_hash,
+            "software_version": software_version(), "variant": block["variant"], "study_kind": protocol.study.kind,
+            "experiment": block["experiment"], "operator_kind": getattr(operator, "kind", state["operator"]),
+            "simulated": getattr(operator, "kind", "") == "simulated", "started_utc": utc_now(),
+            "protocol_sha256": study.record["protocol_sha256"]}
+    path = _trial_path(paths, pid, block, k)
+    obstacles = task.obstacles(layout)
+    logger = TrialLogger(path, meta, obstacles=obstacles, flush_interval_s=protocol.logging.flush_interval_s,
+                         compression=protocol.logging.compression)
+    recorder = None
+    if use_rerun:
+        links = getattr(robot, "link_positions", None)
+        recorder = RerunTrialRecorder(rrd_for(path), meta, obstacles=obstacles,
+                                      link_positions=(lambda _obs: links()) if callable(links) else None)
+
+    def on_step(rec: StepRecord, obs: Any, events: Any) -> None:
+        logger.on_step(rec, obs, events)
+        if recorder is not None:
+            recorder.on_step(rec, obs, events)
+
+    audit.append(EventType.TRIAL_START, {"participant": pid, "block": block["key"], "trial": k,
+                                         "layout_seed": layout.seed, "model_hash": model_hash,
+                                         "path": paths.rel(path)})
+    con.print(f"{pid} [bold]{block['key']}[/] trial {k}/{block['trials']} ...")
+    trial_seed = _seed(state["seed"], 23, bi, k)
+    try:
+        result = run_trial(robot, task, layout, block["condition"], operator, policy=policy, seed=trial_seed,
+                           max_time_s=protocol.tasks.timeout_s, on_step=on_step)
+    except BaseException as e:
+        logger.close_aborted(type(e).__name__)
+        if recorder is not None:
+            recorder.flush()
+        raise
+    if result.summary.aborted:  # the operator quit: keep the log as an aborted attempt, stop
+        logger.finish(result.summary)
+        if recorder is not None:
+            recorder.flush(result.summary)
+        _keep_aborted(study, state, block, k)
+        raise SessionInterrupted(f"the operator quit during {block['key']} trial {k}; continue with --resume")
+    logger.finish(result.summary)
+    entry = add_file(paths, path, "trial", audit)
+    if recorder is not None:
+        recorder.flush(result.summary)
+        add_file(paths, rrd_for(path), "trial_rrd", audit)
+    s = result.summary
+    audit.append(EventType.TRIAL_END, {"participant": pid, "block": block["key"], "trial": k,
+                                       "sha256": entry["sha256"], "summary": s.to_dict()})
+    block["completed"].append(k)
+    save_state(paths, state)
+    con.print(f"  done: {s.completion_time_s:.1f} s, success={s.success}, overrides={s.overrides}, "
+              f"pauses={s.pauses}, contacts={s.contacts}")
+
+
+def _block_trials(study: Any, state: dict, block: dict, upto: int) -> list[Any]:
+    """Trial results (records + summary + layout) of trials 1..upto, read back from the logs."""
+    from ilsa.tasks import Layout
+
+    out = []
+    for j in range(1, upto + 1):
+        log = read_trial(_trial_path(study.paths, state["participant"], block, j), recover=False)
+        summ = TrialSummary(**{k: v for k, v in (log.summary or {}).items()
+                               if k in TrialSummary.__dataclass_fields__})
+        out.append(SimpleNamespace(records=records_from_dicts(log.steps), summary=summ,
+                                   layout=Layout.from_dict(log.metadata["layout"])))
+    return out
+
+
+def _update_model(study: Any, state: dict, bi: int, k: int, kinematic: dict, con: _Console) -> None:
+    """The update after trial k of block bi (on trials 1..k), written atomically."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from ilsa.checkpoint import load_checkpoint, save_checkpoint
+    from ilsa.tasks import get_task
+    from ilsa.training import incremental_update
+    from ilsa.variants import get_variant
+
+    paths, protocol, audit = study.paths, study.protocol, study.audit
+    block = state["blocks"][bi]
+    pid = state["participant"]
+    task = get_task(block["task"])
+    variant = get_variant(block["variant"])
+    prev = paths.root / block["checkpoint"] if block["checkpoint"] else paths.base_model(block["task"])
+    ck = load_checkpoint(prev)
+    if block["task"] not in kinematic:
+        kinematic[block["task"]] = kinematic_data(protocol, block["task"])
+    trials = _block_trials(study, state, block, k)
+    new = [variant.prepare(t.records, task, t.layout) for t in trials]
+    useed = _seed(state["seed"], 29, bi, k)
+    with Progress(TextColumn(f"  updating ({variant.name}) after trial {k}"), BarColumn(),
+                  TextColumn("{task.completed}/{task.total} steps, loss {task.fields[loss]:.4f}"),
+                  TimeElapsedColumn(), console=con.c, transient=True) as bar:
+        tid = bar.add_task("update", total=None, loss=float("nan"))
+
+        def progress(step: int, total: int, loss: float) -> None:
+            bar.update(tid, completed=step, total=total, loss=float(loss))
+
+        model, stats = incremental_update(ck.model, ck.normalizer, kinematic[block["task"]], new, variant,
+                                          seed=useed, epochs=protocol.finetune.epochs, progress=progress,
+                                          train_config=_train_config(protocol))
+    out = paths.update_checkpoint(pid, block["dir_name"] if block["experiment"] is None
+                                  else f"exp{block['experiment']}-{block['dir_name']}", block["task"], k)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(out, model, ck.normalizer, {**stats, "after_trial": k, "block": block["key"]})
+    entry = add_file(paths, out, "checkpoint", audit)
+    audit.append(EventType.MODEL_UPDATE, {"participant": pid, "block": block["key"], "after_trial": k,
+                                          "variant": variant.name, "from_sha256": sha256_file(prev),
+                                          "sha256": entry["sha256"], "path": entry["path"],
+                                          "stats": _jsonable(stats)})
+    block["updates_done"] = k
+    block["checkpoint"], block["checkpoint_sha256"] = entry["path"], entry["sha256"]
+    save_state(paths, state)
+    con.print(f"  model updated after trial {k} ({stats.get('wall_s', 0.0):.1f} s)")
+
+
+def _questionnaire(study: Any, state: dict, bi: int, operator: Any, opts: SessionOptions, con: _Console) -> None:
+    from ilsa.operators.simulated import Experience
+
+    paths, protocol, audit = study.paths, study.protocol, study.audit
+    block = state["blocks"][bi]
+    pid = state["participant"]
+    items = list(protocol.questionnaire.items)
+    simulated = getattr(operator, "kind", "") == "simulated"
+    if simulated:
+        trials = _block_trials(study, state, block, block["trials"])
+        rng = np.random.default_rng(np.random.SeedSequence([state["seed"], 31, bi]))
+        answers_all = operator.answer_likert(Experience.from_results(block["condition"], trials), rng)
+        answers = {i: answers_all[i] for i in items}
+    else:
+        con.print(f"[bold]Questionnaire[/] ({block['key']}): answer 1..7")
+        answers = ask_likert_terminal(items, opts.likert_ask or _input_ask, lambda m: con.print(f"[red]{m}[/]"))
+    qpath = paths.questionnaire(pid, block["dir_name"] if block["experiment"] is None
+                                else f"exp{block['experiment']}-{block['dir_name']}", block["task"])
+    if qpath.exists():  # an interrupted earlier attempt
+        os.replace(qpath, qpath.with_name(qpath.stem + f".aborted{int(time.time())}.mcap.partial"))
+    ql = QuestionnaireLogger(qpath, compression=protocol.logging.compression)
+    now = utc_now()
+    for item in items:
+        ql.answer(pid, state["group"], block["variant"] if block["experiment"] is not None else block["condition"],
+                  block["task"], item, answers[item], simulated, LIKERT_PROMPTS.get(item, ""), now)
+    ql.finish()
+    entry = add_file(paths, qpath, "questionnaire", audit)
+    audit.append(EventType.QUESTIONNAIRE, {"participant": pid, "block": block["key"], "answers": answers,
+                                           "simulated": simulated, "sha256": entry["sha256"]})
+    block["questionnaire_done"] = True
+    save_state(paths, state)
+
+
+def _jsonable(obj: Any) -> Any:
+    from study.management import as_jsonable
+
+    try:
+        return json.loads(json.dumps(as_jsonable(obj), default=str))
+    except (TypeError, ValueError):
+        return str(obj)
+
+
+def iter_blocks(state: dict) -> Iterator[dict]:
+    yield from state["blocks"]
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit("use `ilsa-study session`")
