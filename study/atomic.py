@@ -15,6 +15,16 @@ HASH_BLOCK = 1 << 20
 """Read size [bytes] when hashing files (1 MiB)."""
 
 
+def _umask() -> int:
+    old = os.umask(0)
+    os.umask(old)
+    return old
+
+
+DEFAULT_MODE = 0o666 & ~_umask()
+"""Mode of new files when none is asked for: what `open()` would create (mkstemp makes 0600)."""
+
+
 def fsync_dir(path: str | os.PathLike) -> None:
     """fsync a directory so that a rename inside it survives a power loss (no-op where unsupported)."""
     try:
@@ -42,8 +52,7 @@ def write_bytes_atomic(path: str | os.PathLike, data: bytes, mode: int | None = 
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        if mode is not None:
-            os.chmod(tmp, mode)
+        os.chmod(tmp, DEFAULT_MODE if mode is None else mode)
         os.replace(tmp, path)
     except BaseException:
         try:

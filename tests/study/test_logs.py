@@ -1,0 +1,179 @@
+"""MCAP trial logs: round trip, crash recovery, Rerun decoding; Rerun recordings verify."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ilsa.exceptions import DataError
+from ilsa.geometry import Box, rpy_to_matrix
+from study.logs.mcap_log import (QuestionnaireLogger, TrialLogger, iter_trial_logs, read_questionnaires,
+                                 read_trial, rpy_to_quaternion)
+from study.logs.rerun_log import RerunTrialRecorder
+from tests.study.conftest import synth_records, synth_summary, trial_metadata
+
+SHELF = Box("shelf", (0.5, 0.0, 0.2), (0.1, 0.3, 0.01))
+
+
+def _same(a, b) -> bool:
+    if isinstance(a, float) and math.isnan(a):
+        return isinstance(b, float) and math.isnan(b)
+    return a == b
+
+
+def _write(path: Path, records, summary=True, **kw) -> TrialLogger:
+    lg = TrialLogger(path, trial_metadata(), obstacles=[SHELF], **kw)
+    for r in records:
+        lg(r, None, None)
+    if summary:
+        lg.finish(synth_summary(records))
+    return lg
+
+
+def test_a_trial_log_reads_back_exactly_with_the_mcap_reader(tmp_path, records):
+    path = tmp_path / "trial1.mcap"
+    _write(path, records)
+    log = read_trial(path, recover=False)
+    assert not log.recovered and not log.aborted
+    assert log.metadata["participant"] == "PABC123" and log.metadata["experiment"] is None
+    assert log.metadata["layout"]["seed"] == 3 and log.metadata["study_kind"] == "user_study"
+    assert log.summary == synth_summary(records).to_dict()
+    assert len(log.steps) == len(records)
+    for got, want in zip(log.steps, records):
+        w = want.to_dict()
+        assert got.keys() == w.keys()
+        assert all(_same(got[k], w[k]) for k in w), [k for k in w if not _same(got[k], w[k])]
+    # the contact onset is an event at its step's time
+    assert (1.0, "contact shelf") in log.events
+
+
+def test_the_official_mcap_reader_decodes_every_protobuf_channel(tmp_path, records):
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    path = tmp_path / "trial1.mcap"
+    _write(path, records)
+    with open(path, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        topics = {}
+        for schema, channel, message, proto in reader.iter_decoded_messages():
+            topics.setdefault(channel.topic, proto)
+    assert set(topics) >= {"/trial/metadata", "/scene", "/step", "/tf", "/ee_pose", "/events", "/trial/summary"}
+    assert topics["/tf"].transforms[0].child_frame_id == "ee"
+    assert topics["/step"].user_x == pytest.approx(records[0].user_action[0])
+
+
+def test_a_file_cut_by_a_crash_keeps_every_flushed_step(tmp_path, records):
+    path = tmp_path / "trial1.mcap"
+    lg = TrialLogger(path, trial_metadata(), flush_interval_s=1e9)  # flush only at events
+    for r in records:
+        lg(r, None, None)
+    # the synthetic records cycle robot/paused/user/idle every 10 steps; a pause or override onset
+    # is an event (-> a flush), the last at step 100 (user), so steps 101..119 sit in the open
+    # chunk, as at a SIGKILL
+    cut = tmp_path / "cut.mcap"
+    shutil.copyfile(path, cut)  # what the disk holds at the moment of a SIGKILL
+    flushed = cut.stat().st_size
+    with pytest.raises(DataError, match="recover=True"):
+        read_trial(cut, recover=False)
+    log = read_trial(cut, recover=True)
+    assert log.recovered and log.aborted and log.summary is None
+    assert len(log.steps) == 101
+    assert [s["t"] for s in log.steps] == [r.t for r in records[:101]]
+    # a cut in the middle of a chunk: the complete chunks before it are returned
+    half = tmp_path / "half.mcap"
+    half.write_bytes(cut.read_bytes()[: int(flushed * 0.7)])
+    part = read_trial(half, recover=True)
+    assert part.recovered and 0 < len(part.steps) < len(log.steps)
+
+
+def test_garbage_is_a_data_error(tmp_path):
+    p = tmp_path / "junk.mcap"
+    p.write_bytes(b"not an mcap file at all")
+    with pytest.raises(DataError):
+        read_trial(p)
+
+
+def test_rerun_decodes_the_mcap_into_transforms_and_plottable_fields(tmp_path, records):
+    from rerun.chunk import McapReader
+
+    path = tmp_path / "trial1.mcap"
+    _write(path, records)
+    comps: dict[str, set[str]] = {}
+    types: dict[str, str] = {}
+    for chunk in McapReader(path).stream().to_chunks():
+        rb = chunk.to_record_batch()
+        comps.setdefault(chunk.entity_path, set()).update(rb.schema.names)
+        for f in rb.schema:
+            types[f"{chunk.entity_path}:{f.name}"] = str(f.type)
+    assert "Transform3D:translation" in comps["/tf"]
+    assert "InstancePoses3D:translations" in comps["/ee_pose"]
+    assert "TextLog:text" in comps["/events"]
+    step_type = types["/step:ilsa_study.StepRecord:message"]
+    for field in ("user_x: double", "robot_x: double", "cosine: double", "executed_code: int32"):
+        assert field in step_type.replace("non-null ", "")
+    assert not any("McapMessage" in c or "raw" in c.lower() for cs in comps.values() for c in cs)
+
+
+def test_rerun_recovers_a_cut_mcap(tmp_path, records):
+    from rerun.chunk import McapReader
+
+    path = tmp_path / "trial1.mcap"
+    lg = TrialLogger(path, trial_metadata(), flush_interval_s=1e9)
+    for r in records:
+        lg(r, None, None)
+    lg.flush()
+    cut = tmp_path / "cut.mcap"
+    shutil.copyfile(path, cut)
+    n = sum(c.num_rows for c in McapReader(cut, recover=True).stream().to_chunks()
+            if c.entity_path == "/step" and "ilsa_study.StepRecord:message" in c.to_record_batch().schema.names)
+    assert n == len(records)
+
+
+def test_quaternions_match_the_project_rotation_convention():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        rpy = rng.uniform(-3, 3, 3)
+        x, y, z, w = rpy_to_quaternion(rpy)
+        r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                      [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+        np.testing.assert_allclose(r, rpy_to_matrix(rpy), atol=1e-12)
+
+
+def test_rerun_recording_passes_rrd_verify(tmp_path, records):
+    rec = RerunTrialRecorder(tmp_path / "trial1.rrd", trial_metadata(), obstacles=[SHELF],
+                             link_positions=lambda _o: np.zeros((7, 3)))
+    for r in records:
+        rec(r, object(), None)
+    out = rec.flush(synth_summary(records))
+    exe = shutil.which("rerun")
+    if exe is None:
+        pytest.skip("rerun CLI not installed")
+    r = subprocess.run([exe, "rrd", "verify", str(out)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+
+
+def test_questionnaires_and_trial_logs_are_found_under_a_study(tmp_path, records):
+    root = tmp_path
+    t = root / "participants" / "PABC123" / "trials" / "ilsa" / "cereal"
+    _write(t / "trial1.mcap", records[:10])
+    _write(t / "trial2.aborted1.mcap", records[:10], summary=False).close_aborted("test")
+    q = QuestionnaireLogger(root / "participants" / "PABC123" / "questionnaires" / "ilsa-cereal.mcap")
+    q.answer("PABC123", "G1", "ilsa", "cereal", "feel_in_control", 6, True)
+    q.answer("PABC123", "G1", "ilsa", "cereal", "no_errors", 3, True)
+    q.finish()
+    assert [p.name for p in iter_trial_logs(root)] == ["trial1.mcap"]
+    assert len(list(iter_trial_logs(root, include_aborted=True))) == 2
+    answers = read_questionnaires(root)
+    assert answers == [
+        {"participant": "PABC123", "group": "G1", "condition": "ilsa", "task": "cereal", "item": "feel_in_control",
+         "response": 6, "simulated": True},
+        {"participant": "PABC123", "group": "G1", "condition": "ilsa", "task": "cereal", "item": "no_errors",
+         "response": 3, "simulated": True}]
+    assert read_trial(t / "trial2.aborted1.mcap").aborted
