@@ -59,7 +59,7 @@ def analyze(
 ) -> AnalysisResult:
     """Analyse the study in `study_dir` into `out_dir` (created if needed).
 
-    jobs: worker processes for reading logs (default: CPUs available, at most 4).
+    jobs: worker processes for reading logs (default 1: the indexed read is ~2 ms per file).
     log: where exclusions and recovered files are reported, one line each (None: nowhere; they are
     in the report and `exclusions.csv` regardless).
     Raises DataError when the directory is missing or holds no trial log, or when `out_dir` is an

@@ -8,6 +8,7 @@ was read only after recovery (lost footer/index) is listed in `recovered`.
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -207,15 +208,96 @@ def _reader_api() -> tuple[Callable, Callable, Callable]:
     return mcap_log.iter_trial_logs, mcap_log.read_trial, mcap_log.read_questionnaires
 
 
+@dataclass
+class _IndexedLog:
+    """Metadata and summary of an intact trial log, read through the MCAP index."""
+
+    metadata: dict
+    summary: dict | None
+    steps: None = None
+    recovered: bool = False
+    aborted: bool = False
+
+
+_RECORD_HEADER_BYTES = 9
+"""An MCAP record starts with a 1-byte opcode and a uint64 content length (MCAP spec, 'Records')."""
+
+
+class _Damaged(Exception):
+    """A chunk of the file fails its CRC (bytes changed after writing)."""
+
+
+def read_indexed(path: str | Path) -> _IndexedLog | None:
+    """Fast path for an intact log: check every indexed chunk's CRC (decompressing, without parsing
+    the per-step messages), then read only /trial/metadata and /trial/summary through the index.
+
+    Returns None when the file has no footer/index or lacks either message (the caller then uses
+    the platform's recovering reader); raises `_Damaged` naming the first bad chunk. Decoding uses
+    the platform's own message converters, so the result equals `read_trial`'s metadata/summary.
+    """
+    from mcap.data_stream import ReadDataStream
+    from mcap.opcode import Opcode
+    from mcap.reader import make_reader
+    from mcap.records import Chunk
+    from mcap.stream_reader import CRCValidationError, get_chunk_data_stream
+
+    from study.logs import ilsa_study_pb2 as pb
+    from study.logs.mcap_log import metadata_from_message, summary_from_message
+
+    with open(path, "rb") as f:
+        try:
+            reader = make_reader(f, validate_crcs=True)
+            info = reader.get_summary()
+        except Exception:  # no footer or summary section (cut by a crash): the recovering reader judges
+            return None
+        if info is None:
+            return None
+        for ci in info.chunk_indexes:
+            f.seek(ci.chunk_start_offset)
+            raw = f.read(ci.chunk_length)
+            where = f"chunk at byte {ci.chunk_start_offset}"
+            if len(raw) != ci.chunk_length or raw[0] != Opcode.CHUNK:
+                raise _Damaged(f"{where} is missing or not a chunk record")
+            try:
+                chunk = Chunk.read(ReadDataStream(io.BytesIO(raw[_RECORD_HEADER_BYTES:])))
+                get_chunk_data_stream(chunk, validate_crc=True)  # decompress + CRC of the content
+            except CRCValidationError as e:
+                raise _Damaged(f"{where} fails its CRC check ({type(e).__name__})") from None
+            except Exception as e:  # a garbled length or compression stream
+                raise _Damaged(f"{where} cannot be decoded ({type(e).__name__})") from None
+        try:
+            meta = summary = None
+            for _, channel, msg in reader.iter_messages(topics=["/trial/metadata", "/trial/summary"]):
+                if channel.topic == "/trial/metadata":
+                    meta = metadata_from_message(pb.TrialMetadata.FromString(msg.data))
+                else:
+                    summary = summary_from_message(pb.TrialSummary.FromString(msg.data))
+        except Exception:
+            return None
+    if meta is None or summary is None:
+        return None
+    aborted = bool(summary.get("aborted")) or ".aborted" in Path(path).name
+    return _IndexedLog(metadata=meta, summary=summary, aborted=aborted)
+
+
 def _read_one(path: str) -> tuple[str, dict | None, str | None]:
     """Read one log into a row (worker function; module level so it pickles)."""
     _, read_trial, _ = _reader_api()
+    damaged = None
     try:
-        log = read_trial(Path(path), recover=True)
+        log = read_indexed(path)
+    except _Damaged as e:
+        log, damaged = None, str(e)
+    try:
+        if log is None:
+            log = read_trial(Path(path), recover=True)
     except DataError as e:
         return path, None, f"unreadable: {e}"
     except Exception as e:  # a damaged file must never stop the analysis; the reason is reported
         return path, None, f"unreadable ({type(e).__name__}): {e}"
+    if damaged is not None:  # a changed byte: nothing from this file is trusted
+        n = len(getattr(log, "steps", None) or [])
+        return path, None, f"damaged: {damaged}; excluded ({n} complete steps precede the damage)"
     try:
         return path, trial_row(log, path), None
     except DataError as e:
@@ -257,13 +339,9 @@ def _read_answers(root: Path, read_questionnaires: Callable) -> tuple[list[dict]
     return answers, exclusions
 
 
-def default_jobs() -> int:
-    """Worker processes for reading logs: the CPUs this process may use, at most 4."""
-    try:
-        n = len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - non-Linux
-        n = os.cpu_count() or 1
-    return max(1, min(4, n))
+DEFAULT_JOBS = 1
+"""Reading an intact log through its index takes ~2 ms, so worker processes (~1 s to start with
+their imports) pay off only for thousands of files; `jobs` > 1 enables them."""
 
 
 def load_study(study_dir: str | os.PathLike, *, jobs: int | None = None) -> LoadedStudy:
@@ -288,7 +366,7 @@ def load_study(study_dir: str | os.PathLike, *, jobs: int | None = None) -> Load
     rows: list[dict] = []
     exclusions: list[Exclusion] = []
     recovered: list[str] = []
-    for path, row, reason in _map_paths(paths, default_jobs() if jobs is None else jobs):
+    for path, row, reason in _map_paths(paths, DEFAULT_JOBS if jobs is None else jobs):
         rel = _rel(Path(path), root)
         if row is None:
             exclusions.append(Exclusion(rel, reason or "unreadable"))

@@ -35,9 +35,9 @@ WILCOXON_EXACT_MAX_N = 50
 `method='auto'` switches to the normal approximation above 50 (scipy.stats.wilcoxon docs)."""
 
 PERMUTATION_MAX_N = 13
-"""With ties or zeros, the exact conditional (permutation) p-value is used up to this many pairs:
-2**13 = 8192 sign patterns fit in `PermutationMethod`'s default 9999 resamples, so scipy enumerates
-them all and the p-value is deterministic (scipy.stats.wilcoxon docs, `method='auto'`)."""
+"""With ties, the exact conditional p-value (all 2**n sign assignments enumerated) is used up to this
+many non-zero differences; the same bound scipy's `method='auto'` uses for its permutation test
+(2**13 = 8192 <= 9999 resamples, so that test is exhaustive too; scipy.stats.wilcoxon docs)."""
 
 PERMUTATION_RESAMPLES = 9999
 """`scipy.stats.PermutationMethod` default; >= 2**PERMUTATION_MAX_N so enumeration is exhaustive."""
@@ -136,6 +136,33 @@ def rank_biserial_independent(x: np.ndarray, y: np.ndarray) -> float:
     return float((np.count_nonzero(diff > 0) - np.count_nonzero(diff < 0)) / diff.size)
 
 
+def signed_rank_exact_conditional_p(d: np.ndarray, alternative: str = "two-sided") -> float:
+    """Exact conditional p-value of the signed-rank statistic R+ for differences d (n,) with ties
+    and/or zeros: zeros dropped, average ranks of |d| kept fixed, all 2**n sign assignments
+    enumerated (n <= PERMUTATION_MAX_N). Two-sided p = min(1, 2 min(P(T >= t), P(T <= t))), the
+    definition of `scipy.stats.permutation_test`, so this equals
+    `scipy.stats.wilcoxon(..., method=PermutationMethod())` at a fraction of its cost."""
+    d = np.asarray(d, dtype=float)
+    d = d[d != 0]
+    n = d.size
+    if n == 0:
+        return float("nan")
+    if n > PERMUTATION_MAX_N:
+        raise ValueError(f"exact enumeration is limited to n <= {PERMUTATION_MAX_N}, got {n}")
+    ranks = ss.rankdata(np.abs(d), method="average")  # (n,)
+    t_obs = float(ranks[d > 0].sum())
+    signs = (np.arange(2**n)[:, None] >> np.arange(n)[None, :]) & 1  # (2**n, n): every sign pattern
+    null = signs @ ranks  # (2**n,) R+ under each pattern
+    tol = 1e-9 * max(1.0, abs(t_obs))  # ranks are multiples of 1/2: the sums are exact up to rounding
+    greater = float(np.mean(null >= t_obs - tol))
+    less = float(np.mean(null <= t_obs + tol))
+    if alternative == "greater":
+        return greater
+    if alternative == "less":
+        return less
+    return min(1.0, 2.0 * min(greater, less))
+
+
 # ---------------------------------------------------------------------------------------------
 # Array-level tests
 # ---------------------------------------------------------------------------------------------
@@ -184,12 +211,19 @@ def wilcoxon_arrays(
         p_min = min(1.0, 2.0 / 2.0**n_nonzero) if alternative == "two-sided" else 1.0 / 2.0**n_nonzero
         if p_min > ALPHA:
             notes.append(f"smallest attainable p with n={n_nonzero} is {p_min:.4g} > {ALPHA}")
-    elif d.size <= PERMUTATION_MAX_N:
-        method_arg = ss.PermutationMethod(n_resamples=PERMUTATION_RESAMPLES)
-        method_txt = (
-            f"method=PermutationMethod(n_resamples={PERMUTATION_RESAMPLES}) "
-            f"(exact conditional: all 2**{d.size} sign patterns enumerated; ties or zeros present)"
+    elif n_nonzero <= PERMUTATION_MAX_N:
+        row.update(
+            statistic=float(min(r_plus, r_minus)) if alternative == "two-sided" else float(r_plus),
+            p_value=signed_rank_exact_conditional_p(d, alternative),
+            effect_size=(r_plus - r_minus) / (r_plus + r_minus),
+            method=(
+                f"exact conditional signed-rank test (ties present): all 2**{n_nonzero} sign assignments of the "
+                f"average ranks enumerated, zero_method='wilcox', alternative='{alternative}'; equals "
+                f"scipy.stats.wilcoxon(a, b, method=PermutationMethod(n_resamples={PERMUTATION_RESAMPLES}), zero_method='wilcox')"
+            ),
+            note="; ".join(notes),
         )
+        return row
     else:
         method_arg = "asymptotic"
         method_txt = "method='asymptotic' (normal approximation, tie-corrected)"

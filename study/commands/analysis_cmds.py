@@ -16,7 +16,7 @@ from study.cli import app
 def analyze(
     study_dir: Annotated[Path, typer.Argument(help="Study directory whose MCAP trial logs are analysed.")],
     out: Annotated[Path, typer.Option("--out", "-o", help="Output directory (created if missing).")],
-    jobs: Annotated[int, typer.Option(help="Worker processes for reading logs (0: CPUs available, at most 4).", min=0)] = 0,
+    jobs: Annotated[int, typer.Option(help="Worker processes for reading logs (1: in this process).", min=1)] = 1,
 ) -> None:
     """Analyse a study from its logs alone: trials.csv, likert.csv, tests.csv (each with a JSON
     codebook), report.md, tables/*.tex and figures/*.png under OUT. Excluded or recovered files
@@ -24,7 +24,7 @@ def analyze(
     from analysis import analyze as run_analysis
 
     try:
-        result = run_analysis(study_dir, out, jobs=jobs or None, log=sys.stderr)
+        result = run_analysis(study_dir, out, jobs=jobs, log=sys.stderr)
     except IlsaError as e:  # one line, exit 2, also when the app is invoked without `main()`
         print(f"error: {e}", file=sys.stderr)
         raise typer.Exit(2) from None
