@@ -20,6 +20,8 @@ the way the paper's users did, through the same 3-D stick input a person produce
   stop), ends the submovement at once: the participant sees it.
 - **Reaction delay.** Every input reaches the device `reaction_s` late (a FIFO of control steps);
   human simple visual reaction time is about 0.2-0.3 s (Welford 1980; Jensen 2006).
+- **Containers.** A phase target inside an obstacle box (the bottle's place in the drawer) is
+  reached from above: the participant releases at the box's top plus `CLEARANCE`.
 - **Gripper.** At a phase target it dwells `decision_s` (checking the alignment), then toggles the
   gripper if the phase ends with the other gripper state. If the phase does not advance within
   `GRASP_CHECK_S` it toggles back and retries with half the alignment tolerance.
@@ -71,6 +73,9 @@ BACKOFF_S = 0.5
 """[s] how long the participant backs away from an obstacle after touching it."""
 MIN_ALIGN_TOL = 0.004
 """[m] the finest alignment a participant aims for on retries."""
+REALIGN_FACTOR = 3.0
+"""Once at a phase target, the participant moves again only if the tool is this many alignment
+tolerances away (hysteresis: it does not chase the last millimetre while rotating or gripping)."""
 STOPPED_FRACTION = 0.25
 """The robot counts as stopped when it moved less than this fraction of the commanded translation
 (plus `STOPPED_SLACK`) in a step that executed a motion (the policy's or the user's)."""
@@ -222,7 +227,9 @@ class SimulatedParticipant:
         self._await_until: float | None = None  # waiting for the phase to advance after a toggle
         self._hesitated = False
         self._was_paused = False
-        self._aim: np.ndarray | None = None  # perceived phase target of the current submovement
+        self._aim: np.ndarray | None = None  # perception error (3,) [m] of the current submovement
+        self._target_obj: str | None = None
+        self._arrived = False  # at the phase target (translation done)
 
     def close(self) -> None:
         pass
@@ -240,12 +247,20 @@ class SimulatedParticipant:
         self._phase = obs.phase
         p = self._phases[min(obs.phase, len(self._phases) - 1)]
         vias = self._task.safe_route(self._layout, obs.phase, np.asarray(obs.ee_pos, float))
-        self._route = [np.asarray(obs.ee_pos, float)] + [np.asarray(v, float) for v in vias] + [p.target_pos]
+        target = np.array(p.target_pos, dtype=float)
+        for box in self._obstacles(obs):  # a target inside an open container (the drawer):
+            if box.contains(target):  # release above it, the hand clear of its walls
+                target[2] = box.center[2] + box.half[2] + CLEARANCE
+        self._route = [np.asarray(obs.ee_pos, float)] + [np.asarray(v, float) for v in vias] + [target]
+        # a target at an object (cup, handle, bottle) follows the object if it gets pushed
+        self._target_obj = next((k for k in self._layout.objects if k != obs.grasped
+                                 and np.linalg.norm(self._layout.obj(k) - p.target_pos) < 1e-3), None)
         self._idx = 1
         self._tol = self.profile.align_tol
         self._await_until = None
         self._hesitated = False
         self._aim = None
+        self._arrived = False
 
     def _hold(self) -> UserInput:
         return UserInput(rotation_mode=self._mode)
@@ -283,10 +298,13 @@ class SimulatedParticipant:
                 return self._hold()
             self._await_until = None  # it did not: undo the toggle and retry more precisely
             self._tol = max(MIN_ALIGN_TOL, self._tol / 2)
+            self._arrived = False
             self._grip = 1.0 - self._grip
             return UserInput(rotation_mode=self._mode, gripper_toggle=True)
 
         # translation: follow the route to the phase target
+        if self._target_obj is not None and self._target_obj in obs.objects:
+            self._route[-1] = np.asarray(obs.objects[self._target_obj], dtype=float)
         final = self._route[-1]
         while self._idx < len(self._route) - 1:
             if np.linalg.norm(self._route[self._idx] - pos) < VIA_TOL:
@@ -303,17 +321,20 @@ class SimulatedParticipant:
             tol = self._tol
             if self._aim is not None:
                 stopped = last is not None and _stopped(last, pos)
-                if np.linalg.norm(self._aim - pos) <= tol:  # believes it has arrived: look again
+                if np.linalg.norm(final + self._aim - pos) <= tol:  # believes it has arrived: look again
                     self._aim = None
                     self._busy_until = t + prof.reaction_s
                     return self._hold()
                 if stopped:  # the robot stopped (at the target, or blocked): look again now
                     self._aim = None
-            need_move = self._aim is not None or np.linalg.norm(final - pos) > tol
+            # once at the target (rotating, or about to grip) it only re-aligns for a clear miss
+            slack = REALIGN_FACTOR if (self._mode or self._arrived) else 1.0
+            need_move = self._aim is not None or np.linalg.norm(final - pos) > slack * tol
+            self._arrived = not need_move
             if need_move and self._aim is None:
                 dist = float(np.linalg.norm(final - pos))
-                self._aim = final + self._trial_rng.normal(0.0, prof.perception * dist, size=3)
-            goal = self._aim if self._aim is not None else final
+                self._aim = self._trial_rng.normal(0.0, prof.perception * dist, size=3)
+            goal = final + self._aim if self._aim is not None else final
         if need_move:
             if self._mode:  # back to translation mode first
                 return self._switch_mode(t)
