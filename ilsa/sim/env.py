@@ -3,8 +3,10 @@
 One control step (`SimConfig.control_dt`, 50 ms by default):
 1. Release: if something is held and the gripper command is open (< 0.5), the grasp weld goes off.
 2. Target: the Cartesian delta of the command is applied to the *measured* TCP pose (position plus
-   delta_pos; rotation from the measured X-Y-Z angles plus delta_rpy), so an arm that is blocked by
-   an obstacle never winds up more than one step.
+   delta_pos; rotation from the X-Y-Z angles plus delta_rpy), so an arm that is blocked by an
+   obstacle does not wind up. (Precisely: to the measured pose moved toward the previous step's
+   commanded pose by at most WINDUP_POS / WINDUP_ROT, one full-scale step, so that servo lag in
+   free space does not accumulate into drift; see `MujocoRobot._reference`.)
 3. IK: damped least squares (`ilsa.sim.ik`) from the measured joints to that pose; the joint change
    is scaled down uniformly (keeping the Cartesian direction) so no joint exceeds the Gen3 speed
    limit (0.8727 rad/s) over the period; joint limits are respected by the solver.
@@ -39,7 +41,7 @@ from ilsa.exceptions import ConfigError, RobotError
 from ilsa.geometry import matrix_to_rpy, rpy_to_matrix
 from ilsa.robot import Command, Observation, StepEvents
 from ilsa.sim.gen3 import ARM_JOINTS, GEN3_JOINT_SPEED_LIMIT, GRIPPER
-from ilsa.sim.ik import DampedLeastSquaresIK, IKConfig
+from ilsa.sim.ik import DampedLeastSquaresIK, IKConfig, rotation_error, rotvec_to_matrix
 from ilsa.sim.scene import TABLE_NAME, Graspable, SceneOptions, SceneSpec, build_scene
 from ilsa.tasks.base import Layout, Progress, TaskSpec, WorldState
 
@@ -57,6 +59,10 @@ GRASP_SQUEEZE = 0.002
 SPEED_MARGIN = 0.97
 """Fraction of the joint speed limit the IK step may use: the servos overshoot a saturated ramp by
 ~1-2 % (measured), so commanding 97 % keeps the measured joint speed within the Gen3 limit."""
+WINDUP_POS = 0.005
+"""[m] most the step reference may lead the measured TCP position (one full-scale step, POS_STEP)."""
+WINDUP_ROT = 0.04
+"""[rad] most the step reference may lead the measured TCP orientation (one full-scale step, ROT_STEP)."""
 GRIPPER_CLOSED = 0.5
 """Gripper commands >= this close the gripper (and may grasp), below it open (and release)."""
 
@@ -185,6 +191,7 @@ class MujocoRobot:
         d.ctrl[self._act_vel] = 0.0
         d.ctrl[self._act_fingers] = 0.0
         mujoco.mj_forward(m, d)
+        self._ref_pos, self._ref_rot = self.tcp_pose()
 
         # contact label tables
         self._labels = sorted(set(self.scene.obstacle_of_geom.values()))
@@ -314,10 +321,10 @@ class MujocoRobot:
             d.eq_active[self._weld[self.held]] = 0
             self.held = None
 
-        # IK target one delta away from the measured pose
+        # IK target one delta away from the reference pose (the measured pose, see `_reference`)
         q_meas = d.qpos[self._qadr].copy()
-        pos = d.site_xpos[self._tcp]
-        rpy = matrix_to_rpy(d.site_xmat[self._tcp].reshape(3, 3))
+        pos, rot = self._reference()
+        rpy = matrix_to_rpy(rot)
         q_t, ep, er = self.ik.solve(q_meas, pos + dpos, rpy_to_matrix(rpy + drpy))
         dq = q_t - q_meas
         big = float(np.max(np.abs(dq)))
@@ -325,6 +332,7 @@ class MujocoRobot:
         if clipped:
             dq *= self._max_dq / big
         q_t = q_meas + dq
+        self._ref_pos, self._ref_rot = self.ik.fk(q_t)  # the pose the joints are now sent to
         self.last_ik_error = (ep, er)
         if timing:
             t1 = time.perf_counter()
@@ -392,6 +400,24 @@ class MujocoRobot:
                         phase_done=phase_done, success=success,
                         extras={"ik_pos_err": ep, "ik_rot_err": er, "speed_clipped": float(clipped)})
         return obs, ev
+
+    def _reference(self) -> tuple[np.ndarray, np.ndarray]:
+        """The pose this step's delta is applied to: the measured TCP pose, moved toward the pose
+        the previous step commanded by at most WINDUP_POS / WINDUP_ROT. Free-space servo lag so
+        does not accumulate (no drift of the orientation), while a blocked arm leans on the
+        obstacle by at most one such bound plus one delta (no wind-up)."""
+        d = self.data
+        pos = d.site_xpos[self._tcp].copy()
+        rot = d.site_xmat[self._tcp].reshape(3, 3).copy()
+        e = self._ref_pos - pos
+        n = float(np.linalg.norm(e))
+        if n > WINDUP_POS:
+            e *= WINDUP_POS / n
+        w = rotation_error(self._ref_rot, rot)
+        a = float(np.linalg.norm(w))
+        if a > WINDUP_ROT:
+            w *= WINDUP_ROT / a
+        return pos + e, rotvec_to_matrix(w) @ rot
 
     def _observation(self, ee_pos: np.ndarray | None = None, ee_rpy: np.ndarray | None = None,
                      objects: dict[str, np.ndarray] | None = None, opening: float | None = None) -> Observation:

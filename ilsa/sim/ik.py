@@ -64,6 +64,16 @@ def rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
     return v * angle
 
 
+def rotvec_to_matrix(w: np.ndarray) -> np.ndarray:
+    """Rotation vector (3,) [rad] -> rotation matrix (3, 3) (Rodrigues)."""
+    a = float(np.linalg.norm(w))
+    if a < 1e-12:
+        return np.eye(3)
+    k = np.asarray(w, dtype=float) / a
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(a) * kx + (1.0 - np.cos(a)) * (kx @ kx)
+
+
 class DampedLeastSquaresIK:
     """DLS IK for one site of `model` over the given hinge joints (their qpos/dof addresses).
 

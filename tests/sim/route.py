@@ -100,3 +100,26 @@ def run_route(robot: MujocoRobot, layout: Layout, max_steps: int = 3000, tol: fl
         while log.steps < max_steps and abs(robot.gripper - grip) > 1e-6 and not log.success:
             do(Command(np.zeros(3), np.zeros(3), grip))
     return log
+
+
+def drive_to(robot: MujocoRobot, pos, rpy=(0.0, 0.0, 0.0), grip: float = 0.0, tol: float = 0.004,
+             max_steps: int = 400) -> tuple[Observation, list[StepEvents]]:
+    """Step toward (pos, rpy) at full speed until within `tol` [m] / 0.02 rad (or `max_steps`)."""
+    obs = robot._observation()
+    events: list[StepEvents] = []
+    for _ in range(max_steps):
+        if (np.linalg.norm(obs.ee_pos - np.asarray(pos)) <= tol
+                and np.max(np.abs(wrap_angle(np.asarray(rpy) - obs.ee_rpy))) <= 0.02):
+            break
+        obs, ev = robot.step(_cmd_toward(obs, np.asarray(pos, float), np.asarray(rpy, float), grip))
+        events.append(ev)
+    return obs, events
+
+
+def hold(robot: MujocoRobot, grip: float, steps: int) -> tuple[Observation, list[StepEvents]]:
+    """Zero motion with gripper command `grip` for `steps` periods."""
+    obs, events = robot._observation(), []
+    for _ in range(steps):
+        obs, ev = robot.step(Command(np.zeros(3), np.zeros(3), grip))
+        events.append(ev)
+    return obs, events
