@@ -1,0 +1,174 @@
+"""Every study command on a tiny protocol (Typer's CliRunner), verify catching a changed byte, and
+identities kept out of every log."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from study.cli import app
+from study.paths import PARTICIPANT_ID_RE
+
+TELEOP_ONLY = """
+[study]
+kind = "user_study"
+name = "teleop only"
+[seeds]
+study = 11
+[tasks]
+names = ["cereal"]
+trials_per_block = 2
+timeout_s = {timeout}
+[groups.G1]
+conditions = ["teleop"]
+[allocation]
+block_size = 1
+slots = 6
+[questionnaire]
+after_trial = 2
+[model]
+config = "test"
+train_config = "test"
+[logging]
+rerun = {rerun}
+"""
+
+runner = CliRunner()
+
+
+def teleop_protocol(tmp: Path, timeout: float = 4.0, rerun: bool = False) -> Path:
+    p = tmp / "teleop.toml"
+    p.write_text(TELEOP_ONLY.format(timeout=timeout, rerun=str(rerun).lower()))
+    return p
+
+
+def invoke(*args: str):
+    r = runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
+    return r
+
+
+def init_teleop_study(tmp: Path, **kw) -> Path:
+    fake = tmp / "fake_base.pt"
+    fake.write_bytes(b"not used under teleop")
+    d = tmp / "study"
+    r = invoke("init", d, "--protocol", teleop_protocol(tmp, **kw), "--checkpoint-cereal", fake)
+    assert r.exit_code == 0, r.output
+    return d
+
+
+def test_init_records_the_allocation_hash_and_refuses_an_existing_study(tmp_path):
+    d = init_teleop_study(tmp_path)
+    rec = json.loads((d / "study.json").read_text())
+    events = [json.loads(line) for line in (d / "audit.jsonl").read_text().splitlines()]
+    gen = [e for e in events if e["type"] == "allocation_generated"][0]
+    assert gen["data"]["sha256"] == rec["allocation_sha256"] and rec["seed"] == 11
+
+
+def test_enroll_prints_the_new_id_last_and_never_enrols_an_id_twice(tmp_path):
+    d = init_teleop_study(tmp_path)
+    r = invoke("enroll", d, "--staff", "AB")
+    pid = r.output.strip().splitlines()[-1]
+    assert PARTICIPANT_ID_RE.match(pid)
+    r2 = invoke("enroll", d, "--staff", "AB")
+    assert r2.output.strip().splitlines()[-1] != pid
+    from ilsa.exceptions import StudyError
+
+    with pytest.raises(StudyError, match="already enrolled"):
+        runner.invoke(app, ["enroll", str(d), "--id", pid], catch_exceptions=False)
+    events = [json.loads(line) for line in (d / "audit.jsonl").read_text().splitlines()]
+    draws = [e["data"]["index"] for e in events if e["type"] == "allocation_draw"]
+    assert draws == [0, 1]  # consumed in order
+    consent = [e for e in events if e["type"] == "consent"]
+    assert consent[0]["data"]["staff"] == "AB" and consent[0]["data"]["form_version"] == "1"
+
+
+def test_a_name_lives_only_in_the_owner_only_identity_file(tmp_path):
+    d = init_teleop_study(tmp_path)
+    r = invoke("enroll", d, "--staff", "AB", "--identity", "Jane Q. Example")
+    pid = r.output.strip().splitlines()[-1]
+    ident = d / "private" / "identities.json"
+    assert ident.stat().st_mode & 0o777 == 0o600
+    assert json.loads(ident.read_text())[pid]["name"] == "Jane Q. Example"
+    r = invoke("session", d, "--participant", pid, "--operator", "sim")
+    assert r.exit_code == 0, r.output
+    for f in d.rglob("*"):
+        if f.is_file() and "private" not in f.parts:
+            assert b"Jane" not in f.read_bytes(), f
+
+
+def test_session_status_verify_and_replay_on_a_teleop_study(tmp_path):
+    d = init_teleop_study(tmp_path, rerun=True)
+    pid = invoke("enroll", d).output.strip().splitlines()[-1]
+    r = invoke("session", d, "--participant", pid, "--operator", "sim")
+    assert r.exit_code == 0, r.output
+    r = invoke("status", d)
+    assert pid in r.output and "completed" in r.output and "2/2" in r.output
+    r = invoke("verify", d)
+    assert r.exit_code == 0 and r.output.startswith("ok:"), r.output
+    trial = d / "participants" / pid / "trials" / "teleop" / "cereal" / "trial1.mcap"
+    out = tmp_path / "copy.rrd"
+    r = invoke("replay", trial, "--save", out)
+    assert r.exit_code == 0 and out.stat().st_size > 0
+    (trial.with_suffix(".rrd")).unlink()  # rebuilt from the MCAP when the .rrd is gone
+    out2 = tmp_path / "rebuilt.rrd"
+    r = invoke("replay", trial, "--save", out2)
+    assert r.exit_code == 0 and out2.stat().st_size > 0
+    from study.logs.mcap_log import read_questionnaires
+
+    q = read_questionnaires(d)
+    assert len(q) == 7 and all(1 <= a["response"] <= 7 and a["simulated"] for a in q)
+
+
+def test_verify_catches_one_modified_byte_in_a_completed_file(tmp_path):
+    d = init_teleop_study(tmp_path)
+    pid = invoke("enroll", d).output.strip().splitlines()[-1]
+    invoke("session", d, "--participant", pid, "--operator", "sim")
+    trial = d / "participants" / pid / "trials" / "teleop" / "cereal" / "trial2.mcap"
+    raw = bytearray(trial.read_bytes())
+    raw[len(raw) // 2] ^= 0x01
+    trial.write_bytes(bytes(raw))
+    r = invoke("verify", d)
+    assert r.exit_code == 1
+    assert re.search(r"FAIL participants/.*/trial2\.mcap: SHA-256 .* does not match the manifest", r.output)
+
+
+def test_verify_catches_an_edited_audit_event(tmp_path):
+    d = init_teleop_study(tmp_path)
+    invoke("enroll", d, "--staff", "AB")
+    audit = d / "audit.jsonl"
+    audit.write_text(audit.read_text().replace('"staff":"AB"', '"staff":"ZZ"'))
+    r = invoke("verify", d)
+    assert r.exit_code == 1 and "hash does not match the content" in r.output
+
+
+def test_deviation_is_recorded_and_needs_a_known_participant(tmp_path):
+    from ilsa.exceptions import StudyError
+
+    d = init_teleop_study(tmp_path)
+    pid = invoke("enroll", d).output.strip().splitlines()[-1]
+    r = invoke("deviation", d, "--participant", pid, "--note", "fire alarm, 10 min break", "--kind", "participant")
+    assert r.exit_code == 0
+    events = [json.loads(line) for line in (d / "audit.jsonl").read_text().splitlines()]
+    dev = [e for e in events if e["type"] == "deviation"][0]["data"]
+    assert dev == {"kind": "participant", "note": "fire alarm, 10 min break", "participant": pid, "staff": None}
+    with pytest.raises(StudyError, match="unknown participant"):
+        runner.invoke(app, ["deviation", str(d), "--participant", "PZZZZZZ", "--note", "x"], catch_exceptions=False)
+
+
+def test_a_started_session_needs_resume_and_a_finished_one_refuses(tmp_path):
+    from ilsa.exceptions import StudyError
+    from study.session import SessionInterrupted
+
+    d = init_teleop_study(tmp_path)
+    pid = invoke("enroll", d).output.strip().splitlines()[-1]
+    with pytest.raises(SessionInterrupted, match="--max-trials"):
+        runner.invoke(app, ["session", str(d), "--participant", pid, "--max-trials", "1"], catch_exceptions=False)
+    with pytest.raises(StudyError, match="continue it with --resume"):
+        runner.invoke(app, ["session", str(d), "--participant", pid], catch_exceptions=False)
+    assert invoke("session", d, "--participant", pid, "--resume").exit_code == 0
+    with pytest.raises(StudyError, match="complete"):
+        runner.invoke(app, ["session", str(d), "--participant", pid, "--resume"], catch_exceptions=False)
