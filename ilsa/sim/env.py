@@ -4,9 +4,9 @@ One control step (`SimConfig.control_dt`, 50 ms by default):
 1. Release: if something is held and the gripper command is open (< 0.5), the grasp weld goes off.
 2. Target: the Cartesian delta of the command is applied to the *measured* TCP pose (position plus
    delta_pos; rotation from the X-Y-Z angles plus delta_rpy), so an arm that is blocked by an
-   obstacle does not wind up. (Precisely: to the measured pose moved toward the previous step's
-   commanded pose by at most WINDUP_POS / WINDUP_ROT, one full-scale step, so that servo lag in
-   free space does not accumulate into drift; see `MujocoRobot._reference`.)
+   obstacle does not wind up. (Precisely: the orientation part starts from the measured orientation
+   turned toward the previous step's commanded one by at most WINDUP_ROT, one full-scale step, so
+   servo lag does not accumulate into orientation drift; see `MujocoRobot._reference`.)
 3. IK: damped least squares (`ilsa.sim.ik`) from the measured joints to that pose; the joint change
    is scaled down uniformly (keeping the Cartesian direction) so no joint exceeds the Gen3 speed
    limit (0.8727 rad/s) over the period; joint limits are respected by the solver.
@@ -59,8 +59,6 @@ GRASP_SQUEEZE = 0.002
 SPEED_MARGIN = 0.97
 """Fraction of the joint speed limit the IK step may use: the servos overshoot a saturated ramp by
 ~1-2 % (measured), so commanding 97 % keeps the measured joint speed within the Gen3 limit."""
-WINDUP_POS = 0.005
-"""[m] most the step reference may lead the measured TCP position (one full-scale step, POS_STEP)."""
 WINDUP_ROT = 0.04
 """[rad] most the step reference may lead the measured TCP orientation (one full-scale step, ROT_STEP)."""
 GRIPPER_CLOSED = 0.5
@@ -402,22 +400,21 @@ class MujocoRobot:
         return obs, ev
 
     def _reference(self) -> tuple[np.ndarray, np.ndarray]:
-        """The pose this step's delta is applied to: the measured TCP pose, moved toward the pose
-        the previous step commanded by at most WINDUP_POS / WINDUP_ROT. Free-space servo lag so
-        does not accumulate (no drift of the orientation), while a blocked arm leans on the
-        obstacle by at most one such bound plus one delta (no wind-up)."""
+        """The pose this step's delta is applied to: the measured TCP position, and the measured
+        TCP orientation turned toward the orientation the previous step commanded by at most
+        WINDUP_ROT. So servo lag and contact torques do not accumulate into a drift of the
+        orientation, while a blocked arm leans on the obstacle by at most one delta (position) or
+        WINDUP_ROT plus one delta (orientation): no wind-up. (An integrating position reference
+        was tried and rejected: a user or policy that closes the loop on the measured position
+        then sees servo overshoot and sets up a +-5 mm limit cycle.)"""
         d = self.data
         pos = d.site_xpos[self._tcp].copy()
         rot = d.site_xmat[self._tcp].reshape(3, 3).copy()
-        e = self._ref_pos - pos
-        n = float(np.linalg.norm(e))
-        if n > WINDUP_POS:
-            e *= WINDUP_POS / n
         w = rotation_error(self._ref_rot, rot)
         a = float(np.linalg.norm(w))
         if a > WINDUP_ROT:
             w *= WINDUP_ROT / a
-        return pos + e, rotvec_to_matrix(w) @ rot
+        return pos, rotvec_to_matrix(w) @ rot
 
     def _observation(self, ee_pos: np.ndarray | None = None, ee_rpy: np.ndarray | None = None,
                      objects: dict[str, np.ndarray] | None = None, opening: float | None = None) -> Observation:

@@ -29,9 +29,10 @@ class IKConfig:
     """Iterations per control step (a 5 mm / 0.04 rad step converges in 1-2)."""
     reset_iterations: int = 400
     """Iterations for a reset solve from the seed posture."""
-    tol_pos: float = 2e-4
-    """[m] stop when the position error is below this ..."""
-    tol_rot: float = 2e-3
+    tol_pos: float = 2e-5
+    """[m] stop when the position error is below this ... (well below the smallest command that
+    matters: a tolerance is also a dead band for tiny deltas)"""
+    tol_rot: float = 2e-4
     """[rad] ... and the orientation error below this."""
     max_iter_step: float = 0.25
     """[rad] largest joint change in one iteration (keeps long reset solves on one branch)."""

@@ -36,10 +36,13 @@ def test_driving_up_into_the_shelf_board_is_reported_and_blocks_the_arm():
     drive_to(robot, np.array([front - 0.1, y, 0.1]))
     drive_to(robot, np.array([front + 0.08, y, 0.1]))
     board_bottom = layout.params["shelf_top"] - 2 * cereal.SHELF_HALF[2]
-    events = []
+    events, tilt = [], 0.0
     for _ in range(60):
-        _, ev = robot.step(Command(np.array([0, 0, 0.005]), np.zeros(3), 0.0))
+        obs, ev = robot.step(Command(np.array([0, 0, 0.005]), np.zeros(3), 0.0))
         events.append(ev)
+        tilt = max(tilt, float(np.max(np.abs(obs.ee_rpy))))
+    # pressing on the board does not wind the tool's orientation away (bounded reference, WINDUP_ROT)
+    assert tilt < np.radians(2.0)
     touching = [i for i, e in enumerate(events) if "shelf_board" in e.contacts]
     assert touching, "no contact with the board"
     first = touching[0]
