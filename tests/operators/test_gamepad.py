@@ -1,0 +1,92 @@
+"""The gamepad operator: the paper's stick mapping, and clear errors without pygame or a gamepad.
+pygame is an optional extra, so a small stand-in module replaces it where a device is needed."""
+
+from __future__ import annotations
+
+import sys
+import types
+
+import numpy as np
+import pytest
+
+from ilsa.exceptions import OperatorError
+from ilsa.operators import GamepadOperator
+from ilsa.operators.gamepad import GamepadConfig, sticks_to_axes
+from ilsa.robot import Observation, StepEvents
+
+
+def _fake_pygame(n_joysticks: int, axes=(0.0, 0.0, 0.0, 0.0, 0.0), buttons=None):
+    pg = types.ModuleType("pygame")
+    state = {"axes": list(axes), "buttons": dict(buttons or {})}
+
+    class Joystick:
+        def __init__(self, i):
+            self.i = i
+
+        def init(self):
+            pass
+
+        def quit(self):
+            pass
+
+        def get_axis(self, k):
+            return state["axes"][k]
+
+        def get_button(self, k):
+            return state["buttons"].get(k, 0)
+
+    pg.init = lambda: None
+    pg.joystick = types.SimpleNamespace(init=lambda: None, get_count=lambda: n_joysticks, Joystick=Joystick)
+    pg.event = types.SimpleNamespace(pump=lambda: None)
+    return pg, state
+
+
+def test_without_pygame_the_error_says_how_to_install_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "pygame", None)  # makes `import pygame` raise ImportError
+    with pytest.raises(OperatorError) as e:
+        GamepadOperator()
+    assert str(e.value) == ("the gamepad operator needs pygame, which is not installed; "
+                            "install it with: pip install 'ilsa-study[gamepad]'")
+
+
+def test_without_a_gamepad_the_error_says_none_was_found(monkeypatch):
+    pg, _ = _fake_pygame(0)
+    monkeypatch.setitem(sys.modules, "pygame", pg)
+    with pytest.raises(OperatorError) as e:
+        GamepadOperator()
+    assert str(e.value) == ("no gamepad found: connect one (SDL saw 0 joysticks) or use "
+                            "--operator keyboard / --operator sim")
+
+
+def test_a_gamepad_index_beyond_those_present_is_named(monkeypatch):
+    pg, _ = _fake_pygame(1)
+    monkeypatch.setitem(sys.modules, "pygame", pg)
+    with pytest.raises(OperatorError, match="gamepad index 2 is out of range; SDL sees 1 gamepad\\(s\\): valid indices 0..0"):
+        GamepadOperator(GamepadConfig(index=2))
+
+
+def test_left_stick_drives_x_y_and_right_stick_z_with_the_dead_zone():
+    # SDL: up and left are negative. Push left stick up-left, right stick down, one axis in the dead zone.
+    trans, rot = sticks_to_axes(lx=-0.6, ly=-0.8, rx=0.2, ry=0.5, rotation_mode=False)
+    np.testing.assert_allclose(trans, [0.8, 0.6, -0.5])
+    np.testing.assert_array_equal(rot, 0.0)
+    trans, rot = sticks_to_axes(lx=-0.6, ly=0.1, rx=0.9, ry=0.0, rotation_mode=True)
+    np.testing.assert_array_equal(trans, 0.0)
+    np.testing.assert_allclose(rot, [0.6, 0.0, -0.9])
+
+
+def test_buttons_toggle_on_the_press_not_while_held(monkeypatch):
+    pg, state = _fake_pygame(1, axes=(0.0, -1.0, 0.0, 0.0, 0.0))
+    monkeypatch.setitem(sys.modules, "pygame", pg)
+    op = GamepadOperator(realtime=False)
+    op.reset(None, None, "teleop", 0.05)
+    obs = Observation(0.0, np.zeros(3), np.zeros(3), 0.0, {}, 0)
+    state["buttons"] = {0: 1}
+    a = op.act(obs, StepEvents(), None)
+    b = op.act(obs, StepEvents(), None)  # still held: no second toggle
+    state["buttons"] = {1: 1}
+    c = op.act(obs, StepEvents(), None)
+    assert (a.gripper_toggle, b.gripper_toggle, c.gripper_toggle) == (True, False, False)
+    np.testing.assert_allclose(a.translation, [1.0, 0.0, 0.0])
+    assert c.rotation_mode and not a.rotation_mode
+    np.testing.assert_allclose(c.rotation, [0.0, 1.0, 0.0])  # left stick up -> pitch in rotation mode

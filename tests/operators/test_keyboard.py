@@ -1,0 +1,99 @@
+"""The keyboard operator driven through tmux, as a person types: a real terminal, real key presses."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+import textwrap
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ilsa.exceptions import OperatorError
+from ilsa.operators import KeyboardOperator
+from ilsa.state import POS_STEP
+
+REPO = Path(__file__).resolve().parents[2]
+
+DRIVER = textwrap.dedent("""
+    import json, sys
+    sys.path.insert(0, {repo!r})
+    import numpy as np
+    from ilsa.operators import KeyboardOperator
+    from ilsa.tasks import get_task
+    from ilsa.trial import run_trial
+    from tests.operators.fakes import KinematicRobot
+
+    out = sys.argv[1]
+    task = get_task("cereal")
+    layout = task.sample_layouts(0, 1)[0]
+    robot = KinematicRobot(task)
+    op = KeyboardOperator(hold_s=0.3)
+    ready = lambda rec, obs, ev: open(out + ".ready", "w").close() if len(robot.commands) == 1 else None
+    try:
+        res = run_trial(robot, task, layout, "teleop", op, max_time_s=60.0, on_step=ready)
+    finally:
+        op.close()
+    json.dump({{"start": list(layout.start_pos), "end": robot.pos.tolist(),
+               "grippers": [c.gripper for c in robot.commands], "aborted": res.summary.aborted,
+               "steps": res.summary.steps}}, open(out, "w"))
+    print("done")
+    input()
+""")
+
+
+def _wait_for(path: Path, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if path.exists():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+@pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed")
+@pytest.mark.timeout(120)
+def test_keys_typed_into_a_tmux_terminal_move_the_arm_and_toggle_the_gripper(tmp_path):
+    script = tmp_path / "drive.py"
+    script.write_text(DRIVER.format(repo=str(REPO)))
+    out = tmp_path / "out.json"
+    session = f"ilsa-kb-{uuid.uuid4().hex[:8]}"
+    subprocess.run(["tmux", "new-session", "-d", "-s", session, "-x", "200", "-y", "20",
+                    f"{sys.executable} {script} {out}"], check=True)
+    try:
+        assert _wait_for(Path(str(out) + ".ready"), 60), "the keyboard trial did not start"
+        t_ready = time.monotonic()
+        for _ in range(6):  # six presses of 'w' (+x), each moving for hold_s = 0.3 s
+            subprocess.run(["tmux", "send-keys", "-t", session, "w"], check=True)
+            time.sleep(0.15)
+        time.sleep(0.6)
+        subprocess.run(["tmux", "send-keys", "-t", session, "Space"], check=True)
+        time.sleep(0.3)
+        pane = subprocess.run(["tmux", "capture-pane", "-p", "-t", session], capture_output=True, text=True).stdout
+        subprocess.run(["tmux", "send-keys", "-t", session, "q"], check=True)
+        elapsed = time.monotonic() - t_ready
+        assert _wait_for(out, 30), f"the trial did not end on 'q'; screen:\n{pane}"
+        time.sleep(0.2)
+        res = json.loads(out.read_text())
+    finally:
+        subprocess.run(["tmux", "kill-session", "-t", session], capture_output=True)
+    moved = np.asarray(res["end"]) - np.asarray(res["start"])
+    # 6 presses over ~1.5 s: at least the 0.3 s of one press, at most all steps, only along +x
+    assert 6 * POS_STEP <= moved[0] <= res["steps"] * POS_STEP
+    assert abs(moved[1]) < 1e-9 and abs(moved[2]) < 1e-9
+    assert res["grippers"][-1] == 1.0 and res["grippers"][0] == 0.0
+    assert res["aborted"]
+    # paced in real time: one 50 ms control period per step (loose bounds: a shared machine)
+    assert 0.6 * elapsed <= res["steps"] * 0.05 <= 1.3 * elapsed + 0.2
+    assert "[teleop]" in pane and "reach_cup" in pane  # the status line
+
+
+def test_without_a_terminal_the_keyboard_operator_says_so(tmp_path):
+    with open(tmp_path / "f", "w+") as f:
+        with pytest.raises(OperatorError, match="the keyboard operator needs a terminal, but its input is not a TTY"):
+            KeyboardOperator(fd=f.fileno())

@@ -1,0 +1,135 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ilsa.exceptions import ConfigError
+from ilsa.operators import DEAD_ZONE, OPERATORS, Experience, ParticipantProfile, SimulatedParticipant, make_operator
+from ilsa.operators.base import UserInput, apply_dead_zone
+from ilsa.questionnaire import LIKERT_ITEMS
+from ilsa.records import Executed
+from ilsa.tasks import get_task
+from ilsa.trial import run_trial
+from tests.operators.fakes import KinematicRobot, OraclePolicy, PaperArbiter
+
+
+def test_the_operator_registry_holds_sim_keyboard_gamepad():
+    assert OPERATORS.names() == ["sim", "keyboard", "gamepad"]
+    assert isinstance(make_operator("sim"), SimulatedParticipant)
+    with pytest.raises(KeyError, match="unknown operator 'joystick'; valid: sim, keyboard, gamepad"):
+        make_operator("joystick")
+
+
+def test_the_dead_zone_zeroes_small_axes_and_keeps_the_rest():
+    a = np.array([0.1, -0.24999, 0.25, -0.9])
+    out = apply_dead_zone(a)
+    np.testing.assert_array_equal(out, [0.0, 0.0, 0.25, -0.9])
+    assert a[0] == 0.1  # the input is not modified
+
+
+def test_user_input_clips_and_rejects_bad_shapes():
+    ui = UserInput(translation=[2.0, -3.0, 0.5])
+    np.testing.assert_array_equal(ui.translation, [1.0, -1.0, 0.5])
+    with pytest.raises(ConfigError, match="UserInput.translation must have 3 entries, got shape \\(2,\\)"):
+        UserInput(translation=[1.0, 0.0])
+
+
+def test_sampled_profiles_spread_within_their_stated_ranges_and_repeat_from_a_seed():
+    profs = [ParticipantProfile.sample(np.random.default_rng(s)) for s in range(200)]
+    speed = np.array([p.speed for p in profs])
+    react = np.array([p.reaction_s for p in profs])
+    assert 0.55 <= speed.min() and speed.max() <= 0.95 and speed.std() > 0.08
+    assert 0.15 <= react.min() and react.max() <= 0.40 and abs(np.median(react) - 0.25) < 0.02
+    assert all(0.5 <= p.persistence <= 1.0 for p in profs)
+    assert ParticipantProfile.sample(np.random.default_rng(3)) == ParticipantProfile.sample(np.random.default_rng(3))
+
+
+def test_a_bad_profile_value_is_named():
+    with pytest.raises(ConfigError, match="ParticipantProfile.speed must be in \\(0, 1\\], got 1.5"):
+        ParticipantProfile(speed=1.5)
+
+
+def _trial(condition: str, task_name: str = "cereal", seed: int = 0, profile: ParticipantProfile | None = None):
+    task = get_task(task_name)
+    layout = task.sample_layouts(21, 1)[0]
+    op = SimulatedParticipant(profile or ParticipantProfile(), np.random.default_rng(seed))
+    return run_trial(KinematicRobot(task), task, layout, condition, op, policy=OraclePolicy(),
+                     arbiter=PaperArbiter(), seed=seed)
+
+
+def test_every_stick_value_the_participant_sends_is_zero_or_beyond_the_dead_zone():
+    res = _trial("teleop", "pill")
+    vals = np.abs(np.array([r.executed_action for r in res.records]))
+    assert np.all((vals == 0) | (vals >= DEAD_ZONE))
+
+
+def test_the_reaction_delay_holds_the_first_inputs_back():
+    prof = ParticipantProfile(reaction_s=0.4)  # 8 control steps at 20 Hz
+    res = _trial("teleop", profile=prof)
+    ex = [r.executed for r in res.records[:9]]
+    assert ex[:8] == [Executed.IDLE] * 8 and ex[8] is Executed.USER
+
+
+def test_pour_is_a_roll_in_rotation_mode_after_a_mode_switch():
+    prof = ParticipantProfile(mode_switch_s=1.0)
+    res = _trial("teleop", profile=prof)
+    assert res.summary.success
+    rot = [r for r in res.records if r.rotation_mode]
+    assert rot and all(r.phase == 2 for r in rot)
+    assert min(r.executed_action[3] for r in rot) < -DEAD_ZONE  # negative roll: tipping the cup
+    # the switch costs about mode_switch_s of no input between reaching the pour pose and rolling
+    first = next(i for i, r in enumerate(res.records) if r.rotation_mode)
+    idle = 0
+    for r in reversed(res.records[:first]):
+        if r.executed is not Executed.IDLE:
+            break
+        idle += 1
+    assert idle * 0.05 >= 1.0 - 1e-9
+
+
+def test_shared_autonomy_with_an_obstacle_unaware_policy_produces_overrides():
+    res = _trial("static")
+    assert res.summary.success and res.summary.overrides >= 1 and res.summary.pauses >= res.summary.overrides
+
+
+def _pause_endings(res) -> list[Executed]:
+    ex = [r.executed for r in res.records]
+    return [ex[i + 1] for i in range(len(ex) - 1) if ex[i] is Executed.PAUSED and ex[i + 1] is not Executed.PAUSED]
+
+
+def test_a_persistent_participant_pushes_through_pauses_and_a_hesitant_one_lets_go_first():
+    stubborn = _pause_endings(_trial("static", profile=ParticipantProfile(persistence=1.0)))
+    hesitant = _pause_endings(_trial("static", profile=ParticipantProfile(persistence=0.0)))
+    assert stubborn.count(Executed.USER) >= 3
+    assert hesitant.count(Executed.IDLE) >= stubborn.count(Executed.IDLE) + 3
+
+
+def _exp(**kw) -> Experience:
+    base = dict(condition="ilsa", completion_time_s=60.0)
+    base.update(kw)
+    return Experience(**base)
+
+
+def test_likert_answers_cover_the_seven_items_in_range_and_repeat_from_a_seed():
+    p = SimulatedParticipant(ParticipantProfile(), np.random.default_rng(1))
+    a = p.answer_likert(_exp(), np.random.default_rng(9))
+    b = p.answer_likert(_exp(), np.random.default_rng(9))
+    assert a == b and list(a) == list(LIKERT_ITEMS) and all(1 <= v <= 7 for v in a.values())
+    rec = p.likert_record(_exp(), np.random.default_rng(9))
+    assert rec["operator_kind"] == "simulated" and rec["answers"] == a
+
+
+def test_likert_answers_fall_with_pauses_contacts_and_slow_trials():
+    p = SimulatedParticipant(ParticipantProfile(), np.random.default_rng(1))
+    g = np.random.default_rng(0)
+    smooth = np.mean([list(p.answer_likert(_exp(), g).values()) for _ in range(200)], axis=0)
+    rough = np.mean([list(p.answer_likert(_exp(pauses=6, overrides=4, contacts=3, completion_time_s=150), g).values())
+                     for _ in range(200)], axis=0)
+    assert np.all(rough < smooth - 0.5)
+
+
+def test_experience_is_the_mean_over_trials_and_counts_mode_switches():
+    r1, r2 = _trial("teleop", seed=1), _trial("teleop", seed=2)
+    e = Experience.from_results("teleop", [r1, r2])
+    assert e.completion_time_s == pytest.approx((r1.summary.completion_time_s + r2.summary.completion_time_s) / 2)
+    assert e.mode_switches >= 1 and e.success_rate == 1.0
