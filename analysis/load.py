@@ -58,6 +58,8 @@ SIMULATED_OPERATOR = "sim"
 """`operator_kind` of the simulated participant (`ilsa-study session --operator sim`)."""
 
 USER_STUDY, ABLATION = "user_study", "ablation"
+ABORTED_MARK = ".aborted"
+"""Infix of an interrupted attempt's file name (study.paths: trial<k>.aborted<n>.mcap)."""
 
 
 @dataclass(frozen=True)
@@ -101,6 +103,10 @@ def trial_row(log: Any, path: str) -> dict:
     meta = dict(log.metadata or {})
     summary = dict(log.summary) if log.summary is not None else None
     recovered = bool(getattr(log, "recovered", False))
+    aborted_event = next((text for _, text in (getattr(log, "events", None) or []) if str(text).startswith("trial aborted")), None)
+    if ABORTED_MARK in Path(path).name or aborted_event:
+        why = aborted_event or f"file name marked {ABORTED_MARK!r}"
+        raise DataError(f"aborted attempt ({why}); kept for the record, the resumed session reran the trial")
     if summary is None:
         if recovered:
             n = len(getattr(log, "steps", None) or [])
@@ -283,11 +289,15 @@ def read_indexed(path: str | Path) -> _IndexedLog | None:
 def _read_one(path: str) -> tuple[str, dict | None, str | None]:
     """Read one log into a row (worker function; module level so it pickles)."""
     _, read_trial, _ = _reader_api()
-    damaged = None
     try:
         log = read_indexed(path)
-    except _Damaged as e:
-        log, damaged = None, str(e)
+    except _Damaged as e:  # a changed byte: nothing from this file is trusted
+        try:
+            n = len(read_trial(Path(path), recover=True).steps)
+            before = f"{n} complete steps precede the damage"
+        except Exception:  # noqa: BLE001 - the damage may hit the first chunk
+            before = "nothing before the damage is readable"
+        return path, None, f"damaged: {e}; excluded ({before})"
     try:
         if log is None:
             log = read_trial(Path(path), recover=True)
@@ -295,9 +305,6 @@ def _read_one(path: str) -> tuple[str, dict | None, str | None]:
         return path, None, f"unreadable: {e}"
     except Exception as e:  # a damaged file must never stop the analysis; the reason is reported
         return path, None, f"unreadable ({type(e).__name__}): {e}"
-    if damaged is not None:  # a changed byte: nothing from this file is trusted
-        n = len(getattr(log, "steps", None) or [])
-        return path, None, f"damaged: {damaged}; excluded ({n} complete steps precede the damage)"
     try:
         return path, trial_row(log, path), None
     except DataError as e:

@@ -354,9 +354,10 @@ def add_holm(tests: pd.DataFrame, family: Sequence[str], p_col: str = "p_value",
     _check_columns(tests, [p_col, *family])
     out = tests.copy()
     out[out_col] = np.nan
-    groups = out.groupby(list(family), sort=False, dropna=False).groups if family else {(): out.index}
-    for idx in groups.values():
-        out.loc[idx, out_col] = holm(out.loc[idx, p_col].to_numpy(dtype=float))
+    col = out.columns.get_loc(out_col)
+    positions = out.groupby(list(family), sort=False, dropna=False).indices.values() if family else [np.arange(len(out))]
+    for pos in positions:
+        out.iloc[pos, col] = holm(out.iloc[pos][p_col].to_numpy(dtype=float))
     return out
 
 
@@ -401,22 +402,23 @@ def mean_difference(data: pd.DataFrame, dv: str, within: str, a: str, b: str, by
     10.2 s (12.97 %) less than teleoperation" is diff = -10.2, diff_pct = -12.97)."""
     _check_columns(data, [dv, within, *by])
     sub = data.loc[data[within].isin([a, b])]
-    keys = [*by, within]
-    m = sub.groupby(keys, sort=True, dropna=False)[dv].agg(["mean", "count"]).unstack(within)
+    groups = sub.groupby(list(by), sort=True, dropna=False) if by else [((), sub)]
     rows = []
-    for key, r in m.iterrows():
+    for key, g in groups:
         key = key if isinstance(key, tuple) else (key,)
-        mean_a = r.get(("mean", a), np.nan)
-        mean_b = r.get(("mean", b), np.nan)
-        row = dict(zip(by, key)) if by else {}
+        va = g.loc[g[within] == a, dv].astype(float)
+        vb = g.loc[g[within] == b, dv].astype(float)
+        mean_a = float(va.mean()) if len(va) else np.nan
+        mean_b = float(vb.mean()) if len(vb) else np.nan
+        row = dict(zip(by, key))
         row.update(
             comparison=f"{a} vs {b}",
-            n_a=int(np.nan_to_num(r.get(("count", a), 0))),
-            n_b=int(np.nan_to_num(r.get(("count", b), 0))),
+            n_a=int(len(va)),
+            n_b=int(len(vb)),
             mean_a=mean_a,
             mean_b=mean_b,
             diff=mean_a - mean_b,
-            diff_pct=100.0 * (mean_a - mean_b) / mean_b if mean_b else np.nan,
+            diff_pct=100.0 * (mean_a - mean_b) / mean_b if mean_b and not np.isnan(mean_b) else np.nan,
         )
         rows.append(row)
     return pd.DataFrame(rows, columns=[*by, "comparison", "n_a", "n_b", "mean_a", "mean_b", "diff", "diff_pct"])

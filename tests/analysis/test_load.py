@@ -1,0 +1,159 @@
+"""Loading real MCAP logs (written by the platform's own writer): intact, truncated, corrupted,
+garbage, aborted and duplicated files are each handled and reported, never silently."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+from mcap.reader import make_reader
+
+from analysis.load import load_study, read_indexed, trial_row
+from analysis.synthetic import write_synthetic_ablation, write_synthetic_study
+from ilsa.exceptions import DataError
+from study.logs.mcap_log import TrialLogger, read_questionnaires, read_trial
+
+
+@pytest.fixture(scope="module")
+def base_study(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("study")
+    write_synthetic_study(root, participants=2, steps_per_trial=60, seed=1)
+    return root
+
+
+@pytest.fixture
+def study(base_study, tmp_path) -> Path:
+    dst = tmp_path / "study"
+    shutil.copytree(base_study, dst)
+    return dst
+
+
+def _trial(root: Path, pid="P000000", cond="ilsa", task="cereal", k=1) -> Path:
+    return root / "participants" / pid / "trials" / cond / task / f"trial{k}.mcap"
+
+
+def test_intact_study_loads_every_trial_with_values_equal_to_the_platform_reader(study):
+    loaded = load_study(study)
+    assert len(loaded.trials) == 2 * 2 * 2 * 4 and loaded.n_files == 32
+    assert loaded.exclusions == [] and loaded.recovered == []
+    row = loaded.trials.set_index("file").loc["participants/P000000/trials/ilsa/cereal/trial3.mcap"]
+    log = read_trial(_trial(study, k=3))  # the platform's own full reader as the oracle
+    assert row["completion_time_s"] == log.summary["completion_time_s"]
+    assert row["overrides"] == log.summary["overrides"] and row["pauses"] == log.summary["pauses"]
+    assert row["contacts"] == log.summary["contacts"] and row["steps"] == len(log.steps) == 60
+    assert (row["participant"], row["group"], row["condition"], row["task"], row["trial"]) == ("P000000", "G1", "ilsa", "cereal", 3)
+    assert bool(row["simulated"]) and not bool(row["recovered"])
+    assert len(loaded.likert) == len(read_questionnaires(study)) == 2 * 2 * 2 * 7
+
+
+def test_indexed_read_equals_the_full_reader_for_metadata_and_summary(study):
+    p = _trial(study, cond="teleop", task="pill", k=2)
+    fast, full = read_indexed(p), read_trial(p)
+    assert fast.metadata == full.metadata and fast.summary == full.summary
+
+
+def test_truncated_log_without_summary_is_excluded_with_reason(study):
+    p = _trial(study, k=1)
+    with open(p, "rb") as f:
+        last = make_reader(f).get_summary().chunk_indexes[-1]  # holds the summary, written last
+    p.write_bytes(p.read_bytes()[: last.chunk_start_offset + last.chunk_length // 2])  # a kill mid-write
+    loaded = load_study(study)
+    [exc] = loaded.exclusions
+    assert exc.path == "participants/P000000/trials/ilsa/cereal/trial1.mcap"
+    assert exc.reason.startswith("truncated: the log ends before the trial did (no summary;")
+    assert len(loaded.trials) == 31
+
+
+def test_log_cut_after_its_summary_is_recovered_included_and_listed(study):
+    p = _trial(study, k=2)
+    with open(p, "rb") as f:
+        last = make_reader(f).get_summary().chunk_indexes[-1]
+    original = read_trial(p).summary
+    p.write_bytes(p.read_bytes()[: last.chunk_start_offset + last.chunk_length])  # footer and index lost
+    loaded = load_study(study)
+    rel = "participants/P000000/trials/ilsa/cereal/trial2.mcap"
+    assert loaded.exclusions == [] and loaded.recovered == [rel]
+    row = loaded.trials.set_index("file").loc[rel]
+    assert bool(row["recovered"]) and row["completion_time_s"] == original["completion_time_s"]
+
+
+def test_log_with_a_flipped_byte_is_excluded_as_damaged(study):
+    p = _trial(study, cond="teleop", k=4)
+    data = bytearray(p.read_bytes())
+    with open(p, "rb") as f:
+        first = make_reader(f).get_summary().chunk_indexes[0]
+    data[first.chunk_start_offset + first.chunk_length - 5] ^= 0xFF  # inside the first chunk's data
+    p.write_bytes(bytes(data))
+    loaded = load_study(study)
+    [exc] = loaded.exclusions
+    assert exc.path.endswith("teleop/cereal/trial4.mcap")
+    assert exc.reason.startswith(f"damaged: chunk at byte {first.chunk_start_offset} ")
+    assert exc.reason.endswith("excluded (nothing before the damage is readable)")
+
+
+def test_log_damaged_in_a_middle_chunk_is_excluded_even_though_its_summary_survives(study):
+    p = _trial(study, task="pill", k=2)
+    with open(p, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert len(chunks) >= 3, "the fixture should give several chunks per file"
+    mid = chunks[1]
+    data = bytearray(p.read_bytes())
+    data[mid.chunk_start_offset + mid.chunk_length // 2] ^= 0x55
+    p.write_bytes(bytes(data))
+    [exc] = load_study(study).exclusions
+    assert exc.reason.startswith(f"damaged: chunk at byte {mid.chunk_start_offset} ")
+    assert "complete steps precede the damage" in exc.reason
+
+
+def test_garbage_file_is_excluded_as_unreadable(study):
+    p = _trial(study, cond="teleop", task="pill", k=1)
+    p.write_bytes(b"this is not an MCAP file")
+    [exc] = load_study(study).exclusions
+    assert exc.reason.startswith("unreadable:") and "not a readable MCAP file" in exc.reason
+
+
+def test_aborted_attempt_is_reported_not_silently_skipped(study):
+    meta = read_trial(_trial(study, k=1)).metadata
+    log = TrialLogger(_trial(study, k=1).with_name("trial1.aborted1.mcap"), meta)
+    log.close_aborted("SIGINT")
+    loaded = load_study(study)
+    [exc] = loaded.exclusions
+    assert exc.path.endswith("trial1.aborted1.mcap")
+    assert exc.reason.startswith("aborted attempt (trial aborted: SIGINT)")
+    assert len(loaded.trials) == 32
+
+
+def test_duplicate_trial_keeps_one_copy_and_reports_the_other(study):
+    src = _trial(study, k=1)
+    dup = src.with_name("trial1-copy.mcap")
+    shutil.copy(src, dup)
+    loaded = load_study(study)
+    [exc] = loaded.exclusions
+    assert len(loaded.trials) == 32
+    assert "duplicate of" in exc.reason
+
+
+def test_missing_directory_and_empty_directory_raise_data_error(tmp_path):
+    with pytest.raises(DataError, match="study directory '.*nope' does not exist"):
+        load_study(tmp_path / "nope")
+    with pytest.raises(DataError, match="no trial logs \\(\\*.mcap\\) found under"):
+        load_study(tmp_path)
+
+
+def test_ablation_logs_are_recognised_with_variant_and_experiment(tmp_path):
+    write_synthetic_ablation(tmp_path, experiments=2, variants=("ilsa", "B2"), steps_per_trial=5)
+    t = load_study(tmp_path).trials
+    assert set(t["study_kind"]) == {"ablation"} and set(t["variant"]) == {"ilsa", "B2"}
+    assert sorted(t["experiment"].unique()) == [0, 1] and len(t) == 2 * 2 * 4
+
+
+def test_trial_row_rejects_logs_without_summary_or_with_missing_keys():
+    meta = {"participant": "P1", "group": "G1", "condition": "ilsa", "task": "pill", "trial": 2}
+    with pytest.raises(DataError, match="no trial summary"):
+        trial_row(SimpleNamespace(metadata=meta, summary=None, recovered=False, aborted=True), "x.mcap")
+    with pytest.raises(DataError, match="log lacks task"):
+        trial_row(SimpleNamespace(metadata={**meta, "task": ""}, summary={"completion_time_s": 3.0, "success": True}), "x.mcap")
+    with pytest.raises(DataError, match="completion_time_s nan is not a finite"):
+        trial_row(SimpleNamespace(metadata=meta, summary={"completion_time_s": float("nan"), "success": True}), "x.mcap")
