@@ -91,6 +91,10 @@ class SimConfig:
     """Newton solver iterations per physics step (MuJoCo's default is 100; 8 converge here)."""
     ls_iterations: int = 6
     """Line-search iterations per solver iteration."""
+    sleep: bool = True
+    """Let objects at rest sleep (MuJoCo's sleeping islands: no collision tests against the table
+    until something awake touches them). Results match the awake simulation to contact
+    precision; it halves the physics cost of a resting cup or bottle (docs/bench/sim.md)."""
     ik: IKConfig = field(default_factory=IKConfig)
     """Inverse kinematics settings."""
     seed_posture: tuple[float, ...] = SEED_POSTURE
@@ -161,7 +165,7 @@ class MujocoRobot:
         self.close()
         cfg = self.config
         opts = SceneOptions(timestep=cfg.physics_dt, iterations=cfg.solver_iterations,
-                            ls_iterations=cfg.ls_iterations, base_pos=cfg.base_pos)
+                            ls_iterations=cfg.ls_iterations, base_pos=cfg.base_pos, sleep=cfg.sleep)
         self.scene = build_scene(self.task, layout, opts)
         self.model = m = mujoco.MjModel.from_xml_string(self.scene.xml)
         self.data = d = mujoco.MjData(m)
@@ -205,9 +209,9 @@ class MujocoRobot:
         for a in arm_ids:
             pair[a, obs_ids] = geom_label[obs_ids]
             pair[obs_ids, a] = geom_label[obs_ids]
-        self._pair_arm = pair
         self._geom_label = geom_label
-        self._held_tables: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._pair_list = pair.tolist()
+        self._held_lists: dict[str, tuple[frozenset[int], list[int], list[int], frozenset[int]]] = {}
         for g in self.scene.graspables:
             body = m.body(g.body).id
             own = np.flatnonzero(m.geom_bodyid == body)
@@ -218,7 +222,8 @@ class MujocoRobot:
             unlifted = lifted.copy()
             for s in g.origin_support:
                 unlifted[m.geom(s).id] = -1
-            self._held_tables[g.name] = (own, unlifted, lifted)
+            self._held_lists[g.name] = (frozenset(own.tolist()), unlifted.tolist(), lifted.tolist(),
+                                        frozenset(m.geom(n).id for n in g.origin_support))
         self._graspables = {g.name: g for g in self.scene.graspables}
         self._grasp_site = {g.name: m.site(g.site).id for g in self.scene.graspables}
         self._grasp_body = {g.name: m.body(g.body).id for g in self.scene.graspables}
@@ -452,32 +457,36 @@ class MujocoRobot:
         self._finger_hold = d.qpos[self._finger_q] + GRASP_SQUEEZE
 
     def _read_contacts(self, touched: set[str]) -> None:
+        """Add the labels of this instant's obstacle contacts (see the class docstring) to `touched`."""
         d = self.data
         nc = d.ncon
+        held = self.held
         if nc == 0:
-            return
-        geom = d.contact.geom[:nc]  # (nc, 2)
-        labs = self._pair_arm[geom[:, 0], geom[:, 1]]
-        hit = labs[labs >= 0]
-        for i in np.unique(hit):
-            touched.add(self._labels[i])
-        if self.held is not None:
-            own, unlifted, lifted = self._held_tables[self.held]
-            a = np.isin(geom[:, 0], own)
-            b = np.isin(geom[:, 1], own)
-            if a.any() or b.any():
-                other = np.concatenate([geom[a, 1], geom[b, 0]])
-                if not self._lifted:
-                    g = self._graspables[self.held]
-                    sup = {self.model.geom(s).id for s in g.origin_support}
-                    if not any(int(o) in sup for o in other):
-                        self._lifted = True
-                table = lifted if self._lifted else unlifted
-                for i in np.unique(table[other]):
-                    if i >= 0:
-                        touched.add(self._labels[i])
-            elif not self._lifted:
+            if held is not None:
                 self._lifted = True
+            return
+        pair = self._pair_list  # nested lists: plain indexing beats numpy for a handful of contacts
+        labels = self._labels
+        if held is None:
+            for g1, g2 in d.contact.geom[:nc].tolist():
+                lab = pair[g1][g2]
+                if lab >= 0:
+                    touched.add(labels[lab])
+            return
+        own, unlifted, lifted, support = self._held_lists[held]
+        table = lifted if self._lifted else unlifted
+        on_support = False
+        for g1, g2 in d.contact.geom[:nc].tolist():
+            other = g2 if g1 in own else (g1 if g2 in own else -1)
+            if other < 0:
+                lab = pair[g1][g2]
+            else:
+                lab = table[other]
+                on_support |= other in support
+            if lab >= 0:
+                touched.add(labels[lab])
+        if not on_support:
+            self._lifted = True
 
     # ------------------------------------------------------------------ rendering
     def render(self, width: int = 640, height: int = 480, camera: str | int | None = None) -> np.ndarray:

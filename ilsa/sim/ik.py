@@ -48,21 +48,17 @@ class IKConfig:
 
 
 def rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
-    """Rotation vector w (3,) [rad], world frame, with expm([w]x) @ current = target (both (3, 3))."""
-    r = target @ current.T
-    cos = np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0)
-    axis = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    angle = np.arccos(cos)
-    s = np.sin(angle)
-    if angle < 1e-6:
-        return 0.5 * axis
-    if s > 1e-6:
-        return axis * (angle / (2.0 * s))
-    # angle ~ pi: axis from the diagonal of (r + I) / 2
-    m = (r + np.eye(3)) / 2.0
-    k = int(np.argmax(np.diag(m)))
-    v = m[:, k] / np.sqrt(max(m[k, k], 1e-12))
-    return v * angle
+    """Rotation vector w (3,) [rad], world frame, |w| <= pi, with expm([w]x) @ current = target
+    (both (3, 3) rotation matrices). Computed on quaternions with MuJoCo's mju_* helpers (fast)."""
+    qt, qc, q, w = np.empty(4), np.empty(4), np.empty(4), np.empty(3)
+    mujoco.mju_mat2Quat(qt, np.ascontiguousarray(target, dtype=float).ravel())
+    mujoco.mju_mat2Quat(qc, np.ascontiguousarray(current, dtype=float).ravel())
+    mujoco.mju_negQuat(qc, qc)
+    mujoco.mju_mulQuat(q, qt, qc)  # target * current^-1
+    if q[0] < 0.0:  # the same rotation the short way round
+        q *= -1.0
+    mujoco.mju_quat2Vel(w, q, 1.0)
+    return w
 
 
 def rotvec_to_matrix(w: np.ndarray) -> np.ndarray:

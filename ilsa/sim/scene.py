@@ -63,6 +63,8 @@ class SceneOptions:
     iterations: int = 8
     ls_iterations: int = 6
     base_pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    sleep: bool = True
+    """Let resting objects sleep (MuJoCo islands): their contacts are skipped until touched."""
 
 
 SCENES: Registry[Callable[[TaskSpec, Layout], tuple[str, dict[str, str], tuple[Graspable, ...], dict, dict, str | None]]] = Registry("scene")
@@ -170,7 +172,7 @@ def build_scene(task: TaskSpec, layout: Layout, options: SceneOptions = SceneOpt
 <compiler angle="radian" autolimits="true"/>
 <option timestep="{options.timestep}" integrator="implicitfast" solver="Newton" iterations="{options.iterations}"
         ls_iterations="{options.ls_iterations}" cone="pyramidal">
-  <flag energy="disable"/>
+  <flag energy="disable" sleep="{'enable' if options.sleep else 'disable'}"/>
 </option>
 <visual><global offwidth="1280" offheight="960"/><quality shadowsize="1024"/></visual>
 <default>{arm_defaults_xml()}</default>
@@ -181,7 +183,7 @@ def build_scene(task: TaskSpec, layout: Layout, options: SceneOptions = SceneOpt
 <worldbody>
 <light pos="0.3 -0.6 1.6" dir="0 0.3 -1" diffuse="0.8 0.8 0.8"/>
 <light pos="0.3 0.8 1.4" dir="0 -0.4 -1" diffuse="0.4 0.4 0.4"/>
-<geom name="table" type="box" pos="0.3 0 -0.02" size="0.7 0.6 0.02" {STATIC} material="table"/>
+<geom name="table" type="plane" pos="0.3 0 0" size="0.7 0.6 0.01" {STATIC} material="table"/>
 <camera name="front" pos="1.35 -0.55 0.75" xyaxes="0.4 0.92 0 -0.35 0.15 0.92"/>
 <camera name="side" pos="0.45 -1.2 0.45" xyaxes="1 0 0 0 0.2 0.98"/>
 {arm_body_xml(options.base_pos)}

@@ -7,7 +7,7 @@ import pytest
 from ilsa.robot import Command
 from ilsa.sim import MujocoRobot
 from ilsa.tasks import cereal, get_task, pill
-from tests.sim.route import drive_to, hold
+from ilsa.sim.scripted import drive_to, hold
 
 
 def _cereal(seed):

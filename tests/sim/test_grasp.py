@@ -6,7 +6,7 @@ from ilsa.robot import Command
 from ilsa.sim import MujocoRobot
 from ilsa.sim.env import GRASP_X_RANGE
 from ilsa.tasks import get_task, pill
-from tests.sim.route import drive_to, hold
+from ilsa.sim.scripted import drive_to, hold
 
 
 def _at_cup(seed=0):

@@ -1,6 +1,7 @@
-"""A scripted route-following controller for the simulator tests (not the simulated participant):
-it drives the TCP through `task.safe_route` via points and each phase target, then sets the
-gripper as the phase says, and waits for the task's progress rule to move on."""
+"""A scripted route-following controller (for the simulator's tests and benchmark; it is not the
+simulated participant): it drives the TCP at full speed through `task.safe_route` via points and
+each phase target, sets the gripper as the phase says, and waits for the task's progress rule to
+move on. It proves the scenes feasible and gives a repeatable command stream."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import numpy as np
 
 from ilsa.geometry import wrap_angle
 from ilsa.robot import Command, Observation, StepEvents
-from ilsa.sim import MujocoRobot
+from ilsa.sim.env import MujocoRobot
 from ilsa.state import POS_STEP, ROT_STEP
 from ilsa.tasks.base import Layout
 
