@@ -18,9 +18,9 @@ def analyze(
     out: Annotated[Path, typer.Option("--out", "-o", help="Output directory (created if missing).")],
     jobs: Annotated[int, typer.Option(help="Worker processes for reading logs (1: in this process).", min=1)] = 1,
 ) -> None:
-    """Analyse a study from its logs alone: trials.csv, likert.csv, tests.csv (each with a JSON
-    codebook), report.md, tables/*.tex and figures/*.png under OUT. Excluded or recovered files
-    are listed on stderr and in the report."""
+    """Analyse a study from its MCAP logs alone: CSVs with codebooks, tests, report, tables, figures.
+
+    Writes trials.csv, likert.csv and tests.csv (each with a JSON codebook), report.md, tables/*.tex and figures/*.png under OUT. Excluded or recovered log files are listed on stderr and in the report."""
     from analysis import analyze as run_analysis
 
     try:
