@@ -145,9 +145,10 @@ def pretrain_base_model(protocol: Any, task: str, out: Path, progress: Callable[
     from ilsa.training import pretrain
 
     cfg = _train_config(protocol, pretrain_steps=protocol.pretrain.steps, batch_size=protocol.pretrain.batch_size)
-    model, normalizer, stats = pretrain(task, get_model_config(protocol.model.config), seed=protocol.pretrain.seed,
+    mcfg = get_model_config(protocol.model.config)
+    model, normalizer, stats = pretrain(task, mcfg, seed=protocol.pretrain.seed,
                                         data=kinematic_data(protocol, task), train_config=cfg, progress=progress)
-    save_checkpoint(out, model, normalizer, stats)
+    save_checkpoint(out, model, mcfg, normalizer, {**stats, "protocol_model_config": protocol.model.config})
 
 
 def records_from_dicts(steps: list[dict]) -> list[StepRecord]:
@@ -396,9 +397,14 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
                                          "path": paths.rel(path)})
     con.print(f"{pid} [bold]{block['key']}[/] trial {k}/{block['trials']} ...")
     trial_seed = _seed(state["seed"], 23, bi, k)
+    arbiter = None
+    if policy is not None:
+        from ilsa.arbitration import Arbiter
+
+        arbiter = Arbiter(None, float(robot.control_dt))  # the paper's rule with the core's defaults
     try:
         result = run_trial(robot, task, layout, block["condition"], operator, policy=policy, seed=trial_seed,
-                           max_time_s=protocol.tasks.timeout_s, on_step=on_step)
+                           max_time_s=protocol.tasks.timeout_s, on_step=on_step, arbiter=arbiter)
     except BaseException as e:
         logger.close_aborted(type(e).__name__)
         if recorder is not None:
@@ -473,7 +479,8 @@ def _update_model(study: Any, state: dict, bi: int, k: int, kinematic: dict, con
     out = paths.update_checkpoint(pid, block["dir_name"] if block["experiment"] is None
                                   else f"exp{block['experiment']}-{block['dir_name']}", block["task"], k)
     out.parent.mkdir(parents=True, exist_ok=True)
-    save_checkpoint(out, model, ck.normalizer, {**stats, "after_trial": k, "block": block["key"]})
+    save_checkpoint(out, model, ck.config, ck.normalizer, {**ck.meta, "update": _jsonable(stats), "after_trial": k,
+                                                           "block": block["key"]})
     entry = add_file(paths, out, "checkpoint", audit)
     audit.append(EventType.MODEL_UPDATE, {"participant": pid, "block": block["key"], "after_trial": k,
                                           "variant": variant.name, "from_sha256": sha256_file(prev),

@@ -1,0 +1,170 @@
+"""Sessions with a learning model on a tiny protocol: the model chain, resume after a kill with
+the model of the last completed update, a redone update, Likert re-asking, `simulate` not
+depending on --jobs, and the ablation plan."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from study.atomic import sha256_file
+from study.cli import app
+from study.logs.mcap_log import iter_trial_logs, read_questionnaires, read_trial
+from study.protocol import load_protocol
+from tests.study.test_resume import kill_and_resume
+
+pytest.importorskip("ilsa.checkpoint")
+runner = CliRunner()
+
+ILSA_ONLY = """
+[study]
+kind = "user_study"
+name = "ilsa only"
+[seeds]
+study = 3
+[tasks]
+names = ["cereal"]
+trials_per_block = {trials}
+timeout_s = {timeout}
+[groups.G1]
+conditions = ["ilsa"]
+[allocation]
+block_size = 1
+slots = 6
+[questionnaire]
+after_trial = {trials}
+[model]
+config = "test"
+train_config = "test"
+[pretrain]
+steps = 4
+n_trajectories = 3
+[finetune]
+epochs = 1
+[logging]
+rerun = false
+"""
+
+
+def _invoke(*args):
+    r = runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    return r
+
+
+@pytest.fixture(scope="module")
+def base_dir(tmp_path_factory) -> Path:
+    """One pretrained tiny base model, reused by every study in this module (--base)."""
+    tmp = tmp_path_factory.mktemp("base")
+    p = tmp / "p.toml"
+    p.write_text(ILSA_ONLY.format(trials=2, timeout=5.0))
+    _invoke("init", tmp / "s", "--protocol", p)
+    return tmp / "s" / "models" / "base"
+
+
+def ilsa_study(tmp: Path, base: Path, trials: int = 2, timeout: float = 5.0) -> Path:
+    tmp.mkdir(parents=True, exist_ok=True)
+    p = tmp / "ilsa.toml"
+    p.write_text(ILSA_ONLY.format(trials=trials, timeout=timeout))
+    d = tmp / "study"
+    _invoke("init", d, "--protocol", p, "--base", base)
+    return d
+
+
+@pytest.mark.slow
+def test_each_ilsa_trial_runs_the_model_of_the_previous_update(tmp_path, base_dir):
+    d = ilsa_study(tmp_path, base_dir, trials=3)
+    pid = _invoke("enroll", d).output.strip().splitlines()[-1]
+    _invoke("session", d, "--participant", pid, "--operator", "sim")
+    models = d / "participants" / pid / "models" / "ilsa-cereal"
+    want = [sha256_file(base_dir / "cereal.pt"), sha256_file(models / "update1.pt"), sha256_file(models / "update2.pt")]
+    logs = [read_trial(p) for p in iter_trial_logs(d)]
+    assert [lg.metadata["trial"] for lg in logs] == [1, 2, 3]
+    assert [lg.metadata["model_hash"] for lg in logs] == want
+    assert all(lg.metadata["variant"] == "ilsa" and lg.metadata["operator_kind"] == "simulated" for lg in logs)
+    events = [json.loads(x) for x in (d / "audit.jsonl").read_text().splitlines()]
+    ups = [e["data"] for e in events if e["type"] == "model_update"]
+    assert [u["after_trial"] for u in ups] == [1, 2, 3]
+    assert ups[1]["from_sha256"] == ups[0]["sha256"]  # a chain: each update starts from the last
+    assert len(read_questionnaires(d)) == 7
+
+
+@pytest.mark.slow
+def test_sigkill_mid_ilsa_session_resumes_with_the_last_completed_update(tmp_path, base_dir):
+    d = ilsa_study(tmp_path, base_dir, trials=2, timeout=25.0)
+    pid = _invoke("enroll", d).output.strip().splitlines()[-1]
+    tdir = d / "participants" / pid / "trials" / "ilsa" / "cereal"
+    kill_and_resume(d, pid, tdir, first_block_trials=1)
+    up1 = d / "participants" / pid / "models" / "ilsa-cereal" / "update1.pt"
+    assert read_trial(tdir / "trial2.mcap").metadata["model_hash"] == sha256_file(up1)
+    assert read_trial(tdir / "trial2.aborted1.mcap").metadata["model_hash"] == sha256_file(up1)
+
+
+@pytest.mark.slow
+def test_an_update_cut_short_is_redone_from_the_logs_on_resume(tmp_path, base_dir):
+    d = ilsa_study(tmp_path, base_dir, trials=2)
+    pid = _invoke("enroll", d).output.strip().splitlines()[-1]
+    from study.session import SessionInterrupted
+
+    with pytest.raises(SessionInterrupted):
+        runner.invoke(app, ["session", str(d), "--participant", pid, "--max-trials", "1"], catch_exceptions=False)
+    state_p = d / "participants" / pid / "state.json"
+    state = json.loads(state_p.read_text())
+    assert state["blocks"][0]["updates_done"] == 1
+    # as if the process died after trial 1 was saved but before its update was recorded
+    state["blocks"][0].update(updates_done=0, checkpoint=None, checkpoint_sha256=None)
+    state_p.write_text(json.dumps(state))
+    _invoke("session", d, "--participant", pid, "--resume")
+    events = [json.loads(x) for x in (d / "audit.jsonl").read_text().splitlines()]
+    assert [e["data"]["after_trial"] for e in events if e["type"] == "model_update"] == [1, 1, 2]
+    log2 = read_trial(d / "participants" / pid / "trials" / "ilsa" / "cereal" / "trial2.mcap")
+    assert log2.metadata["model_hash"] == sha256_file(d / "participants" / pid / "models" / "ilsa-cereal" / "update1.pt")
+
+
+def test_invalid_likert_answers_are_asked_again():
+    from study.session import ask_likert_terminal
+
+    answers = iter(["8", "x", "", " 6 ", "0", "2.5", "3"])
+    told: list[str] = []
+    got = ask_likert_terminal(["feel_in_control", "no_errors"], lambda item, prompt: next(answers), told.append)
+    assert got == {"feel_in_control": 6, "no_errors": 3}
+    assert len(told) == 5 and "out of range; allowed: 1..7" in told[0] and "not an integer" in told[1]
+
+
+@pytest.mark.slow
+def test_simulate_gives_the_same_data_whatever_the_number_of_jobs(tmp_path, base_dir):
+    def run(sub: str, jobs: int) -> dict:
+        d = ilsa_study(tmp_path / sub, base_dir, trials=2, timeout=4.0)
+        out = _invoke("simulate", d, "--participants", "2", "--jobs", str(jobs)).output.strip().splitlines()
+        ids = out[-2:]
+        res = {}
+        for p in iter_trial_logs(d):
+            lg = read_trial(p)
+            res[(lg.metadata["participant"], lg.metadata["trial"])] = (
+                lg.summary["steps"], [s["ee_pos"] for s in lg.steps[::20]], lg.metadata["model_hash"] is not None)
+        return {"ids": ids, "res": res}
+
+    a, b = run("a", 1), run("b", 2)
+    assert a["ids"] == b["ids"] and len(a["res"]) == 4
+    assert a["res"] == b["res"]
+
+
+def test_the_ablation_plan_shares_layouts_within_an_experiment_and_shuffles_variants():
+    from study.session import plan_blocks
+
+    root = Path(__file__).resolve().parents[2]
+    p = load_protocol(root / "protocols" / "ablation.toml")
+    variants = tuple(p.ablation.variants)
+    blocks = plan_blocks(p, study_seed=1, pseed=99, order=variants)
+    assert len(blocks) == 5 * len(variants)
+    for e in range(1, 6):
+        bs = [b for b in blocks if b["experiment"] == e]
+        assert sorted(b["variant"] for b in bs) == sorted(variants)
+        assert len({b["layout_seed"] for b in bs}) == 1  # same layout sequence for every variant
+    assert len({b["layout_seed"] for b in blocks}) == 5  # 5 experiments x 4 trials = 20 layouts
+    orders = [tuple(b["variant"] for b in blocks if b["experiment"] == e) for e in range(1, 6)]
+    assert len(set(orders)) > 1  # randomized, interleaved
+    assert all(b["condition"] == ("static" if b["variant"] == "static" else "ilsa") for b in blocks)
