@@ -220,6 +220,7 @@ class SessionOptions:
     rerun: bool | None = None  # None: the protocol's logging.rerun
     max_trials: int | None = None  # stop (as an interruption) after this many trials; for tests/pilots
     likert_ask: LikertSource | None = None  # None: input() at the terminal
+    prompt: Callable[[str], str] | None = None  # between-trial prompt for human operators; None: input()
     quiet: bool = False
 
 
@@ -270,11 +271,14 @@ def run_session(root: str | Path, pid: str, opts: SessionOptions | None = None) 
                     if opts.max_trials is not None and trials_run >= opts.max_trials:
                         raise SessionInterrupted(f"stopped after {trials_run} trials (--max-trials); "
                                                  "continue with --resume")
+                    if opts.operator != "sim":
+                        _between_trials(study, state, block, k, operator, opts, con)
                     _run_one_trial(study, state, bi, k, operator, robots, use_rerun, con)
                     trials_run += 1
                 if _updates(block) and block["updates_done"] < k:
                     _update_model(study, state, bi, k, kinematic, con)
-                if k == protocol.questionnaire.after_trial and not block["questionnaire_done"]:
+                if (protocol.study.kind == "user_study" and k == protocol.questionnaire.after_trial
+                        and not block["questionnaire_done"]):
                     _questionnaire(study, state, bi, operator, opts, con)
         state["status"], state["completed_utc"] = "completed", utc_now()
         save_state(paths, state)
@@ -303,6 +307,47 @@ def run_session(root: str | Path, pid: str, opts: SessionOptions | None = None) 
 
 def _raise_interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
+
+
+def _between_trials(study: Any, state: dict, block: dict, k: int, operator: Any, opts: SessionOptions,
+                    con: _Console) -> None:
+    """For a person: wait until the coordinator starts the trial; `d` records a deviation, `q` stops."""
+    from study.audit import deviation_kind
+
+    ask = opts.prompt or _input_prompt
+    try:
+        operator.close()  # give the terminal back (the keyboard operator re-enters cbreak mode per trial)
+    except Exception:  # noqa: BLE001
+        pass
+    while True:
+        ans = ask(f"{block['key']} trial {k}/{block['trials']}: Enter = start, d = record a deviation, q = stop > ")
+        ans = ans.strip().lower()
+        if ans == "":
+            return
+        if ans == "q":
+            raise SessionInterrupted(f"stopped by the coordinator before {block['key']} trial {k}; continue with --resume")
+        if ans == "d":
+            kind = ask("deviation kind (protocol, technical, participant, withdrawal, adverse_event, other) > ").strip()
+            try:
+                deviation_kind(kind or "other")
+            except ConfigError as e:
+                con.print(f"[red]{e}[/]")
+                continue
+            note = ask("note > ").strip()
+            if not note:
+                con.print("[red]a deviation needs a note[/]")
+                continue
+            study.audit.deviation(kind or "other", note, participant=state["participant"], block=block["key"], trial=k)
+            con.print("deviation recorded")
+            continue
+        con.print(f"[red]unknown answer {ans!r}; press Enter, d or q[/]")
+
+
+def _input_prompt(text: str) -> str:
+    try:
+        return input(text)
+    except EOFError:
+        raise SessionInterrupted("no terminal input; resume with --resume") from None
 
 
 def _updates(block: dict) -> bool:
@@ -506,6 +551,10 @@ def _questionnaire(study: Any, state: dict, bi: int, operator: Any, opts: Sessio
         answers_all = operator.answer_likert(Experience.from_results(block["condition"], trials), rng)
         answers = {i: answers_all[i] for i in items}
     else:
+        try:
+            operator.close()  # the terminal back to line mode for the answers
+        except Exception:  # noqa: BLE001
+            pass
         con.print(f"[bold]Questionnaire[/] ({block['key']}): answer 1..7")
         answers = ask_likert_terminal(items, opts.likert_ask or _input_ask, lambda m: con.print(f"[red]{m}[/]"))
     qpath = paths.questionnaire(pid, block["dir_name"] if block["experiment"] is None

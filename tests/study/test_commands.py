@@ -172,3 +172,41 @@ def test_a_started_session_needs_resume_and_a_finished_one_refuses(tmp_path):
     assert invoke("session", d, "--participant", pid, "--resume").exit_code == 0
     with pytest.raises(StudyError, match="complete"):
         runner.invoke(app, ["session", str(d), "--participant", pid, "--resume"], catch_exceptions=False)
+
+
+def test_a_keyboard_session_prompts_between_trials_records_deviations_and_asks_likert_again(tmp_path, monkeypatch):
+    """The human path with scripted answers: the coordinator's prompt (a deviation, then start)
+    and the questionnaire (invalid answers re-asked). A scripted operator stands in for the keys."""
+    import numpy as np
+
+    from ilsa.operators.base import UserInput
+    from study import session as sess
+
+    class Scripted:
+        kind = "keyboard"
+
+        def reset(self, task, layout, condition, control_dt, rng=None):
+            self.n = 0
+
+        def act(self, obs, events, last):
+            self.n += 1
+            return UserInput(translation=np.array([0.0, 0.0, 1.0 if self.n < 10 else 0.0]))
+
+        def close(self):
+            pass
+
+    monkeypatch.setattr(sess, "make_operator", lambda kind, seed: Scripted())
+    d = init_teleop_study(tmp_path)
+    pid = invoke("enroll", d).output.strip().splitlines()[-1]
+    prompts = iter(["d", "technical", "sensor glitch", "", ""])
+    likert = iter(["9", "4", "4", "4", "4", "4", "4", "abc", "4"])
+    state = sess.run_session(d, pid, sess.SessionOptions(operator="keyboard", prompt=lambda _t: next(prompts),
+                                                         likert_ask=lambda i, p: next(likert), quiet=True))
+    assert state["status"] == "completed"
+    events = [json.loads(line) for line in (d / "audit.jsonl").read_text().splitlines()]
+    dev = [e["data"] for e in events if e["type"] == "deviation"]
+    assert dev[0]["kind"] == "technical" and dev[0]["note"] == "sensor glitch" and dev[0]["trial"] == 1
+    from study.logs.mcap_log import read_questionnaires
+
+    q = read_questionnaires(d)
+    assert [a["response"] for a in q] == [4] * 7 and not any(a["simulated"] for a in q)
