@@ -27,7 +27,9 @@ is held), for each graspable object (cup; drawer handle; pill bottle):
   the pads: x (along the fingers) in GRASP_X_RANGE, |y| <= GRASP_Y_TOL, |z| <= the object's
   half-height allowance.
 Then a weld equality (hand <-> object body; the drawer body for the handle, so pulling slides the
-drawer) is switched on with the current relative pose, and the finger targets stop at the object.
+drawer) is switched on with the current relative pose, the finger targets stop where the fingers
+touched it, and the object stops colliding with the hand (it still collides with the scene, which
+is how a held cup hits the shelf). Opening the gripper (command < 0.5) switches all of it back.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ import numpy as np
 from ilsa.exceptions import ConfigError, RobotError
 from ilsa.geometry import matrix_to_rpy, rpy_to_matrix
 from ilsa.robot import Command, Observation, StepEvents
-from ilsa.sim.gen3 import ARM_JOINTS, GEN3_JOINT_SPEED_LIMIT, GRIPPER
+from ilsa.sim.gen3 import ARM_CONTYPE, ARM_JOINTS, GEN3_JOINT_SPEED_LIMIT, GRIPPER
 from ilsa.sim.ik import DampedLeastSquaresIK, IKConfig, rotation_error, rotvec_to_matrix
 from ilsa.sim.scene import TABLE_NAME, Graspable, SceneOptions, SceneSpec, build_scene
 from ilsa.tasks.base import Layout, Progress, TaskSpec, WorldState
@@ -54,8 +56,6 @@ GRASP_GAP_BELOW = 0.006
 """[m] the pads may sit this much inside the object's width (contact penetration, soft objects)."""
 GRASP_GAP_ABOVE = 0.004
 """[m] ... or this much outside it (fingers touching but not yet squeezing)."""
-GRASP_SQUEEZE = 0.002
-"""[m] per finger: how far past the contact the finger targets stay while holding (a light grip)."""
 SPEED_MARGIN = 0.97
 """Fraction of the joint speed limit the IK step may use: the servos overshoot a saturated ramp by
 ~1-2 % (measured), so commanding 97 % keeps the measured joint speed within the Gen3 limit."""
@@ -139,7 +139,8 @@ class MujocoRobot:
     and any touch between the *held* object and an obstacle geom, except the held object's
     supports: the table and its destination (bowl; drawer floor) never count, and the surface it
     stood on (table; housing top) does not count until it has first been lifted off it.
-    Touching a free object (cup, bottle) or the bowl is not an obstacle contact.
+    Touching a free object (cup, bottle) or the bowl is not an obstacle contact. While the handle is
+    held the drawer is the held object, so the hand touching the drawer then is not counted either.
     """
 
     def __init__(self, task: TaskSpec, config: SimConfig = SimConfig()):
@@ -225,6 +226,9 @@ class MujocoRobot:
             self._held_lists[g.name] = (frozenset(own.tolist()), unlifted.tolist(), lifted.tolist(),
                                         frozenset(m.geom(n).id for n in g.origin_support))
         self._graspables = {g.name: g for g in self.scene.graspables}
+        self._own_geoms = {g.name: np.flatnonzero(m.geom_bodyid == m.body(g.body).id) for g in self.scene.graspables}
+        self._free_conaffinity = m.geom_conaffinity.copy()
+        self._held_conaffinity = m.geom_conaffinity & ~np.int32(ARM_CONTYPE)
         self._grasp_site = {g.name: m.site(g.site).id for g in self.scene.graspables}
         self._grasp_body = {g.name: m.body(g.body).id for g in self.scene.graspables}
         self._weld = {g.name: m.equality(f"grasp_{g.name}").id for g in self.scene.graspables}
@@ -321,8 +325,7 @@ class MujocoRobot:
         released = None
         if self.held is not None and grip_cmd < GRIPPER_CLOSED:
             released = self.held
-            d.eq_active[self._weld[self.held]] = 0
-            self.held = None
+            self._detach()
 
         # IK target one delta away from the reference pose (the measured pose, see `_reference`)
         q_meas = d.qpos[self._qadr].copy()
@@ -454,7 +457,19 @@ class MujocoRobot:
         d.eq_active[eq] = 1
         self.held = name
         self._lifted = False
-        self._finger_hold = d.qpos[self._finger_q] + GRASP_SQUEEZE
+        self._finger_hold = d.qpos[self._finger_q].copy()  # the fingers stay where they touched it
+        # while welded, the object no longer collides with the hand (the finger-object contacts
+        # would only fight the weld and cost the most solver work); it still collides with the scene
+        own = self._own_geoms[name]
+        m.geom_conaffinity[own] = self._held_conaffinity[own]
+
+    def _detach(self) -> None:
+        """Switch the grasp weld off and let the object collide with the hand again."""
+        name = self.held
+        self.data.eq_active[self._weld[name]] = 0
+        own = self._own_geoms[name]
+        self.model.geom_conaffinity[own] = self._free_conaffinity[own]
+        self.held = None
 
     def _read_contacts(self, touched: set[str]) -> None:
         """Add the labels of this instant's obstacle contacts (see the class docstring) to `touched`."""

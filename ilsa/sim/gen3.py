@@ -22,6 +22,9 @@ import numpy as np
 
 PI = np.pi
 
+ARM_CONTYPE = 2
+"""Collision bit of the arm and gripper geoms (see the module docstring)."""
+
 GEN3_JOINT_SPEED_LIMIT = 0.8727
 """Joint velocity limit [rad/s] of every Gen3 joint (reference-facts §3)."""
 
@@ -191,6 +194,6 @@ def arm_defaults_xml() -> str:
     """`<default>` classes used by the arm: joint armature/damping, collision bits."""
     return (
         '<default class="arm"><joint axis="0 0 1" damping="0.5"/>'
-        '<geom contype="2" conaffinity="1" rgba="0.55 0.57 0.6 1" condim="3" friction="0.8 0.01 0.001"/></default>'
+        f'<geom contype="{ARM_CONTYPE}" conaffinity="1" rgba="0.55 0.57 0.6 1" condim="3" friction="0.8 0.01 0.001"/></default>'
         '<default class="finger"><joint type="slide" damping="1" armature="0.01"/></default>'
     )

@@ -47,11 +47,12 @@ def _cmd_toward(obs: Observation, pos: np.ndarray, rpy: np.ndarray, grip: float)
 
 
 def run_route(robot: MujocoRobot, layout: Layout, max_steps: int = 3000, tol: float = 0.006,
-              keep_obs: bool = False) -> RouteLog:
-    """Run the scripted controller on a reset robot; stops at success or after `max_steps`."""
+              keep_obs: bool = False, reset: bool = True) -> RouteLog:
+    """Run the scripted controller (after `robot.reset(layout)`, unless `reset` is False and the
+    robot was just reset to `layout`); stops at success or after `max_steps` control steps."""
     task = robot.task
     phases = task.phases(layout)
-    obs = robot.reset(layout)
+    obs = robot.reset(layout) if reset else robot._observation()
     log = RouteLog()
     grip = 0.0
 
