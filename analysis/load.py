@@ -54,8 +54,9 @@ LIKERT_COLUMNS: list[str] = ["participant", "group", "condition", "task", "item"
 
 REQUIRED_METADATA = ("condition", "task", "trial")
 REQUIRED_SUMMARY = ("completion_time_s", "success")
-SIMULATED_OPERATOR = "sim"
-"""`operator_kind` of the simulated participant (`ilsa-study session --operator sim`)."""
+SIMULATED_OPERATOR = "simulated"
+"""`operator_kind` of the simulated participant (ilsa.operators.simulated.OPERATOR_KIND); used only
+when a log lacks the `simulated` flag."""
 
 USER_STUDY, ABLATION = "user_study", "ablation"
 ABORTED_MARK = ".aborted"
@@ -192,9 +193,10 @@ def likert_frame(rows: Iterable[dict]) -> pd.DataFrame:
 
 
 def drop_duplicate_trials(trials: pd.DataFrame) -> tuple[pd.DataFrame, list[Exclusion]]:
-    """Keep one row per (study_kind, participant, experiment, condition, task, trial): the one from
-    the last file in path order; every other copy becomes an Exclusion naming the kept file."""
-    keys = ["study_kind", "participant", "experiment", "condition", "task", "trial"]
+    """Keep one row per (study_kind, participant, experiment, condition, variant, task, trial): the
+    one from the last file in path order; every other copy becomes an Exclusion naming the kept file.
+    (Ablation trials of different variants share condition 'ilsa': the variant tells them apart.)"""
+    keys = ["study_kind", "participant", "experiment", "condition", "variant", "task", "trial"]
     ordered = trials.sort_values("file", kind="stable")
     dup = ordered.duplicated(keys, keep="last")
     exclusions = []

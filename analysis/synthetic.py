@@ -16,11 +16,11 @@ import numpy as np
 from ilsa.questionnaire import LIKERT_ITEMS
 from ilsa.records import Executed, StepRecord, TrialSummary
 
-SYNTHETIC_CONTROL_DT = 0.1
-"""Control period of the synthetic steps [s] (10 Hz; one step record per period)."""
+SYNTHETIC_CONTROL_DT = 0.05
+"""Control period of the synthetic steps [s]: 20 Hz, protocols/user_study.toml [sim] control_dt."""
 
 SWITCH_PROBABILITY = 0.02
-"""Per-step probability that who is in control changes (runs of ~50 steps, i.e. ~5 s at 10 Hz)."""
+"""Per-step probability that who is in control changes (runs of ~50 steps, i.e. ~2.5 s at 20 Hz)."""
 
 STATE_DIM = 23
 """Length of the raw state vector (ilsa.state layout)."""
@@ -106,7 +106,7 @@ def _meta(pid: str, group: str | None, condition: str, task: str, trial: int, se
         "variant": variant,
         "study_kind": kind,
         "experiment": experiment,
-        "operator_kind": "sim",
+        "operator_kind": "simulated",
         "simulated": True,
     }
 
@@ -169,12 +169,13 @@ def write_synthetic_ablation(
 
     sp = study_paths(root, must_exist=False)
     rng = np.random.default_rng(seed)
-    for e in range(experiments):
+    for e in range(1, experiments + 1):  # numbered from 1, as study.session plans them
         for v in variants:
             for k in range(1, trials + 1):
                 gain = model.ablation_ilsa_gain_s if v == "ilsa" else (0.0 if v == "static" else model.ablation_other_gain_s)
                 t = float(max(5.0, model.ablation_trial1_s - gain * (k - 1) + rng.normal(0.0, model.ablation_noise_sd_s)))
                 n = steps_per_trial if steps_per_trial is not None else int(round(t / SYNTHETIC_CONTROL_DT))
-                meta = _meta(participant, None, v, task, k, seed * 1000 + e, "ablation", e, v)
-                _write_trial(sp.trial_mcap(participant, v, task, k, experiment=e), meta, t, n, rng)
+                condition = "static" if v == "static" else "ilsa"  # as study.session.plan_blocks
+                meta = _meta(participant, None, condition, task, k, seed * 1000 + e, "ablation", e, v)
+                _write_trial(sp.trial_mcap(participant, v, task, k, experiment=e), meta, t, n, rng)  # dir named by variant
     return Path(root)

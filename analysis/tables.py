@@ -15,6 +15,8 @@ import pandas as pd
 from ilsa.questionnaire import LIKERT_ITEMS
 
 MISSING = "n/a"
+COLUMN_ORDER = (("G1", "teleop"), ("G1", "ilsa"), ("G2", "teleop"), ("G2", "static"))
+"""(group, condition) column order of the Likert table (the paper's figure order)."""
 P_FLOOR = 0.001
 """p-values below this are shown as "< 0.001" (the paper's reporting threshold, §IV-C)."""
 
@@ -122,7 +124,10 @@ def likert_table(summary: pd.DataFrame) -> pd.DataFrame:
     s = summary.copy()
     s["cell"] = [f"{fmt_num(m, 1)} [{fmt_num(a, 1)}, {fmt_num(b, 1)}]" for m, a, b in zip(s["median"], s["q1"], s["q3"])]
     s["column"] = [f"{c} ({g})" if isinstance(g, str) else str(c) for c, g in zip(s["condition"], s["group"])]
-    wide = s.pivot_table(index=["task", "item"], columns="column", values="cell", aggfunc="first").reset_index()
+    wide = s.pivot_table(index=["task", "item"], columns="column", values="cell", aggfunc="first")
+    preferred = [f"{c} ({g})" for g, c in COLUMN_ORDER]
+    cols = [c for c in preferred if c in wide.columns] + sorted(c for c in wide.columns if c not in preferred)
+    wide = wide[cols].reset_index()
     order = {k: i for i, k in enumerate(LIKERT_ITEMS)}
     wide["_o"] = wide["item"].map(order).fillna(len(order))
     wide = wide.sort_values(["task", "_o", "item"]).drop(columns="_o")

@@ -146,7 +146,8 @@ def test_ablation_logs_are_recognised_with_variant_and_experiment(tmp_path):
     write_synthetic_ablation(tmp_path, experiments=2, variants=("ilsa", "B2"), steps_per_trial=5)
     t = load_study(tmp_path).trials
     assert set(t["study_kind"]) == {"ablation"} and set(t["variant"]) == {"ilsa", "B2"}
-    assert sorted(t["experiment"].unique()) == [0, 1] and len(t) == 2 * 2 * 4
+    assert sorted(t["experiment"].unique()) == [1, 2] and len(t) == 2 * 2 * 4
+    assert set(t["condition"]) == {"ilsa"}  # as the platform logs ablation trials
 
 
 def test_trial_row_rejects_logs_without_summary_or_with_missing_keys():
