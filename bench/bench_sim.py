@@ -39,6 +39,7 @@ def closed_loop(task_name: str, seconds: float, config: SimConfig, timing: bool)
     reset_s = 0.0
     trials = 0
     t0 = time.perf_counter()
+    c0 = time.process_time()
     for layout in task.sample_layouts(2026, 1000):
         if done >= n_steps:
             break
@@ -51,7 +52,7 @@ def closed_loop(task_name: str, seconds: float, config: SimConfig, timing: bool)
         for k in comp:
             comp[k] += robot.timings[k]
     total = time.perf_counter() - t0
-    out = {"wall_s": total, "steps": float(done), "trials": float(trials), "reset_s": reset_s}
+    out = {"wall_s": total, "cpu_s": time.process_time() - c0, "steps": float(done), "trials": float(trials), "reset_s": reset_s}
     out.update({f"{k}_s": v for k, v in comp.items()})
     return out
 
@@ -105,7 +106,8 @@ def main() -> None:
             print(f"| {name} | {1e3 * step_wall / steps:.3f} | {per60:.2f} s | {parts['ik']:.3f} | "
                   f"{parts['physics']:.3f} | {parts['contacts']:.3f} | {parts['progress']:.3f} | {other:.3f} |")
         r = closed_loop(task_name, args.seconds, SimConfig(), timing=False)
-        print(f"default without the timers: {1e3 * (r['wall_s'] - r['reset_s']) / r['steps']:.3f} ms/step; "
+        print(f"default without the timers: {1e3 * (r['wall_s'] - r['reset_s']) / r['steps']:.3f} ms/step wall, "
+              f"{1e3 * r['cpu_s'] / r['steps']:.3f} ms/step process CPU (resets included); "
               f"reset (scene build + compile + IK) {1e3 * r['reset_s'] / r['trials']:.1f} ms per trial; "
               f"{int(r['trials'])} trials in {args.seconds:g} s")
 

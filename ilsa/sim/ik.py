@@ -9,6 +9,7 @@ many iterations from a fixed seed posture.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -92,6 +93,11 @@ class DampedLeastSquaresIK:
         self._jacp = np.zeros((3, model.nv))
         self._jacr = np.zeros((3, model.nv))
         self._w = np.array([1.0, 1.0, 1.0, config.rot_weight, config.rot_weight, config.rot_weight])
+        self._lam2 = config.damping ** 2
+        self._jac = np.zeros((6, len(joints)))  # weighted Jacobian (6, 6)
+        self._a = np.zeros((6, 6))  # J J^T + lambda^2 I, factorised in place
+        self._e = np.zeros(6)  # pose error: position [m], rotation vector [rad]
+        self._x = np.zeros(6)
         self.n_iterations = 0  # total iterations done (for benchmarks)
 
     def fk(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -104,34 +110,40 @@ class DampedLeastSquaresIK:
               iterations: int | None = None) -> tuple[np.ndarray, float, float]:
         """Joint positions (6,) reaching (target_pos (3,) [m], target_rot (3, 3)) from q0 (6,).
 
-        Returns (q, position error [m], orientation error [rad]) of the final iterate.
+        Returns (q, position error [m], orientation error [rad]) of the last evaluated iterate
+        (the final one if the tolerances stopped the loop, else the one before the last update).
         """
         cfg = self.config
         n = cfg.iterations if iterations is None else iterations
-        q = np.clip(np.array(q0, dtype=float), self.lo, self.hi)
-        lam2 = cfg.damping ** 2
-        ep, er = np.inf, np.inf
+        m, d, sid = self.model, self.data, self.site_id
+        q = np.minimum(np.maximum(np.asarray(q0, dtype=float), self.lo), self.hi)
+        tp = np.asarray(target_pos, dtype=float)
+        tr = np.ascontiguousarray(target_rot, dtype=float)
+        jac, a, e, x = self._jac, self._a, self._e, self._x
+        w = self._w
+        ep = er = math.inf
         for _ in range(n):
-            self.data.qpos[self.qadr] = q
-            mujoco.mj_kinematics(self.model, self.data)
-            pos = self.data.site_xpos[self.site_id]
-            rot = self.data.site_xmat[self.site_id].reshape(3, 3)
-            e = np.concatenate([target_pos - pos, rotation_error(target_rot, rot)])
-            ep, er = float(np.linalg.norm(e[:3])), float(np.linalg.norm(e[3:]))
+            d.qpos[self.qadr] = q
+            mujoco.mj_kinematics(m, d)
+            e[:3] = tp - d.site_xpos[sid]
+            e[3:] = rotation_error(tr, d.site_xmat[sid].reshape(3, 3))
+            ep = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+            er = math.sqrt(e[3] * e[3] + e[4] * e[4] + e[5] * e[5])
             if ep < cfg.tol_pos and er < cfg.tol_rot:
                 break
-            mujoco.mj_comPos(self.model, self.data)
-            mujoco.mj_jacSite(self.model, self.data, self._jacp, self._jacr, self.site_id)
-            jac = np.vstack([self._jacp[:, self.dadr], self._jacr[:, self.dadr]]) * self._w[:, None]  # (6, 6)
-            ew = e * self._w
-            dq = jac.T @ np.linalg.solve(jac @ jac.T + lam2 * np.eye(6), ew)
-            big = np.max(np.abs(dq))
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_jacSite(m, d, self._jacp, self._jacr, sid)
+            jac[:3] = self._jacp[:, self.dadr]
+            jac[3:] = self._jacr[:, self.dadr]
+            jac *= w[:, None]  # (6, 6) weighted
+            np.matmul(jac, jac.T, out=a)
+            a.flat[::7] += self._lam2
+            mujoco.mju_cholFactor(a, 0.0)
+            mujoco.mju_cholSolve(x, a, e * w)
+            dq = jac.T @ x
+            big = float(np.max(np.abs(dq)))
             if big > cfg.max_iter_step:
                 dq *= cfg.max_iter_step / big
-            q = np.clip(q + dq, self.lo, self.hi)
+            q = np.minimum(np.maximum(q + dq, self.lo), self.hi)
             self.n_iterations += 1
-        else:
-            pos, rot = self.fk(q)
-            ep = float(np.linalg.norm(target_pos - pos))
-            er = float(np.linalg.norm(rotation_error(target_rot, rot)))
         return q, ep, er
