@@ -100,10 +100,10 @@ def analyze_frames(loaded: object, out_dir: str | os.PathLike, *, study_label: s
 
     tex_specs = {
         "completion_times": (tables.completion_time_table(res.time_descriptives), "Completion time [s], mean $\\pm$ SD per trial", "tab:completion-times"),
-        "reductions": (tables.reduction_table(res.reductions), "Reduction of the mean completion time from trial 1 to trial 4", "tab:reductions"),
-        "differences": (tables.difference_table(res.differences), "ILSA vs teleoperation, mean over all four trials (G1)", "tab:differences"),
+        "reductions": (tables.reduction_table(res.reductions), "Reduction of the mean completion time from the first to the last trial", "tab:reductions"),
+        "differences": (tables.difference_table(res.differences), "ILSA vs teleoperation, mean over all trials (G1)", "tab:differences"),
         "tests": (tables.tests_table(res.tests), "Statistical tests (two-sided)", "tab:tests"),
-        "likert": (tables.likert_table(res.likert_summary), "Likert responses after trial 4, median [Q1, Q3]", "tab:likert"),
+        "likert": (tables.likert_table(res.likert_summary), "Likert responses after the last trial, median [Q1, Q3]", "tab:likert"),
     }
     if len(res.ablation_descriptives):
         tex_specs["ablation"] = (tables.ablation_table(res.ablation_descriptives, res.ablation_reductions), "Ablation: completion time [s], mean $\\pm$ SD per trial", "tab:ablation")

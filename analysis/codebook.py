@@ -89,7 +89,7 @@ LIKERT_CODEBOOK: dict[str, dict] = {
     "group": {"Description": "allocation group", "Levels": GROUP_LEVELS},
     "condition": {"Description": "condition the answer refers to", "Levels": {n: CONDITIONS.get(n).description for n in CONDITIONS}},
     "task": {"Description": "task the answer refers to", "Levels": TASK_LEVELS},
-    "item": {"Description": "questionnaire item, asked after trial 4 of each condition x task", "Levels": {k: LIKERT_PROMPTS[k] for k in LIKERT_ITEMS}},
+    "item": {"Description": "questionnaire item, asked after the last trial (the paper's trial 4) of each condition x task", "Levels": {k: LIKERT_PROMPTS[k] for k in LIKERT_ITEMS}},
     "response": {"Description": "answer on the 7-point Likert scale", "Levels": LIKERT_LEVELS},
     "simulated": {"Description": "the answer came from the simulated participant", "Levels": {"True": "simulated", "False": "human"}},
 }
@@ -98,12 +98,12 @@ TESTS_CODEBOOK: dict[str, dict] = {
     "test": {
         "Description": "which analysis the row is",
         "Levels": {
-            "time_pooled_wilcoxon": "completion time, ILSA vs teleop, Wilcoxon signed-rank over participant x trial pairs of trials 1-4 (as published)",
+            "time_pooled_wilcoxon": "completion time, ILSA vs teleop, Wilcoxon signed-rank over participant x trial pairs of all trials (as published)",
             "time_participant_mean_wilcoxon": "completion time, ILSA vs teleop, Wilcoxon on per-participant means (independent units; sensitivity test)",
-            "trial4_teleop_groups_mwu": "completion time at trial 4, teleop G1 vs teleop G2, Mann-Whitney U",
-            "trial4_ilsa_vs_static_mwu": "completion time at trial 4, ILSA (G1) vs static (G2), Mann-Whitney U",
-            "likert_wilcoxon": "Likert item after trial 4, ILSA vs teleop within G1, Wilcoxon signed-rank",
-            "ablation_wilcoxon": "ablation completion time, ILSA vs another variant, trials 2-4, experiment x trial pairs",
+            "final_trial_teleop_groups_mwu": "completion time at the last trial (the paper's trial 4), teleop G1 vs teleop G2, Mann-Whitney U",
+            "final_trial_ilsa_vs_static_mwu": "completion time at the last trial (the paper's trial 4), ILSA (G1) vs static (G2), Mann-Whitney U",
+            "likert_wilcoxon": "Likert item after the last trial, ILSA vs teleop within G1, Wilcoxon signed-rank",
+            "ablation_wilcoxon": "ablation completion time, ILSA vs another variant, trials 2 to the last, experiment x trial pairs",
         },
     },
     "source": {"Description": "whether the paper reports this test", "Levels": {"paper": "as in the paper", "beyond paper": "sensitivity analysis added here"}},

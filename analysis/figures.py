@@ -2,7 +2,7 @@
 
 - Fig. 4 (`fig4_completion_times.png`): completion time per trial, bars = mean, error bars = SD,
   one bar per group x condition, one panel per task.
-- Fig. 5 (`fig5_likert_medians.png`): median Likert response per item after trial 4, one bar per
+- Fig. 5 (`fig5_likert_medians.png`): median Likert response per item after the last trial, one bar per
   group x condition, whiskers = IQR, one panel per task.
 - Fig. 3 (`fig3_ablation.png`): ablation completion time per trial, one line per variant
   (mean, error bars = SD), one panel per task.
@@ -103,7 +103,7 @@ def fig5_likert_medians(summary: pd.DataFrame, path: str | Path) -> Path:
         ax.legend(fontsize=7, ncol=4, loc="upper center")
     if not tasks:
         axes[0].text(0.5, 0.5, "no questionnaire answers", ha="center", va="center", transform=axes[0].transAxes)
-    fig.suptitle("Median Likert responses after trial 4 (whiskers: IQR)")
+    fig.suptitle("Median Likert responses after the last trial (whiskers: IQR)")
     return _save(fig, Path(path))
 
 

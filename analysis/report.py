@@ -8,16 +8,16 @@ import pandas as pd
 
 from analysis import stats, tables
 from analysis.load import LoadedStudy
-from analysis.results import ABLATION_LATE_TRIALS, StudyResults
+from analysis.results import ABLATION_FIRST_LATE_TRIAL, StudyResults
 
 REPORT_SECTIONS = (
     "## Data",
     "## Excluded and recovered files",
     "## Completion time (paper Fig. 4)",
-    "## Reduction from trial 1 to trial 4",
-    "## ILSA vs teleoperation over all four trials",
+    "## Reduction from the first to the last trial",
+    "## ILSA vs teleoperation over all trials",
     "## Statistical tests",
-    "## Likert responses after trial 4 (paper Fig. 5)",
+    "## Likert responses after the last trial (paper Fig. 5)",
     "## Ablation (paper Fig. 3)",
     "## Methods and software",
 )
@@ -26,12 +26,13 @@ REPORT_SECTIONS = (
 METHODS_TEXT = f"""\
 - Completion time: simulated time from the trial start to the task's success rule, or the time-out
   (timed-out trials enter with the time-out). SD is the sample SD (ddof = 1).
-- Reduction = (mean trial 1 − mean trial 4) / mean trial 1; ILSA − teleop difference = mean over
-  all four trials of G1, in s and in % of the teleop mean (paper §IV-C-1).
+- Reduction = (mean trial 1 − mean of the last trial, the paper's trial 4) / mean trial 1;
+  ILSA − teleop difference = mean over all trials of G1, in s and in % of the teleop mean
+  (paper §IV-C-1).
 - `time_pooled_wilcoxon` reproduces the paper's test: Wilcoxon signed-rank on participant × trial
   pairs of G1 (four pairs per participant). These pairs are not independent, so
   `time_participant_mean_wilcoxon` repeats the test on one mean per participant (sensitivity test).
-- Mann-Whitney U at trial 4: teleop G1 vs G2 (familiarity check) and ILSA (G1) vs static (G2).
+- Mann-Whitney U at the last trial (the paper's trial 4): teleop G1 vs G2 (familiarity check) and ILSA (G1) vs static (G2).
 - Likert: median and IQR (quartiles by linear interpolation) per item, task, group and condition;
   Wilcoxon signed-rank ILSA vs teleop within G1 per item; `p_holm` is Holm-corrected across the
   7 items of a task.
@@ -45,7 +46,7 @@ METHODS_TEXT = f"""\
 - Effect sizes: matched-pairs rank-biserial r = (R+ − R−)/(R+ + R−) of d = a − b (zeros dropped)
   and, for Mann-Whitney, r = 2U/(n_a n_b) − 1; negative when a tends to be smaller.
 - Ablation: mean ± SD over experiments per variant and trial; rank of the variant means per trial;
-  (beyond the paper) ILSA vs each variant over trials {ABLATION_LATE_TRIALS[0]}–{ABLATION_LATE_TRIALS[-1]},
+  (beyond the paper) ILSA vs each variant from trial {ABLATION_FIRST_LATE_TRIAL} to the last,
   Wilcoxon on experiment × trial pairs, Holm across variants.
 """
 
@@ -110,7 +111,7 @@ def build_report(loaded: LoadedStudy, res: StudyResults, study_dir: str, figures
     if len(res.ablation_descriptives):
         out += ["Mean ± SD of the completion time [s] over experiments, per variant and trial.", ""]
         out.append(tables.to_markdown(tables.ablation_table(res.ablation_descriptives, res.ablation_reductions)))
-        late = res.ablation_ranking.loc[res.ablation_ranking["trial"].isin(ABLATION_LATE_TRIALS) & (res.ablation_ranking["rank"] == 1)]
+        late = res.ablation_ranking.loc[(res.ablation_ranking["trial"] >= ABLATION_FIRST_LATE_TRIAL) & (res.ablation_ranking["rank"] == 1)]
         for task, g in late.groupby("task"):
             best = ", ".join(f"trial {t}: {v} ({m:.1f} s)" for t, v, m in zip(g["trial"], g["variant"], g["mean"]))
             out += ["", f"Lowest mean per trial ({task}): {best}."]

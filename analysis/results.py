@@ -1,12 +1,12 @@
 """The paper's result tables computed from the long `trials` and `likert` frames.
 
 User study (§IV-C): completion-time mean and SD per task x group x condition x trial; reduction
-from trial 1 to trial 4; the ILSA-vs-teleop mean difference over all four trials; the pooled
+from trial 1 to trial 4 (the last trial); the ILSA-vs-teleop mean difference over all trials; the pooled
 Wilcoxon (participant x trial pairs, as published) and, beyond the paper, a Wilcoxon on
 per-participant means; Mann-Whitney U at trial 4 (teleop G1 vs G2; ILSA vs static); Likert median
 and IQR per item and condition, Wilcoxon per item ILSA vs teleop with Holm correction across the 7
 items. Ablation (§IV-B): mean and SD per variant per trial, reduction per variant, the variant
-with the lowest mean per trial, and (beyond the paper) ILSA vs each variant over trials 2-4.
+with the lowest mean per trial, and (beyond the paper) ILSA vs each variant over trials 2 to 4.
 """
 
 from __future__ import annotations
@@ -25,10 +25,11 @@ G1, G2 = "G1", "G2"
 """Condition and group names (ilsa.conditions; paper §IV-C: G1 = ILSA + teleop, G2 = teleop + static)."""
 
 FIRST_TRIAL, LAST_TRIAL = 1, 4
-"""Trials compared by the reduction and the trial-4 tests (paper §IV-B/C: 4 trials per task)."""
+"""Trials compared by the reduction and the final-trial tests (paper §IV-B/C: 4 trials per task).
+`compute_results` uses the last trial present in the data when a protocol has fewer or more."""
 
-ABLATION_LATE_TRIALS = (2, 3, 4)
-"""Trials over which the paper ranks the ablation variants ("from trial 2 to trial 4", §IV-B)."""
+ABLATION_FIRST_LATE_TRIAL = 2
+"""The paper ranks the ablation variants "from trial 2 to trial 4" (§IV-B): trial 2 to the last."""
 
 DV = "completion_time_s"
 
@@ -91,24 +92,26 @@ def _label(frame: pd.DataFrame, comparison: str) -> pd.DataFrame:
     return out
 
 
-def completion_time_tests(trials: pd.DataFrame) -> pd.DataFrame:
-    """The completion-time tests per task (see module docstring), TESTS_COLUMNS."""
+def completion_time_tests(trials: pd.DataFrame, last_trial: int = LAST_TRIAL) -> pd.DataFrame:
+    """The completion-time tests per task (see module docstring), TESTS_COLUMNS; the
+    Mann-Whitney tests compare `last_trial` (the paper's trial 4)."""
     rows = []
     for task in sorted(trials["task"].unique()):
         t = trials.loc[trials["task"] == task]
         g1 = t.loc[t["group"] == G1]
+        span = f"trials {int(t['trial'].min())}-{int(t['trial'].max())}" if len(t) else "all trials"
         pooled = stats.wilcoxon_test(g1, DV, "condition", "participant", ILSA, TELEOP, pair_by=("trial",))
-        rows.append(_test_rows(_label(pooled, "ilsa vs teleop (G1, participant x trial pairs, trials 1-4 pooled)"), "time_pooled_wilcoxon", PAPER, task))
+        rows.append(_test_rows(_label(pooled, f"ilsa vs teleop (G1, participant x trial pairs, {span} pooled)"), "time_pooled_wilcoxon", PAPER, task))
         means = stats.per_subject_means(g1, DV, "participant", ["condition"])
         per_p = stats.wilcoxon_test(means, DV, "condition", "participant", ILSA, TELEOP)
-        rows.append(_test_rows(_label(per_p, "ilsa vs teleop (G1, per-participant means over trials 1-4)"), "time_participant_mean_wilcoxon", EXTRA, task))
-        last = t.loc[t["trial"] == LAST_TRIAL]
+        rows.append(_test_rows(_label(per_p, f"ilsa vs teleop (G1, per-participant means over {span})"), "time_participant_mean_wilcoxon", EXTRA, task))
+        last = t.loc[t["trial"] == last_trial]
         tele = last.loc[last["condition"] == TELEOP]
         mwu_tele = stats.mannwhitney_test(tele, DV, "group", G1, G2)
-        rows.append(_test_rows(_label(mwu_tele, f"teleop G1 vs teleop G2 (trial {LAST_TRIAL})"), "trial4_teleop_groups_mwu", PAPER, task))
+        rows.append(_test_rows(_label(mwu_tele, f"teleop G1 vs teleop G2 (trial {last_trial})"), "final_trial_teleop_groups_mwu", PAPER, task))
         sa = last.loc[((last["condition"] == ILSA) & (last["group"] == G1)) | ((last["condition"] == STATIC) & (last["group"] == G2))]
         mwu_sa = stats.mannwhitney_test(sa, DV, "condition", ILSA, STATIC)
-        rows.append(_test_rows(_label(mwu_sa, f"ilsa (G1) vs static (G2) (trial {LAST_TRIAL})"), "trial4_ilsa_vs_static_mwu", PAPER, task))
+        rows.append(_test_rows(_label(mwu_sa, f"ilsa (G1) vs static (G2) (trial {last_trial})"), "final_trial_ilsa_vs_static_mwu", PAPER, task))
     if not rows:
         return pd.DataFrame(columns=TESTS_COLUMNS)
     return pd.concat(rows, ignore_index=True)[TESTS_COLUMNS]
@@ -123,7 +126,7 @@ def likert_tests(likert: pd.DataFrame) -> pd.DataFrame:
         items = [i for i in LIKERT_ITEMS if i in set(g1["item"])] + sorted(set(g1["item"]) - set(LIKERT_ITEMS))
         for item in items:
             res = stats.wilcoxon_test(g1.loc[g1["item"] == item], "response", "condition", "participant", ILSA, TELEOP)
-            rows.append(_test_rows(_label(res, "ilsa vs teleop (G1, after trial 4)"), "likert_wilcoxon", PAPER, task, item))
+            rows.append(_test_rows(_label(res, "ilsa vs teleop (G1, after the last trial)"), "likert_wilcoxon", PAPER, task, item))
     if not rows:
         return pd.DataFrame(columns=TESTS_COLUMNS)
     out = pd.concat(rows, ignore_index=True)
@@ -132,16 +135,17 @@ def likert_tests(likert: pd.DataFrame) -> pd.DataFrame:
 
 
 def ablation_tests(abl: pd.DataFrame) -> pd.DataFrame:
-    """Beyond the paper: ILSA vs each other variant over trials 2-4, Wilcoxon paired by
+    """Beyond the paper: ILSA vs each other variant over trials 2 to the last, Wilcoxon paired by
     experiment x trial (same layouts within an experiment, paper §IV-B), Holm across variants."""
     rows = []
     for task in sorted(abl["task"].unique()):
-        a = abl.loc[(abl["task"] == task) & abl["trial"].isin(ABLATION_LATE_TRIALS)]
+        a = abl.loc[(abl["task"] == task) & (abl["trial"] >= ABLATION_FIRST_LATE_TRIAL)]
+        span = f"trials {ABLATION_FIRST_LATE_TRIAL}-{int(a['trial'].max())}" if len(a) else "no late trials"
         if ILSA not in set(a["variant"]):
             continue
         for other in sorted(set(a["variant"]) - {ILSA}):
             res = stats.wilcoxon_test(a, DV, "variant", "experiment", ILSA, other, pair_by=("trial",))
-            rows.append(_test_rows(_label(res, f"ilsa vs {other} (experiment x trial pairs, trials 2-4)"), "ablation_wilcoxon", EXTRA, task))
+            rows.append(_test_rows(_label(res, f"ilsa vs {other} (experiment x trial pairs, {span})"), "ablation_wilcoxon", EXTRA, task))
     if not rows:
         return pd.DataFrame(columns=TESTS_COLUMNS)
     out = pd.concat(rows, ignore_index=True)
@@ -162,7 +166,8 @@ def compute_results(trials: pd.DataFrame, likert: pd.DataFrame) -> StudyResults:
     abl = trials.loc[trials["study_kind"] == ABLATION]
     keys = ["task", "group", "condition"]
     desc = stats.describe(user, DV, [*keys, "trial"])
-    red = stats.percent_reduction(user, DV, keys, trial="trial", first=FIRST_TRIAL, last=LAST_TRIAL)
+    last = int(user["trial"].max()) if len(user) else LAST_TRIAL
+    red = stats.percent_reduction(user, DV, keys, trial="trial", first=FIRST_TRIAL, last=last)
     g1 = user.loc[user["group"] == G1]
     diff = stats.mean_difference(g1, DV, "condition", ILSA, TELEOP, by=["task"])
     likert_user = likert
@@ -171,8 +176,9 @@ def compute_results(trials: pd.DataFrame, likert: pd.DataFrame) -> StudyResults:
     lik = lik.sort_values(["task", "group", "condition", "item"], key=lambda s: s.map(order).fillna(len(order)) if s.name == "item" else s)
     lik = lik.reset_index(drop=True)
     abl_desc = stats.describe(abl, DV, ["task", "variant", "trial"])
-    abl_red = stats.percent_reduction(abl, DV, ["task", "variant"], trial="trial", first=FIRST_TRIAL, last=LAST_TRIAL)
-    parts = [completion_time_tests(user), likert_tests(likert_user), ablation_tests(abl)]
+    abl_last = int(abl["trial"].max()) if len(abl) else LAST_TRIAL
+    abl_red = stats.percent_reduction(abl, DV, ["task", "variant"], trial="trial", first=FIRST_TRIAL, last=abl_last)
+    parts = [completion_time_tests(user, last), likert_tests(likert_user), ablation_tests(abl)]
     parts = [p for p in parts if len(p)]
     tests = pd.concat(parts, ignore_index=True)[TESTS_COLUMNS] if parts else pd.DataFrame(columns=TESTS_COLUMNS)
     return StudyResults(

@@ -69,13 +69,15 @@ def completion_time_table(desc: pd.DataFrame) -> pd.DataFrame:
 
 def reduction_table(red: pd.DataFrame) -> pd.DataFrame:
     """Mean at the first and last trial [s] and the reduction [s, %] per task x group x condition."""
+    first = int(red["first_trial"].iloc[0]) if len(red) else 1
+    last = int(red["last_trial"].iloc[0]) if len(red) else 4
     out = pd.DataFrame(
         {
             "task": red["task"],
             "group": red["group"],
             "condition": red["condition"],
-            "trial 1 mean [s]": [fmt_num(x) for x in red["mean_first"]],
-            "trial 4 mean [s]": [fmt_num(x) for x in red["mean_last"]],
+            f"trial {first} mean [s]": [fmt_num(x) for x in red["mean_first"]],
+            f"trial {last} mean [s]": [fmt_num(x) for x in red["mean_last"]],
             "reduction [s]": [fmt_num(x) for x in red["reduction"]],
             "reduction [%]": [fmt_num(x) for x in red["reduction_pct"]],
         }
@@ -145,7 +147,8 @@ def ablation_table(desc: pd.DataFrame, red: pd.DataFrame) -> pd.DataFrame:
     wide.columns = [f"trial {t}" for t in wide.columns]
     wide = wide.reset_index()
     r = red.set_index(["task", "variant"])["reduction_pct"]
-    wide["reduction 1→4 [%]"] = [fmt_num(r.get((t, v), np.nan)) for t, v in zip(wide["task"], wide["variant"])]
+    last = int(red["last_trial"].iloc[0]) if len(red) else 4
+    wide[f"reduction 1→{last} [%]"] = [fmt_num(r.get((t, v), np.nan)) for t, v in zip(wide["task"], wide["variant"])]
     return wide.fillna(MISSING)
 
 

@@ -148,14 +148,14 @@ def test_pooled_wilcoxon_in_tests_csv_equals_scipy_on_trials_csv(run):
         assert row["statistic"] == pytest.approx(oracle.statistic)
 
 
-def test_trial4_mann_whitney_rows_equal_scipy_on_trials_csv(run):
+def test_final_trial_mann_whitney_rows_equal_scipy_on_trials_csv(run):
     _, out, _ = run
     trials = pd.read_csv(out / "trials.csv")
     tests = pd.read_csv(out / "tests.csv")
     last = trials[(trials["trial"] == 4) & (trials["task"] == "cereal") & (trials["study_kind"] == "user_study")]
     x = last[(last["condition"] == "ilsa")]["completion_time_s"]
     y = last[(last["condition"] == "static")]["completion_time_s"]
-    row = tests[(tests["test"] == "trial4_ilsa_vs_static_mwu") & (tests["task"] == "cereal")].iloc[0]
+    row = tests[(tests["test"] == "final_trial_ilsa_vs_static_mwu") & (tests["task"] == "cereal")].iloc[0]
     assert row["p_value"] == pytest.approx(ss.mannwhitneyu(x, y, method="exact").pvalue, abs=1e-12)
 
 
@@ -209,5 +209,9 @@ def test_analysis_of_a_study_without_questionnaires_or_ablation_still_writes_eve
     t = res.tests.set_index("test")
     assert t.loc["time_pooled_wilcoxon", "p_value"] >= 0.5
     assert "smallest attainable p with n=2 is 0.5 > 0.05" in t.loc["time_pooled_wilcoxon", "note"]
-    for name in ("time_participant_mean_wilcoxon", "trial4_teleop_groups_mwu", "trial4_ilsa_vs_static_mwu"):
+    for name in ("time_participant_mean_wilcoxon", "final_trial_teleop_groups_mwu", "final_trial_ilsa_vs_static_mwu"):
         assert np.isnan(t.loc[name, "p_value"]) and t.loc[name, "note"], name
+    # a 2-trial protocol: "last trial" is trial 2, not a missing trial 4
+    assert set(res.results.reductions["last_trial"]) == {2} and res.results.reductions["mean_last"].notna().all()
+    assert t.loc["final_trial_teleop_groups_mwu", "comparison"] == "teleop G1 vs teleop G2 (trial 2)"
+    assert "| trial 1 mean [s] | trial 2 mean [s] |" in text
