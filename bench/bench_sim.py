@@ -36,37 +36,39 @@ def closed_loop(task_name: str, seconds: float, config: SimConfig, timing: bool)
     n_steps = int(round(seconds / config.control_dt))
     done = 0
     comp = {"ik": 0.0, "physics": 0.0, "contacts": 0.0, "progress": 0.0}
-    reset_s = 0.0
+    reset_s = reset_cpu = 0.0
     trials = 0
     t0 = time.perf_counter()
     c0 = time.process_time()
     for layout in task.sample_layouts(2026, 1000):
         if done >= n_steps:
             break
-        tr = time.perf_counter()
+        tr, cr = time.perf_counter(), time.process_time()
         robot.reset(layout)
         reset_s += time.perf_counter() - tr
+        reset_cpu += time.process_time() - cr
         log = run_route(robot, layout, max_steps=n_steps - done, reset=False)
         done += log.steps
         trials += 1
         for k in comp:
             comp[k] += robot.timings[k]
     total = time.perf_counter() - t0
-    out = {"wall_s": total, "cpu_s": time.process_time() - c0, "steps": float(done), "trials": float(trials), "reset_s": reset_s}
+    out = {"wall_s": total, "cpu_s": time.process_time() - c0, "reset_cpu_s": reset_cpu, "steps": float(done), "trials": float(trials), "reset_s": reset_s}
     out.update({f"{k}_s": v for k, v in comp.items()})
     return out
 
 
-def bare_physics(task_name: str, steps: int, config: SimConfig) -> float:
-    """Wall seconds for `steps` control periods of bare mj_step(model, data, substeps), arm holding."""
+def bare_physics(task_name: str, steps: int, config: SimConfig) -> tuple[float, float]:
+    """(wall, process CPU) seconds for `steps` control periods of bare mj_step(model, data,
+    substeps), arm holding its start pose."""
     task = get_task(task_name)
     robot = MujocoRobot(task, config)
     robot.reset(task.sample_layouts(2026, 1)[0])
     m, d = robot.model, robot.data
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
         mujoco.mj_step(m, d, config.substeps)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def main() -> None:
@@ -86,31 +88,34 @@ def main() -> None:
     }
     for task_name in tasks:
         print(f"\n## {task_name}")
-        base = min(bare_physics(task_name, int(args.seconds / 0.05), SimConfig()) for _ in range(args.repeats))
         n = int(args.seconds / 0.05)
-        print(f"baseline bare mj_step x25 per step: {1e3 * base / n:.3f} ms/step, "
-              f"{base:.2f} s per {args.seconds:g} s")
-        print("| variant | ms/step (total) | wall per 60 s sim | IK | physics | contacts | progress | other |")
-        print("|---|---|---|---|---|---|---|---|")
-        for name, cfg in variants.items():
-            best = None
-            for _ in range(args.repeats):
-                r = closed_loop(task_name, args.seconds, cfg, timing=True)
-                if best is None or r["wall_s"] - r["reset_s"] < best["wall_s"] - best["reset_s"]:
-                    best = r
+        bw, bc = min(bare_physics(task_name, n, SimConfig()) for _ in range(args.repeats))
+        print(f"baseline, bare mj_step x25 per control step (arm holding, objects at rest): "
+              f"{1e3 * bc / n:.3f} ms/step CPU, {1e3 * bw / n:.3f} ms/step wall")
+        # repeats interleaved across variants so that load changes hit them alike; best run kept
+        runs: dict[str, list[dict[str, float]]] = {k: [] for k in variants}
+        for _ in range(args.repeats):
+            for name, cfg in variants.items():
+                runs[name].append(closed_loop(task_name, args.seconds, cfg, timing=True))
+        print("| variant | CPU ms/step | wall ms/step | wall per 60 s sim | IK | physics | contacts | progress | other |")
+        print("|---|---|---|---|---|---|---|---|---|")
+        for name in variants:
+            best = min(runs[name], key=lambda r: r["cpu_s"] - r["reset_cpu_s"])
             steps = best["steps"]
             step_wall = best["wall_s"] - best["reset_s"]
+            step_cpu = best["cpu_s"] - best["reset_cpu_s"]
             parts = {k: 1e3 * best[f"{k}_s"] / steps for k in ("ik", "physics", "contacts", "progress")}
             other = 1e3 * step_wall / steps - sum(parts.values())
-            per60 = step_wall / steps * (60.0 / 0.05)
-            print(f"| {name} | {1e3 * step_wall / steps:.3f} | {per60:.2f} s | {parts['ik']:.3f} | "
-                  f"{parts['physics']:.3f} | {parts['contacts']:.3f} | {parts['progress']:.3f} | {other:.3f} |")
-        r = closed_loop(task_name, args.seconds, SimConfig(), timing=False)
-        print(f"default without the timers: {1e3 * (r['wall_s'] - r['reset_s']) / r['steps']:.3f} ms/step wall, "
-              f"{1e3 * r['cpu_s'] / r['steps']:.3f} ms/step process CPU (resets included); "
-              f"reset (scene build + compile + IK) {1e3 * r['reset_s'] / r['trials']:.1f} ms per trial; "
-              f"{int(r['trials'])} trials in {args.seconds:g} s")
-
+            print(f"| {name} | {1e3 * step_cpu / steps:.3f} | {1e3 * step_wall / steps:.3f} | "
+                  f"{step_wall / steps * (60.0 / 0.05):.2f} s | {parts['ik']:.3f} | {parts['physics']:.3f} | "
+                  f"{parts['contacts']:.3f} | {parts['progress']:.3f} | {other:.3f} |")
+        r = min((closed_loop(task_name, args.seconds, SimConfig(), timing=False) for _ in range(args.repeats)),
+                key=lambda r: r["cpu_s"])
+        print(f"default without the component timers: {1e3 * (r['cpu_s'] - r['reset_cpu_s']) / r['steps']:.3f} ms/step "
+              f"CPU, {1e3 * (r['wall_s'] - r['reset_s']) / r['steps']:.3f} ms/step wall; reset (scene build, "
+              f"compile, IK) {1e3 * r['reset_s'] / r['trials']:.1f} ms wall per trial; {int(r['trials'])} trials "
+              f"in {args.seconds:g} s simulated")
+        print("(component columns are wall ms/step from the robot's timers; 'other' = wall total minus them)")
 
 if __name__ == "__main__":
     main()

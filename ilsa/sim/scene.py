@@ -184,7 +184,7 @@ def build_scene(task: TaskSpec, layout: Layout, options: SceneOptions = SceneOpt
 <light pos="0.3 -0.6 1.6" dir="0 0.3 -1" diffuse="0.8 0.8 0.8"/>
 <light pos="0.3 0.8 1.4" dir="0 -0.4 -1" diffuse="0.4 0.4 0.4"/>
 <geom name="table" type="plane" pos="0.3 0 0" size="0.7 0.6 0.01" {STATIC} material="table"/>
-<camera name="front" pos="1.35 -0.55 0.75" xyaxes="0.4 0.92 0 -0.35 0.15 0.92"/>
+<camera name="overview" pos="1.35 -0.55 0.75" xyaxes="0.4 0.92 0 -0.35 0.15 0.92"/>
 <camera name="side" pos="0.45 -1.2 0.45" xyaxes="1 0 0 0 0.2 0.98"/>
 {arm_body_xml(options.base_pos)}
 {body}
