@@ -52,12 +52,11 @@ class TrialResult:
 
 
 def _arbiter_for(arbiter_config: Any, control_dt: float) -> Any:
-    """The core's arbiter (`ilsa.arbitration.Arbiter`) with `arbiter_config` or its default."""
+    """The core's arbiter (`ilsa.arbitration.Arbiter`) with `arbiter_config`
+    (an `ilsa.arbitration.ArbitrationConfig`) or its default."""
     from ilsa import arbitration  # the learning core; imported here so teleop needs no torch
 
-    if arbiter_config is None:
-        arbiter_config = arbitration.ArbiterConfig()
-    return arbitration.Arbiter(arbiter_config, control_dt)
+    return arbitration.Arbiter(arbiter_config, control_dt)  # None: ArbitrationConfig() defaults
 
 
 def summarize(records: list[StepRecord], new_contacts: int, completion_time_s: float,

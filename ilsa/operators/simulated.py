@@ -76,6 +76,8 @@ MIN_ALIGN_TOL = 0.004
 REALIGN_FACTOR = 3.0
 """Once at a phase target, the participant moves again only if the tool is this many alignment
 tolerances away (hysteresis: it does not chase the last millimetre while rotating or gripping)."""
+GRIP_ALIGN = 1.5
+"""The participant toggles the gripper only with the tool within this many alignment tolerances."""
 STOPPED_FRACTION = 0.25
 """The robot counts as stopped when it moved less than this fraction of the commanded translation
 (plus `STOPPED_SLACK`) in a step that executed a motion (the policy's or the user's)."""
@@ -287,8 +289,9 @@ class SimulatedParticipant:
                 self._mode = not self._mode
                 return UserInput(rotation_mode=self._mode)
             if action == "grip":
-                if np.linalg.norm(self._route[-1] - pos) > 1.5 * self._tol:
-                    return self._hold()  # drifted off the target during the dwell: re-align first
+                if np.linalg.norm(self._route[-1] - pos) > GRIP_ALIGN * self._tol:
+                    self._arrived = False  # drifted off the target during the dwell: re-align first
+                    return self._hold()
                 self._grip = 1.0 - self._grip
                 self._await_until = t + prof.reaction_s + GRASP_CHECK_S
                 return UserInput(rotation_mode=self._mode, gripper_toggle=True)
@@ -350,8 +353,13 @@ class SimulatedParticipant:
             rot = self._noisy(np.sign(err) * mag)
             return UserInput(rotation=rot, rotation_mode=True)
 
-        # gripper at the target
+        # gripper at the target: it grips only when aligned within GRIP_ALIGN tolerances
         if abs(phase.gripper_after - self._grip) > 0.5:
+            if np.linalg.norm(final - pos) > GRIP_ALIGN * self._tol:
+                if self._mode:  # orientation is done: back to translation mode to align
+                    return self._switch_mode(t)
+                self._arrived = False
+                return self._hold()
             self._busy_until = t + prof.decision_s
             self._pending = "grip"
         return self._hold()
