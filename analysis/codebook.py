@@ -18,6 +18,7 @@ from ilsa.questionnaire import LIKERT_ITEMS, LIKERT_PROMPTS
 GROUP_LEVELS = {
     "G1": "group 1: ILSA and teleoperation, counterbalanced (paper §IV-C)",
     "G2": "group 2: teleoperation and static shared autonomy, counterbalanced (paper §IV-C)",
+    "ablation": "the ablation study's single allocation (no user-study group; paper §IV-B)",
 }
 TASK_LEVELS = {
     "cereal": "cereal pouring: move the cereal container beside the bowl and pour (paper §IV-A)",

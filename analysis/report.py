@@ -113,7 +113,11 @@ def build_report(loaded: LoadedStudy, res: StudyResults, study_dir: str, figures
         out.append(tables.to_markdown(tables.ablation_table(res.ablation_descriptives, res.ablation_reductions)))
         late = res.ablation_ranking.loc[(res.ablation_ranking["trial"] >= ABLATION_FIRST_LATE_TRIAL) & (res.ablation_ranking["rank"] == 1)]
         for task, g in late.groupby("task"):
-            best = ", ".join(f"trial {t}: {v} ({m:.1f} s)" for t, v, m in zip(g["trial"], g["variant"], g["mean"]))
+            per_trial = []
+            for t, gt in g.groupby("trial"):
+                tied = " (tied)" if len(gt) > 1 else ""
+                per_trial.append(f"trial {t}: {', '.join(gt['variant'])} ({gt['mean'].iloc[0]:.1f} s){tied}")
+            best = "; ".join(per_trial)
             out += ["", f"Lowest mean per trial ({task}): {best}."]
         if "fig3" in figures:
             out += ["", f"![Ablation curves]({figures['fig3']})", ""]

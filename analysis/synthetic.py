@@ -176,6 +176,6 @@ def write_synthetic_ablation(
                 t = float(max(5.0, model.ablation_trial1_s - gain * (k - 1) + rng.normal(0.0, model.ablation_noise_sd_s)))
                 n = steps_per_trial if steps_per_trial is not None else int(round(t / SYNTHETIC_CONTROL_DT))
                 condition = "static" if v == "static" else "ilsa"  # as study.session.plan_blocks
-                meta = _meta(participant, None, condition, task, k, seed * 1000 + e, "ablation", e, v)
+                meta = _meta(participant, "ablation", condition, task, k, seed * 1000 + e, "ablation", e, v)
                 _write_trial(sp.trial_mcap(participant, v, task, k, experiment=e), meta, t, n, rng)  # dir named by variant
     return Path(root)
