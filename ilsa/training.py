@@ -4,7 +4,7 @@ The fast path used by both: every training sample's context window is built once
 (N, T, 23) (the window of step t holds states t-T+1..t of its trajectory; before the first step the
 first frame is repeated, as in the released code), batches are `index_select`s of a seeded
 permutation (no DataLoader), AdamW is the fused CPU kernel over the *trainable* parameters only, and
-torch uses as many threads as there are cores (`TrainConfig.threads`).
+torch uses all cores on an idle machine and one thread on a busy one (`TrainConfig.threads`, `auto_threads`).
 
 Epoch = one pass over all training samples of the update in batches of `batch_size` (for 50
 kinematic trajectories of ~210 steps and batch 100 that is ~107 steps, close to the released code's
@@ -53,7 +53,7 @@ class TrainConfig:
     finetune_lr: float = 1e-4  # incremental-update learning rate, constant (released code)
     finetune_epochs: int = 10  # incremental-update epochs (paper §III-C-3; released code 20)
     loss: LossWeights = field(default_factory=LossWeights)  # alpha, beta, gamma, delta (paper)
-    threads: int = 0  # torch threads while training; 0 = os.cpu_count()
+    threads: int = 0  # torch threads while training; 0 = auto_threads() (cores, or 1 on a busy machine)
 
     def __post_init__(self) -> None:
         for name in ("pretrain_steps", "batch_size", "finetune_epochs"):
@@ -141,11 +141,30 @@ def concat_data(parts: Sequence[TrainingData]) -> TrainingData:
 
 
 # ------------------------------------------------------------------------------------ optimisation
+BUSY_FRACTION = 0.5
+"""`auto_threads` uses one thread when the 1-minute load average exceeds this fraction of the cores."""
+
+
+def auto_threads() -> int:
+    """Torch threads for training: all cores on an idle machine, 1 on a busy one.
+
+    Measured on the shared 2-core sandbox (docs/bench/learning.md): with other processes running,
+    2 OpenMP threads made a training step 5-10x *slower* than 1 thread (oversubscribed threads
+    spin-wait for each other), while on an idle machine 2 threads are faster.
+    """
+    cores = os.cpu_count() or 1
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        return cores
+    return 1 if load > BUSY_FRACTION * cores else cores
+
+
 @contextlib.contextmanager
 def torch_threads(n: int) -> Iterator[None]:
-    """Run with `n` torch threads (0 = os.cpu_count()), restoring the previous number after."""
+    """Run with `n` torch threads (0 = `auto_threads()`), restoring the previous number after."""
     old = torch.get_num_threads()
-    torch.set_num_threads(n if n > 0 else (os.cpu_count() or 1))
+    torch.set_num_threads(n if n > 0 else auto_threads())
     try:
         yield
     finally:
@@ -286,6 +305,7 @@ def pretrain(
         t0 = time.perf_counter()
         stats = _fit(model, td, params, total, cfg.batch_size, lr_at, cfg.weight_decay, cfg.loss, seed, progress)
         stats["wall_s"] = time.perf_counter() - t0
+        stats["threads"] = torch.get_num_threads()
     stats.update(task=task_name, seed=seed, data_hash=data.content_hash(), n_trajectories=len(data),
                  train_config=cfg.to_dict())
     return model, normalizer, stats
@@ -374,6 +394,7 @@ def incremental_update(
         steps = n_ep * steps_per_epoch(len(data), cfg.batch_size)
         stats = _fit(out, data, params, steps, cfg.batch_size, lambda _s: cfg.finetune_lr, cfg.weight_decay,
                      cfg.loss, seed, progress)
+        stats["threads"] = torch.get_num_threads()
     set_trainable(out, "all")  # leave the copy in the usual state (all trainable) for the caller
     stats.update(base, **info, skipped=False, wall_s=time.perf_counter() - t0,
                  trainable_params=sum(p.numel() for p in params),
