@@ -78,7 +78,8 @@ class SimConfig:
     control_dt: float = 0.05
     """[s] control period (20 Hz, as above); must be a whole number of physics steps."""
     checks_per_step: int = 5
-    """Chunks per control period: servo-target ramp points and contact reads (5 -> every 10 ms)."""
+    """Chunks per control period: servo-target ramp points and contact reads (5 -> every 10 ms);
+    the largest divisor of the physics steps per period not above this is used (`chunks`)."""
     base_pos: tuple[float, float, float] = (-0.25, -0.03, 0.0)
     """[m] robot base on the table. The task layouts put the start pose 0.30 m ahead of the origin
     with the tool level and pointing forward; a Gen3 with a 2F-85-sized gripper has its wrist
@@ -109,9 +110,8 @@ class SimConfig:
         if abs(n - round(n)) > 1e-6 or round(n) < 1:
             raise ConfigError(f"control_dt ({self.control_dt} s) must be a whole multiple of physics_dt "
                               f"({self.physics_dt} s)")
-        if self.checks_per_step < 1 or round(n) % self.checks_per_step:
-            raise ConfigError(f"checks_per_step ({self.checks_per_step}) must be >= 1 and divide the "
-                              f"{round(n)} physics steps of a control period")
+        if self.checks_per_step < 1:
+            raise ConfigError(f"checks_per_step must be >= 1; got {self.checks_per_step}")
         if self.joint_speed_limit <= 0:
             raise ConfigError(f"joint_speed_limit must be > 0 rad/s; got {self.joint_speed_limit}")
         if len(self.seed_posture) != 6:
@@ -121,6 +121,11 @@ class SimConfig:
     def substeps(self) -> int:
         """Physics steps per control period."""
         return int(round(self.control_dt / self.physics_dt))
+
+    @property
+    def chunks(self) -> int:
+        """Chunks actually used: the largest divisor of `substeps` not above `checks_per_step`."""
+        return max(k for k in range(1, min(self.checks_per_step, self.substeps) + 1) if self.substeps % k == 0)
 
 
 def _as_vec3(v, what: str) -> np.ndarray:
@@ -353,7 +358,7 @@ class MujocoRobot:
 
         # physics with a ramped servo target, contacts read after each chunk
         d.ctrl[self._act_fingers] = fingers
-        k = cfg.checks_per_step
+        k = cfg.chunks
         n = cfg.substeps // k
         touched: set[str] = set()
         t_contacts = 0.0

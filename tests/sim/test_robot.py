@@ -44,8 +44,15 @@ def test_time_advances_by_the_control_period():
 def test_sim_config_rejects_a_control_period_that_is_not_a_multiple_of_the_physics_step():
     with pytest.raises(ConfigError, match=r"control_dt \(0.051 s\) must be a whole multiple of physics_dt \(0.002 s\)"):
         SimConfig(control_dt=0.051)
-    with pytest.raises(ConfigError, match="checks_per_step \\(7\\)"):
-        SimConfig(checks_per_step=7)
+    with pytest.raises(ConfigError, match="checks_per_step must be >= 1; got 0"):
+        SimConfig(checks_per_step=0)
+
+
+def test_contact_chunks_divide_the_physics_steps_of_a_period():
+    assert SimConfig().chunks == 5  # 25 physics steps
+    assert SimConfig(checks_per_step=7).chunks == 5
+    assert SimConfig(physics_dt=0.025, control_dt=0.05).chunks == 2
+    assert SimConfig(checks_per_step=1).chunks == 1
     with pytest.raises(ConfigError, match="physics_dt and control_dt must be > 0"):
         SimConfig(physics_dt=0.0)
 
