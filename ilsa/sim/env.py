@@ -44,7 +44,7 @@ from ilsa.geometry import matrix_to_rpy, rpy_to_matrix
 from ilsa.robot import Command, Observation, StepEvents
 from ilsa.sim.gen3 import ARM_CONTYPE, ARM_JOINTS, GEN3_JOINT_SPEED_LIMIT, GRIPPER
 from ilsa.sim.ik import DampedLeastSquaresIK, IKConfig, rotation_error, rotvec_to_matrix
-from ilsa.sim.scene import TABLE_NAME, Graspable, SceneOptions, SceneSpec, build_scene
+from ilsa.sim.scene import SceneOptions, SceneSpec, build_scene
 from ilsa.tasks.base import Layout, Progress, TaskSpec, WorldState
 
 GRASP_X_RANGE = (-0.03, 0.006)

@@ -17,7 +17,6 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numpy as np
 
 from ilsa.registry import Registry
 from ilsa.sim.gen3 import _f, arm_actuators_xml, arm_body_xml, arm_defaults_xml

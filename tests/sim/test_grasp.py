@@ -2,7 +2,6 @@
 
 import numpy as np
 
-from ilsa.robot import Command
 from ilsa.sim import MujocoRobot
 from ilsa.sim.env import GRASP_X_RANGE
 from ilsa.tasks import get_task, pill

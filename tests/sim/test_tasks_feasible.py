@@ -5,7 +5,6 @@ the released 300 s limit; and pouring away from the bowl does not count."""
 import numpy as np
 import pytest
 
-from ilsa.robot import Command
 from ilsa.sim import MujocoRobot
 from ilsa.tasks import cereal, get_task
 from ilsa.sim.scripted import drive_to, hold, run_route
