@@ -34,8 +34,10 @@ the way the paper's users did, through the same 3-D stick input a person produce
   except that with probability 1 - `persistence` it first hesitates `hesitation_s` (once per route
   segment). When the robot has drifted more than `deviation_tol` off the route and the straight line
   back to the waypoint is not clear, it steers back to the route; after a contact it backs away from
-  the obstacle for `BACKOFF_S`. When the robot's motion agrees with its route it just keeps pushing
-  toward the waypoint and lets the robot drive.
+  the obstacle for `BACKOFF_S`. While the robot drives, the participant counter-steers against any
+  noticeable sideways drift off its intended direction (`DRIFT_TOL`, `COUNTER_GAIN`), which makes
+  the disagreement visible to the arbitration; when the robot's motion agrees with its route it
+  just keeps pushing toward the waypoint and lets the robot drive.
 
 `ParticipantProfile.sample(rng)` draws the parameters of one simulated person; the ranges are stated
 next to each field. Every record the participant makes carries `kind = "simulated"`.
@@ -76,6 +78,12 @@ MIN_ALIGN_TOL = 0.004
 REALIGN_FACTOR = 3.0
 """Once at a phase target, the participant moves again only if the tool is this many alignment
 tolerances away (hysteresis: it does not chase the last millimetre while rotating or gripping)."""
+DRIFT_TOL = 0.3
+"""Sideways robot motion (in full-scale steps, `POS_STEP`) the participant notices while the robot
+drives; beyond it the participant counter-steers."""
+COUNTER_GAIN = 1.0
+"""Counter-steering: the participant pushes against the noticed sideways drift this strongly (a
+person corrects a drifting vehicle by steering against the drift; 1 = cancels it)."""
 GRIP_ALIGN = 1.5
 """The participant toggles the gripper only with the tool within this many alignment tolerances."""
 STOPPED_FRACTION = 0.25
@@ -415,6 +423,13 @@ class SimulatedParticipant:
             stick[2] = m * np.sign(dz)
         if dist <= tol / 2 and not np.any(stick):
             return self._hold()
+        if last is not None and last.executed == Executed.ROBOT and np.any(stick):
+            # the robot drives: counter-steer against its sideways drift off the intended direction
+            v = (pos - np.asarray(last.ee_pos)) / POS_STEP  # observed motion, full-scale units
+            u = stick / np.linalg.norm(stick)
+            drift = v - (v @ u) * u
+            if np.linalg.norm(drift) > DRIFT_TOL:
+                stick = np.clip(stick - COUNTER_GAIN * drift, -1.0, 1.0)
         return UserInput(translation=self._noisy(stick))
 
     def _away_from(self, pos: np.ndarray, names: tuple[str, ...], obstacles: list[Box]) -> np.ndarray:

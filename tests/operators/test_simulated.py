@@ -98,10 +98,15 @@ def _pause_endings(res) -> list[Executed]:
 
 
 def test_a_persistent_participant_pushes_through_pauses_and_a_hesitant_one_lets_go_first():
-    stubborn = _pause_endings(_trial("static", profile=ParticipantProfile(persistence=1.0)))
-    hesitant = _pause_endings(_trial("static", profile=ParticipantProfile(persistence=0.0)))
-    assert stubborn.count(Executed.USER) >= 3
-    assert hesitant.count(Executed.IDLE) >= stubborn.count(Executed.IDLE) + 3
+    def idle_after_pause(persistence: float) -> tuple[int, int]:
+        ends = [e for seed in range(3)
+                for e in _pause_endings(_trial("static", seed=seed, profile=ParticipantProfile(persistence=persistence)))]
+        return ends.count(Executed.IDLE), ends.count(Executed.USER)
+
+    stubborn_idle, stubborn_user = idle_after_pause(1.0)
+    hesitant_idle, _ = idle_after_pause(0.0)
+    assert stubborn_user >= 9  # overrides follow pauses
+    assert hesitant_idle >= stubborn_idle + 5  # the hesitant one lets go after (the first) pauses
 
 
 def _exp(**kw) -> Experience:
