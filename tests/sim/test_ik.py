@@ -15,7 +15,7 @@ from ilsa.sim.gen3 import ARM_JOINTS, rpy_quat
 from ilsa.sim.ik import DampedLeastSquaresIK, IKConfig, rotation_error
 from ilsa.sim.scene import SceneOptions, build_scene
 from ilsa.state import POS_STEP, ROT_STEP
-from ilsa.tasks import get_task
+from ilsa.tasks import cereal, get_task
 
 
 def _model(task_name: str = "cereal", seed: int = 0):
@@ -170,3 +170,48 @@ def test_each_step_lands_within_5mm_and_2deg_of_a_smooth_command():
         worst_p = max(worst_p, np.linalg.norm(p - target_p))
         worst_r = max(worst_r, np.linalg.norm(rotation_error(target_r, rot)))
     assert worst_p < 0.005 and np.degrees(worst_r) < 2.0
+
+
+def _corner_layouts(task_name: str, n: int, seed: int):
+    """Layouts at the corners of the sampler's ranges (each range at one of its two ends)."""
+    from ilsa.tasks import pill
+    from ilsa.tasks.base import HOME_JITTER, HOME_POS, Layout
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        end = lambda lo_hi: lo_hi[int(rng.integers(2))]  # noqa: E731
+        start = tuple(float(v) for v in HOME_POS + rng.choice([-HOME_JITTER, HOME_JITTER], 3))
+        if task_name == "cereal":
+            sx, sy, top = end(cereal.SHELF_X_RANGE), end(cereal.SHELF_Y_RANGE), end(cereal.SHELF_TOP_RANGE)
+            front = sx - cereal.SHELF_HALF[0]
+            cup = (front + end(cereal.CUP_DEPTH_RANGE), sy + end((-cereal.CUP_Y_JITTER, cereal.CUP_Y_JITTER)),
+                   cereal.CUP_HALF_HEIGHT)
+            bowl = (sx + end((-0.04, 0.06)), sy + end((0.0, 0.10)), top + cereal.BOWL_HALF_HEIGHT)
+            out.append(Layout("cereal", 0, start, {"cup": cup, "bowl": bowl, "shelf": (sx, sy, top - cereal.SHELF_HALF[2])},
+                              {"shelf_top": top}))
+        else:
+            hx, hy = end(pill.HOUSING_X_RANGE), end(pill.HOUSING_Y_RANGE)
+            front = hx - pill.HOUSING_HALF[0]
+            bottle = (hx + end((-0.02, 0.05)), hy + end((-0.07, 0.07)),
+                      2 * pill.HOUSING_HALF[2] + pill.BOTTLE_HALF_HEIGHT)
+            out.append(Layout("pill", 0, start, {"handle": (front - pill.HANDLE_OFFSET, hy, pill.HANDLE_Z),
+                                                 "bottle": bottle, "housing": (hx, hy, pill.HOUSING_HALF[2])}))
+    return out
+
+
+@pytest.mark.parametrize("task_name", ["cereal", "pill"])
+def test_ik_reaches_the_targets_of_layouts_at_the_corners_of_the_sampling_ranges(task_name):
+    task = get_task(task_name)
+    _, _, m = _model(task_name)
+    ik = DampedLeastSquaresIK(m, "tcp", ARM_JOINTS)
+    for layout in _corner_layouts(task_name, 24, seed=3):
+        q, ep, _ = ik.solve(np.array(SEED_POSTURE), np.asarray(layout.start_pos), np.eye(3), 400)
+        assert ep < 1e-3
+        pos, rpy = np.asarray(layout.start_pos, float), np.zeros(3)
+        for tgt, trpy in _route_poses(task, layout):
+            n = int(max(np.linalg.norm(tgt - pos) / 0.01, np.max(np.abs(trpy - rpy)) / 0.08)) + 1
+            for s in range(1, n + 1):
+                q, ep, er = ik.solve(q, pos + (tgt - pos) * s / n, rpy_to_matrix(rpy + (trpy - rpy) * s / n), 6)
+            assert ep < 1e-3 and er < np.radians(0.5), (layout.objects, tgt, ep, er)
+            pos, rpy = tgt, trpy
