@@ -3,7 +3,8 @@
 `analyze(study_dir, out_dir)` reads only the trial logs and questionnaire answers in `study_dir`
 and writes, under `out_dir`:
 
-- `trials.csv`, `likert.csv`, `tests.csv`, `exclusions.csv`, each with a JSON codebook beside it;
+- `trials.csv`, `likert.csv`, `tests.csv`, `exclusions.csv`, `key_findings.csv` (the paper's
+  headline numbers next to this study's), each with a JSON codebook beside it;
 - `report.md` (the paper's tables, the tests, exclusions, methods and library versions);
 - `tables/*.tex` and `figures/*.png` (Fig. 4 completion times, Fig. 5 Likert medians, Fig. 3
   ablation curves when the directory holds ablation data).
@@ -92,6 +93,7 @@ def analyze_frames(loaded: object, out_dir: str | os.PathLike, *, study_label: s
     files["trials"], files["trials_codebook"] = codebook.write_csv_with_sidecar(loaded.trials, out / "trials.csv", codebook.TRIALS_CODEBOOK)
     files["likert"], files["likert_codebook"] = codebook.write_csv_with_sidecar(loaded.likert, out / "likert.csv", codebook.LIKERT_CODEBOOK)
     files["tests"], files["tests_codebook"] = codebook.write_csv_with_sidecar(res.tests, out / "tests.csv", codebook.TESTS_CODEBOOK)
+    files["key_findings"], files["key_findings_codebook"] = codebook.write_csv_with_sidecar(res.key_findings, out / "key_findings.csv", codebook.KEY_FINDINGS_CODEBOOK)
     excl = pd.DataFrame([{"file": e.path, "reason": e.reason} for e in loaded.exclusions], columns=["file", "reason"])
     files["exclusions"], files["exclusions_codebook"] = codebook.write_csv_with_sidecar(
         excl, out / "exclusions.csv",

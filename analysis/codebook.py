@@ -131,6 +131,15 @@ TESTS_CODEBOOK: dict[str, dict] = {
 }
 
 
+KEY_FINDINGS_CODEBOOK: dict[str, dict] = {
+    "finding": {"Description": "headline result of the paper (Tao et al., §IV-B ablation, §IV-C user study)"},
+    "task": {"Description": "task", "Levels": TASK_LEVELS},
+    "paper": {"Description": "the paper's value, as printed (numbers or p-value bounds)"},
+    "study": {"Description": "this study's value, computed from its logs ('n/a' when the data lack it)"},
+    "unit": {"Description": "unit of both values (s, %, % of the teleop mean; empty for p-values and names)"},
+}
+
+
 def sidecar_path(csv_path: str | Path) -> Path:
     """`x.csv` -> `x.json` (the BIDS sidecar convention)."""
     return Path(csv_path).with_suffix(".json")

@@ -1,9 +1,13 @@
 """Study logs -> long DataFrames (one row per trial; one row per Likert answer).
 
 Reads only the MCAP logs of a study directory, through the reader API of `study.logs.mcap_log`
-(`iter_trial_logs`, `read_trial(path, recover=True)`, `read_questionnaires`). Nothing is dropped
-silently: every file or answer left out gets an `Exclusion` with its reason, and every file that
-was read only after recovery (lost footer/index) is listed in `recovered`.
+(`iter_trial_logs`, `read_trial(path, recover=True)`, `read_questionnaires` and its message
+converters). An intact log is read through its MCAP index (`read_indexed`: every chunk is
+decompressed and CRC-checked, then only the metadata and summary messages are decoded); a log
+without a usable index goes through the platform's recovering reader. Nothing is dropped
+silently: every file or answer left out gets an `Exclusion` with its reason (truncated, damaged,
+unreadable, aborted attempt, duplicate, invalid answer), and every file that was read only after
+recovery (lost footer/index) is listed in `recovered`.
 """
 
 from __future__ import annotations

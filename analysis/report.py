@@ -13,6 +13,7 @@ from analysis.results import ABLATION_FIRST_LATE_TRIAL, StudyResults
 REPORT_SECTIONS = (
     "## Data",
     "## Excluded and recovered files",
+    "## Key findings next to the paper",
     "## Completion time (paper Fig. 4)",
     "## Reduction from the first to the last trial",
     "## ILSA vs teleoperation over all trials",
@@ -89,25 +90,28 @@ def build_report(loaded: LoadedStudy, res: StudyResults, study_dir: str, figures
     else:
         out += ["_No file needed recovery._", ""]
 
-    out += [REPORT_SECTIONS[2], "", "Mean ± SD of the completion time [s] per task × group × condition × trial.", ""]
+    out += [REPORT_SECTIONS[2], "", "The paper's headline numbers (Tao et al., §IV-B, §IV-C) and this study's; also in `key_findings.csv`.", ""]
+    kf = res.key_findings if res.key_findings is not None else pd.DataFrame()
+    out.append(_md(kf, "no findings computed"))
+    out += ["", REPORT_SECTIONS[3], "", "Mean ± SD of the completion time [s] per task × group × condition × trial.", ""]
     out.append(_md(tables.completion_time_table(res.time_descriptives), "no user-study trials"))
     if "fig4" in figures:
         out += ["", f"![Completion time per trial]({figures['fig4']})", ""]
 
-    out += [REPORT_SECTIONS[3], ""]
+    out += [REPORT_SECTIONS[4], ""]
     out.append(_md(tables.reduction_table(res.reductions), "no user-study trials"))
-    out += ["", REPORT_SECTIONS[4], ""]
+    out += ["", REPORT_SECTIONS[5], ""]
     out.append(_md(tables.difference_table(res.differences), "no G1 trials with both ILSA and teleop"))
 
-    out += ["", REPORT_SECTIONS[5], "", "All tests two-sided; the exact method of each row is in `tests.csv`.", ""]
+    out += ["", REPORT_SECTIONS[6], "", "All tests two-sided; the exact method of each row is in `tests.csv`.", ""]
     out.append(_md(tables.tests_table(res.tests), "no tests could be run"))
 
-    out += ["", REPORT_SECTIONS[6], "", "Median [Q1, Q3] per item; columns are condition (group).", ""]
+    out += ["", REPORT_SECTIONS[7], "", "Median [Q1, Q3] per item; columns are condition (group).", ""]
     out.append(_md(tables.likert_table(res.likert_summary), "no questionnaire answers"))
     if "fig5" in figures:
         out += ["", f"![Median Likert responses]({figures['fig5']})", ""]
 
-    out += ["", REPORT_SECTIONS[7], ""]
+    out += ["", REPORT_SECTIONS[8], ""]
     if len(res.ablation_descriptives):
         out += ["Mean ± SD of the completion time [s] over experiments, per variant and trial.", ""]
         out.append(tables.to_markdown(tables.ablation_table(res.ablation_descriptives, res.ablation_reductions)))
@@ -124,7 +128,7 @@ def build_report(loaded: LoadedStudy, res: StudyResults, study_dir: str, figures
     else:
         out += ["_No ablation trials in this study directory._", ""]
 
-    out += ["", REPORT_SECTIONS[8], "", METHODS_TEXT, f"- Libraries: {stats.library_versions()}.", ""]
+    out += ["", REPORT_SECTIONS[9], "", METHODS_TEXT, f"- Libraries: {stats.library_versions()}.", ""]
     if tex:
         out += ["LaTeX tables: " + ", ".join(f"`{p}`" for p in tex.values()), ""]
     return "\n".join(out) + "\n"

@@ -61,6 +61,33 @@ TESTS_COLUMNS: list[str] = [
 
 PAPER, EXTRA = "paper", "beyond paper"
 
+PAPER_FINDINGS: list[tuple[str, str, str, str]] = [
+    # (finding, task, the paper's value, unit) — Tao et al., §IV-B (ablation) and §IV-C-1 (user study)
+    ("ILSA mean, trial 1", "cereal", "92.1", "s"),
+    ("ILSA mean, last trial", "cereal", "47.9", "s"),
+    ("ILSA reduction, trial 1 to last", "cereal", "48.0", "%"),
+    ("ILSA mean, trial 1", "pill", "82.0", "s"),
+    ("ILSA mean, last trial", "pill", "52.7", "s"),
+    ("ILSA reduction, trial 1 to last", "pill", "35.7", "%"),
+    ("static reduction, trial 1 to last", "cereal", "not reported (the claim: no adaptation)", "%"),
+    ("static reduction, trial 1 to last", "pill", "not reported (the claim: no adaptation)", "%"),
+    ("ILSA - teleop, mean over all trials", "cereal", "-10.2", "s"),
+    ("ILSA - teleop, mean over all trials", "pill", "-68.375", "s"),
+    ("ILSA - teleop, mean over all trials", "cereal", "-12.97", "% of teleop"),
+    ("ILSA - teleop, mean over all trials", "pill", "-51.31", "% of teleop"),
+    ("pooled Wilcoxon ILSA vs teleop, p", "cereal", "< 0.001", ""),
+    ("pooled Wilcoxon ILSA vs teleop, p", "pill", "< 0.001", ""),
+    ("Mann-Whitney teleop G1 vs G2 at the last trial, p", "cereal", "> 0.05", ""),
+    ("Mann-Whitney teleop G1 vs G2 at the last trial, p", "pill", "> 0.05", ""),
+    ("Mann-Whitney ILSA vs static at the last trial, p", "cereal", "< 0.01", ""),
+    ("Mann-Whitney ILSA vs static at the last trial, p", "pill", "< 0.001", ""),
+    ("ablation: ILSA mean, trial 1", "cereal", "55.2", "s"),
+    ("ablation: ILSA mean, last trial", "cereal", "35.6", "s"),
+    ("ablation: ILSA reduction, trial 1 to last", "cereal", "35.5", "%"),
+    ("ablation: variant with the lowest mean, trials 2 to last", "cereal", "ilsa in every trial", ""),
+]
+"""The paper's headline numbers, for the side-by-side table (`key_findings`)."""
+
 
 @dataclass
 class StudyResults:
@@ -74,6 +101,7 @@ class StudyResults:
     ablation_descriptives: pd.DataFrame  # task, variant, trial, n, mean, sd, ...
     ablation_reductions: pd.DataFrame  # task, variant, ..., reduction_pct
     ablation_ranking: pd.DataFrame  # task, trial, variant, mean, rank (1 = lowest mean)
+    key_findings: pd.DataFrame | None = None  # finding, task, paper, study, unit (see key_findings)
 
 
 def _test_rows(frame: pd.DataFrame, test: str, source: str, task: str, item: str | None = None) -> pd.DataFrame:
@@ -160,6 +188,53 @@ def ablation_ranking(desc: pd.DataFrame) -> pd.DataFrame:
     return out.sort_values(["task", "trial", "rank"]).reset_index(drop=True)
 
 
+def _value(frame: pd.DataFrame, col: str, **where: object) -> float:
+    sel = frame
+    for k, v in where.items():
+        sel = sel.loc[sel[k] == v]
+    return float(sel[col].iloc[0]) if len(sel) else float("nan")
+
+
+def key_findings(res: StudyResults) -> pd.DataFrame:
+    """The paper's headline numbers (PAPER_FINDINGS) next to this study's, as text
+    (numbers with 1-3 decimals, p-values as computed; 'n/a' where the data lack them)."""
+    from analysis.tables import fmt_num, fmt_p
+
+    desc, red, diff, tests = res.time_descriptives, res.reductions, res.differences, res.tests
+    last = int(red["last_trial"].iloc[0]) if len(red) else LAST_TRIAL
+    out = []
+    for finding, task, paper, unit in PAPER_FINDINGS:
+        if finding == "ILSA mean, trial 1":
+            v = fmt_num(_value(desc, "mean", task=task, group=G1, condition=ILSA, trial=FIRST_TRIAL))
+        elif finding == "ILSA mean, last trial":
+            v = fmt_num(_value(desc, "mean", task=task, group=G1, condition=ILSA, trial=last))
+        elif finding == "ILSA reduction, trial 1 to last":
+            v = fmt_num(_value(red, "reduction_pct", task=task, group=G1, condition=ILSA))
+        elif finding == "static reduction, trial 1 to last":
+            v = fmt_num(_value(red, "reduction_pct", task=task, group=G2, condition=STATIC))
+        elif finding == "ILSA - teleop, mean over all trials":
+            v = fmt_num(_value(diff, "diff" if unit == "s" else "diff_pct", task=task), 2)
+        elif finding.startswith("pooled Wilcoxon"):
+            v = fmt_p(_value(tests, "p_value", test="time_pooled_wilcoxon", task=task))
+        elif finding.startswith("Mann-Whitney teleop"):
+            v = fmt_p(_value(tests, "p_value", test="final_trial_teleop_groups_mwu", task=task))
+        elif finding.startswith("Mann-Whitney ILSA"):
+            v = fmt_p(_value(tests, "p_value", test="final_trial_ilsa_vs_static_mwu", task=task))
+        elif finding == "ablation: ILSA mean, trial 1":
+            v = fmt_num(_value(res.ablation_descriptives, "mean", task=task, variant=ILSA, trial=FIRST_TRIAL))
+        elif finding == "ablation: ILSA mean, last trial":
+            ad = res.ablation_descriptives
+            v = fmt_num(_value(ad, "mean", task=task, variant=ILSA, trial=int(ad["trial"].max())) if len(ad) else float("nan"))
+        elif finding == "ablation: ILSA reduction, trial 1 to last":
+            v = fmt_num(_value(res.ablation_reductions, "reduction_pct", task=task, variant=ILSA))
+        else:  # lowest-mean variant per late trial
+            rk = res.ablation_ranking
+            best = rk.loc[(rk["task"] == task) & (rk["trial"] >= ABLATION_FIRST_LATE_TRIAL) & (rk["rank"] == 1)]
+            v = "; ".join(f"trial {t}: {', '.join(g['variant'])}" for t, g in best.groupby("trial")) or "n/a"
+        out.append({"finding": finding, "task": task, "paper": paper, "study": v, "unit": unit})
+    return pd.DataFrame(out, columns=["finding", "task", "paper", "study", "unit"])
+
+
 def compute_results(trials: pd.DataFrame, likert: pd.DataFrame) -> StudyResults:
     """Every table of the report from the long frames (`analysis.load` columns)."""
     user = trials.loc[trials["study_kind"] == USER_STUDY]
@@ -181,7 +256,7 @@ def compute_results(trials: pd.DataFrame, likert: pd.DataFrame) -> StudyResults:
     parts = [completion_time_tests(user, last), likert_tests(likert_user), ablation_tests(abl)]
     parts = [p for p in parts if len(p)]
     tests = pd.concat(parts, ignore_index=True)[TESTS_COLUMNS] if parts else pd.DataFrame(columns=TESTS_COLUMNS)
-    return StudyResults(
+    res = StudyResults(
         time_descriptives=desc,
         reductions=red,
         differences=diff,
@@ -191,3 +266,5 @@ def compute_results(trials: pd.DataFrame, likert: pd.DataFrame) -> StudyResults:
         ablation_reductions=abl_red,
         ablation_ranking=ablation_ranking(abl_desc),
     )
+    res.key_findings = key_findings(res)
+    return res

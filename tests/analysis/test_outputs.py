@@ -41,7 +41,7 @@ def run(tmp_path_factory):
 
 def test_every_output_file_is_written(run):
     _, out, _ = run
-    for name in ["trials", "likert", "tests", "exclusions"]:
+    for name in ["trials", "likert", "tests", "exclusions", "key_findings"]:
         assert (out / f"{name}.csv").stat().st_size > 0 and (out / f"{name}.json").stat().st_size > 0
     for t in TEX_TABLES:
         assert (out / "tables" / f"{t}.tex").is_file()
@@ -60,7 +60,7 @@ def test_csv_columns_are_the_documented_ones(run):
     assert len(trials) == 6 * 2 * 2 * 4 - 1 + 3 * 3 * 4
 
 
-@pytest.mark.parametrize("name", ["trials", "likert", "tests", "exclusions"])
+@pytest.mark.parametrize("name", ["trials", "likert", "tests", "exclusions", "key_findings"])
 def test_codebook_documents_every_column_and_every_observed_level(run, name):
     _, out, _ = run
     frame = pd.read_csv(out / f"{name}.csv", dtype=str)
@@ -181,6 +181,24 @@ def test_ablation_is_reported_as_mean_and_sd_per_variant_per_trial(run):
     text = (out / "report.md").read_text()
     assert "Lowest mean per trial (cereal): trial 2:" in text
     assert f"{g.mean().loc[('C1', 3)]:.1f} ± {g.std().loc[('C1', 3)]:.1f}" in (out / "tables" / "ablation.tex").read_text().replace("$\\pm$", "±")
+
+
+def test_key_findings_put_the_papers_numbers_next_to_values_recomputed_from_trials_csv(run):
+    _, out, _ = run
+    kf = pd.read_csv(out / "key_findings.csv", dtype=str, keep_default_na=False).set_index(["finding", "task", "unit"])
+    trials = pd.read_csv(out / "trials.csv")
+    il = trials[(trials["study_kind"] == "user_study") & (trials["condition"] == "ilsa") & (trials["task"] == "pill")]
+    m1, m4 = il[il["trial"] == 1]["completion_time_s"].mean(), il[il["trial"] == 4]["completion_time_s"].mean()
+    row = kf.loc[("ILSA reduction, trial 1 to last", "pill", "%")]
+    assert row["paper"] == "35.7" and row["study"] == f"{100 * (m1 - m4) / m1:.1f}"
+    g1 = trials[(trials["group"] == "G1") & (trials["task"] == "cereal")]
+    te = g1[g1["condition"] == "teleop"]["completion_time_s"].mean()
+    d = g1[g1["condition"] == "ilsa"]["completion_time_s"].mean() - te
+    assert kf.loc[("ILSA - teleop, mean over all trials", "cereal", "s"), "study"] == f"{d:.2f}"
+    assert kf.loc[("ILSA - teleop, mean over all trials", "cereal", "% of teleop"), "study"] == f"{100 * d / te:.2f}"
+    assert kf.loc[("ablation: ILSA reduction, trial 1 to last", "cereal", "%"), "paper"] == "35.5"
+    assert kf.loc[("ablation: variant with the lowest mean, trials 2 to last", "cereal", ""), "study"].startswith("trial 2: ")
+    assert "| ILSA reduction, trial 1 to last | pill | 35.7 |" in (out / "report.md").read_text()
 
 
 def test_output_path_that_is_a_file_is_rejected(tmp_path, run):
