@@ -16,11 +16,15 @@ import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 import pandas as pd
 
 from ilsa.exceptions import DataError
+
+if TYPE_CHECKING:
+    from analysis.load import LoadedStudy
+    from analysis.results import StudyResults
 
 __all__ = ["AnalysisResult", "analyze", "analyze_frames"]
 
@@ -30,8 +34,8 @@ class AnalysisResult:
     """What `analyze` computed and wrote."""
 
     out_dir: Path
-    loaded: "object"  # analysis.load.LoadedStudy
-    results: "object"  # analysis.results.StudyResults
+    loaded: LoadedStudy
+    results: StudyResults
     files: dict[str, Path] = field(default_factory=dict)  # key -> written path
 
     @property
@@ -63,8 +67,8 @@ def analyze(
     jobs: worker processes for reading logs (default 1: the indexed read is ~2 ms per file).
     log: where exclusions and recovered files are reported, one line each (None: nowhere; they are
     in the report and `exclusions.csv` regardless).
-    Raises DataError when the directory is missing or holds no trial log, or when `out_dir` is an
-    existing file.
+    Raises DataError when the directory is missing, holds no trial log or no usable one (the
+    exclusions are printed first), or when `out_dir` is an existing file.
     """
     from analysis.load import load_study
 
@@ -74,10 +78,12 @@ def analyze(
             print(f"excluded: {e.path}: {e.reason}", file=log)
         for p in loaded.recovered:
             print(f"recovered: {p} (lost footer/index rebuilt; included)", file=log)
+    if loaded.trials.empty:
+        raise DataError(f"none of the {loaded.n_files} trial logs under {str(study_dir)!r} could be used (every one excluded; reasons listed above)")
     return analyze_frames(loaded, out_dir, study_label=str(study_dir))
 
 
-def analyze_frames(loaded: object, out_dir: str | os.PathLike, *, study_label: str = "study") -> AnalysisResult:
+def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_label: str = "study") -> AnalysisResult:
     """Compute and write every output from an already loaded study (`analysis.load.LoadedStudy`)."""
     from analysis import codebook, figures, report, tables
     from analysis.results import compute_results

@@ -28,6 +28,9 @@ def analyze(
     except IlsaError as e:  # one line, exit 2, also when the app is invoked without `main()`
         print(f"error: {e}", file=sys.stderr)
         raise typer.Exit(2) from None
+    except OSError as e:  # e.g. OUT not writable
+        print(f"error: cannot write the analysis to {str(out)!r}: {e.strerror or e}", file=sys.stderr)
+        raise typer.Exit(2) from None
     t = result.trials
     print(f"analysed {len(t)} trials ({t['participant'].nunique()} participants/experiments), {len(result.likert)} Likert answers; {len(result.exclusions)} excluded")
     print(f"report: {result.files['report']}")

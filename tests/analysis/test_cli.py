@@ -45,6 +45,17 @@ def test_directory_without_logs_gives_one_line_error_and_exit_code_2(tmp_path):
     assert res.stderr.strip() == f"error: no trial logs (*.mcap) found under '{tmp_path}'"
 
 
+def test_study_whose_every_log_is_unreadable_lists_them_and_exits_2(tmp_path):
+    bad = tmp_path / "participants" / "PX" / "trials" / "ilsa" / "cereal" / "trial1.mcap"
+    bad.parent.mkdir(parents=True)
+    bad.write_bytes(b"garbage")
+    res = _invoke(str(tmp_path), "--out", str(tmp_path / "o"))
+    assert res.exit_code == 2
+    lines = res.stderr.strip().splitlines()
+    assert lines[0].startswith("excluded: participants/PX/trials/ilsa/cereal/trial1.mcap: unreadable:")
+    assert lines[1] == f"error: none of the 1 trial logs under '{tmp_path}' could be used (every one excluded; reasons listed above)"
+
+
 def test_console_script_path_gives_exit_code_2_without_traceback(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-c", "from study.cli import main; main()", "analyze", str(tmp_path), "--out", str(tmp_path / "o")],

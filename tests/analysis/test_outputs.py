@@ -233,3 +233,13 @@ def test_analysis_of_a_study_without_questionnaires_or_ablation_still_writes_eve
     assert set(res.results.reductions["last_trial"]) == {2} and res.results.reductions["mean_last"].notna().all()
     assert t.loc["final_trial_teleop_groups_mwu", "comparison"] == "teleop G1 vs teleop G2 (trial 2)"
     assert "| trial 1 mean [s] | trial 2 mean [s] |" in text
+
+
+def test_computing_the_results_never_modifies_the_loaded_frames(run):
+    from analysis.results import compute_results
+
+    result, _, _ = run
+    trials, likert = result.trials.copy(), result.likert.copy()
+    compute_results(result.trials, result.likert)
+    pd.testing.assert_frame_equal(result.trials, trials)
+    pd.testing.assert_frame_equal(result.likert, likert)
