@@ -4,7 +4,8 @@
 and writes, under `out_dir`:
 
 - `trials.csv`, `likert.csv`, `tests.csv`, `exclusions.csv`, `key_findings.csv` (the paper's
-  headline numbers next to this study's), each with a JSON codebook beside it;
+  headline numbers next to this study's), `summary_completion_time.csv`, `summary_likert.csv`
+  and (ablation data) `summary_ablation.csv`, each with a JSON codebook beside it;
 - `report.md` (the paper's tables, the tests, exclusions, methods and library versions);
 - `tables/*.tex` and `figures/*.png` (Fig. 4 completion times, Fig. 5 Likert medians, Fig. 3
   ablation curves when the directory holds ablation data).
@@ -100,6 +101,10 @@ def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_lab
     files["likert"], files["likert_codebook"] = codebook.write_csv_with_sidecar(loaded.likert, out / "likert.csv", codebook.LIKERT_CODEBOOK)
     files["tests"], files["tests_codebook"] = codebook.write_csv_with_sidecar(res.tests, out / "tests.csv", codebook.TESTS_CODEBOOK)
     files["key_findings"], files["key_findings_codebook"] = codebook.write_csv_with_sidecar(res.key_findings, out / "key_findings.csv", codebook.KEY_FINDINGS_CODEBOOK)
+    files["summary_completion_time"], _ = codebook.write_csv_with_sidecar(res.time_descriptives, out / "summary_completion_time.csv", codebook.TIME_SUMMARY_CODEBOOK)
+    files["summary_likert"], _ = codebook.write_csv_with_sidecar(res.likert_summary, out / "summary_likert.csv", codebook.LIKERT_SUMMARY_CODEBOOK)
+    if len(res.ablation_descriptives):
+        files["summary_ablation"], _ = codebook.write_csv_with_sidecar(res.ablation_descriptives, out / "summary_ablation.csv", codebook.TIME_SUMMARY_CODEBOOK)
     excl = pd.DataFrame([{"file": e.path, "reason": e.reason} for e in loaded.exclusions], columns=["file", "reason"])
     files["exclusions"], files["exclusions_codebook"] = codebook.write_csv_with_sidecar(
         excl, out / "exclusions.csv",

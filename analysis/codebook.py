@@ -140,6 +140,33 @@ KEY_FINDINGS_CODEBOOK: dict[str, dict] = {
 }
 
 
+_SUMMARY_COMMON: dict[str, dict] = {
+    "task": {"Description": "task", "Levels": TASK_LEVELS},
+    "group": {"Description": "allocation group", "Levels": GROUP_LEVELS},
+    "condition": {"Description": "condition", "Levels": {n: CONDITIONS.get(n).description for n in CONDITIONS}},
+    "variant": {"Description": "ablation model variant", "Levels": VARIANT_LEVELS},
+    "trial": {"Description": "trial number within a condition x task"},
+    "n": {"Description": "number of observations"},
+}
+TIME_SUMMARY_CODEBOOK: dict[str, dict] = {
+    **_SUMMARY_COMMON,
+    "mean": {"Description": "mean completion time", "Units": "s"},
+    "sd": {"Description": "sample standard deviation (ddof = 1) of the completion time", "Units": "s"},
+    "median": {"Description": "median completion time", "Units": "s"},
+    "min": {"Description": "shortest completion time", "Units": "s"},
+    "max": {"Description": "longest completion time", "Units": "s"},
+    "rank": {"Description": "rank of the variant's mean within its task x trial (1 = lowest)"},
+}
+LIKERT_SUMMARY_CODEBOOK: dict[str, dict] = {
+    **_SUMMARY_COMMON,
+    "item": LIKERT_CODEBOOK["item"],
+    "median": {"Description": "median response (1-7)"},
+    "q1": {"Description": "first quartile of the responses (linear interpolation)"},
+    "q3": {"Description": "third quartile of the responses (linear interpolation)"},
+    "iqr": {"Description": "interquartile range q3 - q1"},
+}
+
+
 def sidecar_path(csv_path: str | Path) -> Path:
     """`x.csv` -> `x.json` (the BIDS sidecar convention)."""
     return Path(csv_path).with_suffix(".json")
