@@ -59,6 +59,11 @@ GRASP_GAP_ABOVE = 0.004
 SPEED_MARGIN = 0.97
 """Fraction of the joint speed limit the IK step may use: the servos overshoot a saturated ramp by
 ~1-2 % (measured), so commanding 97 % keeps the measured joint speed within the Gen3 limit."""
+WINDUP_POS = 0.001
+"""[m] most the step reference may lead the measured TCP position. Enough to hold a static load
+(a held cup deflects the servos by ~0.4 mm) without creep, small enough that a user or policy
+closing the loop on the measured position sees no limit cycle, and a blocked arm leans on an
+obstacle by at most this plus one delta."""
 WINDUP_ROT = 0.04
 """[rad] most the step reference may lead the measured TCP orientation (one full-scale step, ROT_STEP)."""
 GRIPPER_CLOSED = 0.5
@@ -423,11 +428,15 @@ class MujocoRobot:
         d = self.data
         pos = d.site_xpos[self._tcp].copy()
         rot = d.site_xmat[self._tcp].reshape(3, 3).copy()
+        e = self._ref_pos - pos
+        n = float(np.linalg.norm(e))
+        if n > WINDUP_POS:
+            e *= WINDUP_POS / n
         w = rotation_error(self._ref_rot, rot)
         a = float(np.linalg.norm(w))
         if a > WINDUP_ROT:
             w *= WINDUP_ROT / a
-        return pos, rotvec_to_matrix(w) @ rot
+        return pos + e, rotvec_to_matrix(w) @ rot
 
     def _observation(self, ee_pos: np.ndarray | None = None, ee_rpy: np.ndarray | None = None,
                      objects: dict[str, np.ndarray] | None = None, opening: float | None = None) -> Observation:

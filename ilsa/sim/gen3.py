@@ -160,10 +160,10 @@ def arm_body_xml(base_pos: tuple[float, float, float], g: GripperSpec = GRIPPER)
     return "\n".join(out)
 
 
-ARM_KP = (1500.0, 1500.0, 1200.0, 300.0, 300.0, 300.0)
+ARM_KP = (4000.0, 4000.0, 3000.0, 1000.0, 1000.0, 1000.0)
 """Position-servo stiffness per joint [N m/rad]: high enough to follow a 5 mm/50 ms step within
 a few mm, low enough to stay stable at the 2 ms physics step with the armature below."""
-ARM_KV = (60.0, 60.0, 45.0, 8.0, 8.0, 8.0)
+ARM_KV = (90.0, 90.0, 70.0, 15.0, 15.0, 15.0)
 """Position-servo damping per joint [N m s/rad] (about critical with `ARM_ARMATURE`)."""
 ARM_ARMATURE = (0.3, 0.3, 0.2, 0.05, 0.05, 0.05)
 """Reflected rotor inertia [kg m^2] (harmonic-drive actuators; order of magnitude for the Gen3's

@@ -160,3 +160,28 @@ def test_bottle_grasped_on_the_housing_lifts_off_with_the_hand():
     obs, evs = drive_to(robot, b + np.array([0, 0, 0.1]), grip=1.0)
     assert abs(obs.objects["bottle"][2] - (b[2] + 0.1)) < 0.006
     assert all("housing" not in e.contacts for e in evs)  # leaving its support is not a contact
+
+
+def test_a_held_cup_neither_sags_at_rest_nor_slows_small_commands():
+    task = get_task("cereal")
+    robot = MujocoRobot(task)
+    layout = task.sample_layouts(5, 4)[1]
+    robot.reset(layout)
+    for p in task.safe_route(layout, 0, np.asarray(layout.start_pos)):
+        drive_to(robot, p)
+    drive_to(robot, layout.obj("cup"), tol=0.003)
+    hold(robot, 1.0, 10)
+    for v in task.safe_route(layout, 1, robot._observation().ee_pos) + [task.pour_pos(layout)]:
+        drive_to(robot, v, grip=1.0)
+    assert robot.held == "cup"
+    hold(robot, 1.0, 5)
+    z0 = robot._observation().ee_pos[2]
+    obs, _ = hold(robot, 1.0, 40)  # 2 s of zero commands with the cup's weight on the arm
+    assert abs(obs.ee_pos[2] - z0) < 0.001
+    # a slow upward command (1.5 mm per step, 0.3 of full scale) is followed, not eaten by the load
+    from ilsa.robot import Command
+
+    z1 = obs.ee_pos[2]
+    for _ in range(20):
+        obs, _ = robot.step(Command(np.array([0.0, 0.0, 0.0015]), np.zeros(3), 1.0))
+    assert abs((obs.ee_pos[2] - z1) - 20 * 0.0015) < 0.003
