@@ -4,9 +4,9 @@ One control step (`SimConfig.control_dt`, 50 ms by default):
 1. Release: if something is held and the gripper command is open (< 0.5), the grasp weld goes off.
 2. Target: the Cartesian delta of the command is applied to the *measured* TCP pose (position plus
    delta_pos; rotation from the X-Y-Z angles plus delta_rpy), so an arm that is blocked by an
-   obstacle does not wind up. (Precisely: the orientation part starts from the measured orientation
-   turned toward the previous step's commanded one by at most WINDUP_ROT, one full-scale step, so
-   servo lag does not accumulate into orientation drift; see `MujocoRobot._reference`.)
+   obstacle does not wind up. (Precisely: from the measured pose moved toward the previous step's
+   commanded pose by at most WINDUP_POS = 1 mm / WINDUP_ROT = 0.04 rad, so that loads and servo
+   lag do not accumulate into creep or drift; see `MujocoRobot._reference`.)
 3. IK: damped least squares (`ilsa.sim.ik`) from the measured joints to that pose; the joint change
    is scaled down uniformly (keeping the Cartesian direction) so no joint exceeds the Gen3 speed
    limit (0.8727 rad/s) over the period; joint limits are respected by the solver.
@@ -418,13 +418,13 @@ class MujocoRobot:
         return obs, ev
 
     def _reference(self) -> tuple[np.ndarray, np.ndarray]:
-        """The pose this step's delta is applied to: the measured TCP position, and the measured
-        TCP orientation turned toward the orientation the previous step commanded by at most
-        WINDUP_ROT. So servo lag and contact torques do not accumulate into a drift of the
-        orientation, while a blocked arm leans on the obstacle by at most one delta (position) or
-        WINDUP_ROT plus one delta (orientation): no wind-up. (An integrating position reference
-        was tried and rejected: a user or policy that closes the loop on the measured position
-        then sees servo overshoot and sets up a +-5 mm limit cycle.)"""
+        """The pose this step's delta is applied to: the measured TCP pose, moved toward the pose
+        the previous step commanded by at most WINDUP_POS (position) and WINDUP_ROT (orientation).
+        So a static load (a held cup) or servo lag does not turn into creep or drift, while a
+        blocked arm leans on the obstacle by at most that bound plus one delta: no wind-up. (A
+        5 mm position bound was tried first: a user or policy closing the loop on the measured
+        position then saw servo overshoot and a +-5 mm limit cycle; with 1 mm and stiffer servos
+        neither creep nor a cycle is measurable.)"""
         d = self.data
         pos = d.site_xpos[self._tcp].copy()
         rot = d.site_xmat[self._tcp].reshape(3, 3).copy()

@@ -161,10 +161,12 @@ def arm_body_xml(base_pos: tuple[float, float, float], g: GripperSpec = GRIPPER)
 
 
 ARM_KP = (4000.0, 4000.0, 3000.0, 1000.0, 1000.0, 1000.0)
-"""Position-servo stiffness per joint [N m/rad]: high enough to follow a 5 mm/50 ms step within
-a few mm, low enough to stay stable at the 2 ms physics step with the armature below."""
+"""Position-servo stiffness per joint [N m/rad]: stiff enough that a held cup deflects the TCP
+well under WINDUP_POS (ilsa.sim.env; with 1500/300 the arm crept ~1 mm per step under a 0.15 kg
+cup), and stable at the 2 ms physics step with the armature below (omega * dt < 0.3)."""
 ARM_KV = (90.0, 90.0, 70.0, 15.0, 15.0, 15.0)
-"""Position-servo damping per joint [N m s/rad] (about critical with `ARM_ARMATURE`)."""
+"""Velocity-servo gain per joint [N m s/rad] (about critical damping with `ARM_ARMATURE` and the
+link inertia); its setpoint is the ramp's joint speed (velocity feed-forward)."""
 ARM_ARMATURE = (0.3, 0.3, 0.2, 0.05, 0.05, 0.05)
 """Reflected rotor inertia [kg m^2] (harmonic-drive actuators; order of magnitude for the Gen3's
 large / small actuators)."""
