@@ -52,7 +52,8 @@ def make_checkpoint(tmp: Path, model_config: str) -> Path:
 
 
 def one_trial(ckpt: Path, seconds: float, seed: int, log_dir: Path | None):
-    """(wall seconds of run_trial incl. logger finish, steps, simulated seconds, mcap bytes)."""
+    """(CPU seconds of run_trial incl. logger finish (all threads of this process), steps,
+    simulated seconds, mcap bytes, CPU seconds spent inside the loggers)."""
     from ilsa.arbitration import Arbiter
     from ilsa.operators.simulated import ParticipantProfile, SimulatedParticipant
     from ilsa.policy import Policy
@@ -79,20 +80,25 @@ def one_trial(ckpt: Path, seconds: float, seed: int, log_dir: Path | None):
         recorder = RerunTrialRecorder(log_dir / f"trial{seed}.rrd", meta, obstacles=obstacles)
 
         def sink(rec, obs, ev):
+            c = time.process_time()
             logger.on_step(rec, obs, ev)
             recorder.on_step(rec, obs, ev)
+            inside[0] += time.process_time() - c
 
-    t0 = time.perf_counter()
+    inside = [0.0]
+    t0 = time.process_time()
     res = run_trial(robot, task, layout, "static", op, policy=policy, seed=seed, max_time_s=seconds,
                     on_step=sink, arbiter=Arbiter(None, robot.control_dt))
     if logger is not None:
+        c = time.process_time()
         logger.finish(res.summary)
         recorder.flush(res.summary)
-    wall = time.perf_counter() - t0
+        inside[0] += time.process_time() - c
+    wall = time.process_time() - t0
     robot.close()
     size = (log_dir / f"trial{seed}.mcap").stat().st_size if log_dir is not None else 0
     sim_s = res.records[-1].t + robot.control_dt if res.records else 0.0
-    return wall, len(res.records), sim_s, size
+    return wall, len(res.records), sim_s, size, inside[0]
 
 
 def session_peak_rss(tmp: Path, ckpt: Path, trials_per_block: int, timeout_s: float, model_config: str) -> tuple[float, float, int]:
@@ -155,6 +161,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="20 s trials, 3 repeats, 2 trials per block")
     ap.add_argument("--model-config", default="default")
+    ap.add_argument("--no-session", action="store_true", help="skip the peak-memory session run")
     args = ap.parse_args()
     seconds, repeats, tpb, tmo = (20.0, 3, 2, 20.0) if args.quick else (60.0, 5, 4, 60.0)
     with tempfile.TemporaryDirectory(prefix="bench-logging-") as t:
@@ -162,31 +169,37 @@ def main() -> None:
         ckpt = make_checkpoint(tmp, args.model_config)
         one_trial(ckpt, 2.0, 0, None)  # warm-up (imports, first MuJoCo compile)
         one_trial(ckpt, 2.0, 0, tmp)
-        base, logged, sizes, steps, sims = [], [], [], [], []
+        base, logged, sizes, steps, sims, inside = [], [], [], [], [], []
         for r in range(repeats):  # alternate so machine noise hits both alike
-            w0, n0, s0, _ = one_trial(ckpt, seconds, 100, None)
-            w1, n1, s1, b1 = one_trial(ckpt, seconds, 100, tmp)
+            w0, n0, s0, _, _ = one_trial(ckpt, seconds, 100, None)
+            w1, n1, s1, b1, i1 = one_trial(ckpt, seconds, 100, tmp)
             assert n0 == n1, "the same seeded trial must take the same steps with and without logging"
             base.append(w0)
             logged.append(w1)
             sizes.append(b1)
             steps.append(n1)
             sims.append(s1)
+            inside.append(i1)
         b, lg = float(np.median(base)), float(np.median(logged))
         overhead = (lg - b) / b * 100.0
+        share = float(np.median(inside)) / b * 100.0
         mb_per_min = float(np.median(sizes)) / 1e6 / (float(np.median(sims)) / 60.0)
-        rss, swall, strials = session_peak_rss(tmp, ckpt, tpb, tmo, args.model_config)
+        rss = swall = strials = None
+        if not args.no_session:
+            rss, swall, strials = session_peak_rss(tmp, ckpt, tpb, tmo, args.model_config)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}")
     print(f"trial: cereal, static policy ({args.model_config} config), simulated participant, "
           f"{int(np.median(steps))} steps = {np.median(sims):.1f} s simulated, {repeats} repeats (median)\n")
     print("| measure | value | target |")
     print("|---|---|---|")
-    print(f"| trial loop without logging (wall) | {b:.3f} s | baseline |")
-    print(f"| trial loop with MCAP + Rerun logging (wall, incl. finish/flush) | {lg:.3f} s | |")
-    print(f"| logging overhead | {overhead:+.1f} % | <= 5 % |")
+    print(f"| trial loop without logging (CPU time) | {b:.3f} s | baseline |")
+    print(f"| trial loop with MCAP + Rerun logging (CPU time, incl. finish/flush) | {lg:.3f} s | |")
+    print(f"| logging overhead, A/B difference | {overhead:+.1f} % | <= 5 % |")
+    print(f"| logging overhead, CPU time inside the loggers / baseline loop | {share:.1f} % | <= 5 % |")
     print(f"| MCAP size per simulated minute | {mb_per_min:.2f} MB | <= 2 MB |")
-    print(f"| peak RSS of an `ilsa-study session` ({strials} trials, {tmo:.0f} s time-out, {swall:.0f} s wall) "
-          f"| {rss:.0f} MiB | < 2048 MiB |")
+    if rss is not None:
+        print(f"| peak RSS of an `ilsa-study session` ({strials} trials, {tmo:.0f} s time-out, {swall:.0f} s wall) "
+              f"| {rss:.0f} MiB | < 2048 MiB |")
 
 
 if __name__ == "__main__":

@@ -7,8 +7,8 @@ One MCAP file per trial. Topics:
 | /trial/metadata   | ilsa_study.TrialMetadata     | once, first                            |
 | /scene            | foxglove.SceneUpdate         | once: obstacles as cubes (Foxglove 3-D) |
 | /step             | ilsa_study.StepRecord        | every control step                     |
-| /tf               | foxglove.FrameTransforms     | every step: world -> ee and -> objects |
-| /ee_pose          | foxglove.PoseInFrame         | every step                             |
+| /tf               | foxglove.FrameTransforms     | every step: world -> ee; world -> object when it moved |
+| /ee_start         | foxglove.PoseInFrame         | once: the layout's start pose          |
 | /events           | foxglove.Log                 | contacts, grasp/release, phases, pauses and overrides, success |
 | /trial/summary    | ilsa_study.TrialSummary      | once, last (absent: the trial was cut) |
 | /questionnaire    | ilsa_study.LikertAnswer      | questionnaire files only               |
@@ -16,13 +16,14 @@ One MCAP file per trial. Topics:
 Message `log_time` is the trial's wall-clock start plus the *simulated* time of the step [ns], so
 a timeline in a viewer is simulated time.
 
-Crash safety: the file is written in zstd chunks and `flush()`ed (the open chunk is closed and
-written, the stream flushed to the OS) at safe points: after the metadata, every
-`flush_interval_s` of wall time (default 0.5 s), at every event, and at the end. A killed process
-loses at most the steps since the last flush; the footer and index are then missing, and
-`read_trial(..., recover=True)` returns every complete chunk by a front-to-back scan. Chunked
-rather than unchunked writing, because Rerun's MCAP importer only decodes chunked messages
-(checked with rerun 0.41: unchunked messages arrive as channel descriptions only).
+Crash safety: the file is written in zstd chunks by a writer thread (the control loop only
+queues each step, ~1 us) which `flush()`es (closes the open chunk, hands it to the OS) every
+`flush_interval_s` of wall time (default 0.5 s), after the metadata and at the end. A killed
+process loses at most the steps of the last half second (plus any still queued); the footer
+and index are then missing, and `read_trial(..., recover=True)` returns every complete chunk by
+a front-to-back scan. Chunked rather than unchunked writing, because Rerun's MCAP importer only
+decodes chunked messages (checked with rerun 0.41: unchunked messages arrive as channel
+descriptions only). `threaded=False` writes in the caller's thread instead.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ from __future__ import annotations
 import json
 import math
 import os
+import queue
+import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -57,8 +60,12 @@ FLUSH_INTERVAL_S = 0.5
 """Default wall time between flushes [s]: a kill loses at most this much of a trial."""
 WORLD_FRAME = "world"
 EE_FRAME = "ee"
+OBJECT_MOVE_EPS = 1e-4
+"""[m] an object's transform is logged again only when it moved more than this (0.1 mm: resting
+objects jitter by micrometres in the physics, which is not worth a transform per step)."""
 EXECUTED_CODES = {"robot": 0, "paused": 1, "user": 2, "idle": 3}
 """Plottable code of `Executed` values (StepRecord.executed_code)."""
+_STEP, _EVENT, _FLUSH, _STOP = "step", "event", "flush", "stop"  # writer-thread queue items
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 METADATA_KEYS = ("participant", "group", "condition", "task", "trial", "layout", "seed", "model_hash",
                  "software_version", "variant", "study_kind", "experiment", "operator_kind")
@@ -89,10 +96,14 @@ def _to_dict(obj: Any) -> dict:
     raise TypeError(f"cannot turn {type(obj).__name__} into a dict")
 
 
-def _floats(v: Any) -> list[float]:
+def _floats(v: Any) -> Any:
+    """A flat float sequence for a repeated-double field (lists pass through untouched: the
+    trial loop's records already hold lists of floats, and copying them is the hot path)."""
     if v is None:
-        return []
-    return [float(x) for x in np.asarray(v, dtype=float).reshape(-1)]
+        return ()
+    if isinstance(v, (list, tuple)):
+        return v
+    return np.asarray(v, dtype=float).reshape(-1).tolist()
 
 
 class _ProtoMcap:
@@ -121,6 +132,14 @@ class _ProtoMcap:
             ch = self._w.register_channel(topic=topic, message_encoding=MessageEncoding.Protobuf, schema_id=sid)
             self._channels[topic] = ch
         self._w.add_message(ch, log_time=log_time_ns, data=msg.SerializeToString(), publish_time=log_time_ns)
+
+    def write_bytes(self, topic: str, cls: Any, data: bytes, log_time_ns: int) -> None:
+        """Write an already serialised message of protobuf class `cls`."""
+        ch = self._channels.get(topic)
+        if ch is None:
+            self.write(topic, cls.FromString(data), log_time_ns)
+            return
+        self._w.add_message(ch, log_time=log_time_ns, data=data, publish_time=log_time_ns)
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self._w.add_metadata(name, data)
@@ -226,6 +245,60 @@ def step_to_dict(m: pb.StepRecord) -> dict:
             "joints": list(m.joints), "objects": {o.name: [o.x, o.y, o.z] for o in m.objects}}
 
 
+class _StepEncoder:
+    """Serialises StepRecords through one reused message (cheaper than building one per step);
+    gives the same bytes as `step_message(rec).SerializeToString()`."""
+
+    def __init__(self) -> None:
+        self.m = pb.StepRecord()
+
+    def encode(self, rec: Any) -> bytes:
+        m = self.m
+        m.Clear()
+        ua, af = _floats(rec.user_action), _floats(rec.a_f)
+        executed = str(getattr(rec.executed, "value", rec.executed))
+        m.t = float(rec.t)
+        m.state.extend(_floats(rec.state))
+        m.user_action.extend(ua)
+        m.a_m.extend(_floats(rec.a_m))
+        m.a_f.extend(af)
+        m.cosine = float(rec.cosine)
+        m.executed = executed
+        m.executed_action.extend(_floats(rec.executed_action))
+        m.gripper = float(rec.gripper)
+        m.rotation_mode = bool(rec.rotation_mode)
+        m.phase = int(rec.phase)
+        m.ee_pos.extend(_floats(rec.ee_pos))
+        m.ee_rpy.extend(_floats(rec.ee_rpy))
+        m.contacts.extend(str(c) for c in rec.contacts)
+        m.joints.extend(_floats(rec.joints))
+        for name, pos in (rec.objects or {}).items():
+            p = _floats(pos)
+            m.objects.add(name=str(name), x=p[0], y=p[1], z=p[2])
+        if len(ua) >= 3:
+            m.user_x, m.user_y, m.user_z = ua[0], ua[1], ua[2]
+        if len(af) >= 3:
+            m.robot_x, m.robot_y, m.robot_z = af[0], af[1], af[2]
+        m.executed_code = EXECUTED_CODES.get(executed, -1)
+        m.n_contacts = len(rec.contacts)
+        return m.SerializeToString()
+
+
+class _EeTransform:
+    """One preallocated FrameTransforms (world -> ee) refilled every step."""
+
+    def __init__(self) -> None:
+        self.m = FrameTransforms()
+        tr = self.m.transforms.add(parent_frame_id=WORLD_FRAME, child_frame_id=EE_FRAME)
+        self.ts, self.tt, self.rot = tr.timestamp, tr.translation, tr.rotation
+
+    def encode(self, pos: Any, rpy: Any, t_ns: int) -> bytes:
+        self.ts.seconds, self.ts.nanos = divmod(int(t_ns), 1_000_000_000)
+        self.tt.x, self.tt.y, self.tt.z = float(pos[0]), float(pos[1]), float(pos[2])
+        self.rot.x, self.rot.y, self.rot.z, self.rot.w = rpy_to_quaternion(rpy)
+        return self.m.SerializeToString()
+
+
 def scene_message(boxes: list[Any], frame: str = WORLD_FRAME) -> SceneUpdate:
     """foxglove.SceneUpdate with one cube entity per `ilsa.geometry.Box`."""
     su = SceneUpdate()
@@ -249,7 +322,7 @@ class TrialLogger:
 
     def __init__(self, path: str | Path, metadata: dict, obstacles: list[Any] | None = None,
                  flush_interval_s: float = FLUSH_INTERVAL_S, compression: str = "zstd",
-                 chunk_size: int = 256 * 1024, start_ns: int | None = None) -> None:
+                 chunk_size: int = 256 * 1024, start_ns: int | None = None, threaded: bool = True) -> None:
         self.path = Path(path)
         self.metadata = dict(metadata)
         self.flush_interval_s = float(flush_interval_s)
@@ -259,6 +332,9 @@ class TrialLogger:
         self._prev_exec: str | None = None
         self._prev_contacts: set[str] = set()
         self._t_ns = self.start_ns
+        self._obj_last: dict[str, list[float]] = {}
+        self._enc = _StepEncoder()
+        self._ee_tf = _EeTransform()
         self.steps = 0
         self._mc.write("/trial/metadata", metadata_message(self.metadata), self.start_ns)
         self._mc.metadata("trial", {k: (json.dumps(v, sort_keys=True) if isinstance(v, (dict, list)) else str(v))
@@ -266,35 +342,103 @@ class TrialLogger:
         if obstacles:
             self._mc.write("/scene", scene_message(obstacles), self.start_ns)
         self.event("trial start", level=Log.INFO)
-        self._mc.flush(fsync=True)
+        pose = PoseInFrame(frame_id=WORLD_FRAME)  # the start pose (the per-step pose is on /tf)
+        pose.timestamp.FromNanoseconds(self.start_ns)
+        pose.pose.position.x, pose.pose.position.y, pose.pose.position.z = (
+            float(v) for v in (self.metadata.get("layout") or {}).get("start_pos", (0.0, 0.0, 0.0)))
+        pose.pose.orientation.w = 1.0
+        self._mc.write("/ee_start", pose, self.start_ns)
+        self._mc.flush()
+        self._error: BaseException | None = None
+        self._queue: queue.SimpleQueue | None = None
+        self._thread: threading.Thread | None = None
+        if threaded:
+            self._queue = queue.SimpleQueue()
+            self._thread = threading.Thread(target=self._writer, name=f"mcap-{self.path.name}", daemon=True)
+            self._thread.start()
 
     # -- the on_step sink ---------------------------------------------------------------------
     def __call__(self, record: Any, obs: Any = None, events: Any = None) -> None:
         self.on_step(record, obs, events)
 
     def on_step(self, record: Any, obs: Any = None, events: Any = None) -> None:
-        """Log one control step (StepRecord, Observation, StepEvents)."""
-        t_ns = self.start_ns + int(round(float(record.t) * 1e9))
-        self._t_ns = t_ns
-        self._mc.write("/step", step_message(record), t_ns)
-        ft = FrameTransforms()
-        self._add_tf(ft, EE_FRAME, record.ee_pos, record.ee_rpy, t_ns)
-        objects = record.objects or (getattr(obs, "objects", None) or {})
-        for name, pos in objects.items():
-            self._add_tf(ft, str(name), pos, None, t_ns)
-        self._mc.write("/tf", ft, t_ns)
-        pose = PoseInFrame(frame_id=WORLD_FRAME)
-        pose.timestamp.FromNanoseconds(t_ns)
-        p = pose.pose
-        p.position.x, p.position.y, p.position.z = (float(v) for v in record.ee_pos)
-        p.orientation.x, p.orientation.y, p.orientation.z, p.orientation.w = rpy_to_quaternion(record.ee_rpy)
-        self._mc.write("/ee_pose", pose, t_ns)
-        had_event = self._step_events(record, events, t_ns)
-        self.steps += 1
+        """Log one control step (StepRecord, Observation, StepEvents).
+
+        Threaded (the default): the step is queued and a writer thread encodes and writes it, so
+        the control loop pays ~1 us; the writer flushes every `flush_interval_s` of wall time.
+        The record and events must not be changed afterwards (the trial loop makes new ones).
+        """
+        if self._queue is not None:
+            if self._error is not None:
+                raise DataError(f"writing {self.path} failed: {self._error}") from self._error
+            self._queue.put((_STEP, record, obs, events))
+            return
+        self._write_step(record, obs, events)
         now = time.monotonic()
-        if had_event or now - self._last_flush >= self.flush_interval_s:
+        if now - self._last_flush >= self.flush_interval_s:
             self._mc.flush()
             self._last_flush = now
+
+    def _writer(self) -> None:
+        assert self._queue is not None
+        q = self._queue
+        try:
+            while True:
+                timeout = max(0.0, self.flush_interval_s - (time.monotonic() - self._last_flush))
+                try:
+                    item = q.get(timeout=timeout)
+                except queue.Empty:
+                    item = None
+                if item is not None:
+                    kind = item[0]
+                    if kind is _STOP:
+                        return
+                    if kind is _STEP:
+                        self._write_step(item[1], item[2], item[3])
+                    elif kind is _EVENT:
+                        self._write_event(item[1], item[2], item[3])
+                    elif kind is _FLUSH:
+                        self._mc.flush(fsync=True)
+                        self._last_flush = time.monotonic()
+                        item[1].set()
+                        continue
+                now = time.monotonic()
+                if now - self._last_flush >= self.flush_interval_s:
+                    self._mc.flush()
+                    self._last_flush = now
+        except BaseException as e:  # noqa: BLE001 - reported to the main thread on its next call
+            self._error = e
+
+    def _stop_writer(self) -> None:
+        if self._thread is not None and self._queue is not None:
+            self._queue.put((_STOP,))
+            self._thread.join()
+            self._thread = None
+            self._queue = None
+            if self._error is not None:
+                raise DataError(f"writing {self.path} failed: {self._error}") from self._error
+
+    def _write_step(self, record: Any, obs: Any, events: Any) -> None:
+        t_ns = self.start_ns + int(round(float(record.t) * 1e9))
+        self._t_ns = t_ns
+        self._mc.write_bytes("/step", pb.StepRecord, self._enc.encode(record), t_ns)
+        objects = record.objects or (getattr(obs, "objects", None) or {})
+        moved = []
+        for name, pos in objects.items():
+            prev = self._obj_last.get(name)
+            if prev is None or any(abs(float(a) - b) > OBJECT_MOVE_EPS for a, b in zip(pos, prev)):
+                moved.append((str(name), pos))
+                self._obj_last[name] = [float(a) for a in pos]
+        if moved:  # objects only when they move (a fresh message; rare outside transport)
+            ft = FrameTransforms()
+            self._add_tf(ft, EE_FRAME, record.ee_pos, record.ee_rpy, t_ns)
+            for name, pos in moved:
+                self._add_tf(ft, name, pos, None, t_ns)
+            self._mc.write("/tf", ft, t_ns)
+        else:  # the common case: refill one preallocated message (3 us instead of 12)
+            self._mc.write_bytes("/tf", FrameTransforms, self._ee_tf.encode(record.ee_pos, record.ee_rpy, t_ns), t_ns)
+        self._step_events(record, events, t_ns)
+        self.steps += 1
 
     def _add_tf(self, ft: FrameTransforms, child: str, pos: Any, rpy: Any, t_ns: int) -> None:
         tr = ft.transforms.add(parent_frame_id=WORLD_FRAME, child_frame_id=child)
@@ -328,22 +472,39 @@ class TrialLogger:
             if getattr(events, "success", False):
                 msgs.append((Log.INFO, "task success"))
         for level, text in msgs:
-            self.event(text, level=level, t_ns=t_ns)
+            self._write_event(text, level, t_ns)
         return bool(msgs)
 
     def event(self, text: str, level: int = Log.INFO, t_ns: int | None = None) -> None:
         """Log a free-text event on /events (foxglove.Log)."""
+        if getattr(self, "_queue", None) is not None:
+            self._queue.put((_EVENT, text, level, t_ns))
+        else:
+            self._write_event(text, level, t_ns)
+
+    def _write_event(self, text: str, level: int, t_ns: int | None) -> None:
         t = self._t_ns if t_ns is None else t_ns
         msg = Log(level=level, message=text, name="trial")
         msg.timestamp.FromNanoseconds(t)
         self._mc.write("/events", msg, t)
 
     def flush(self) -> None:
-        """Close the open chunk and hand it to the OS (and fsync)."""
+        """Write everything logged so far: close the open chunk, hand it to the OS and fsync."""
+        if self._queue is not None:
+            done = threading.Event()
+            self._queue.put((_FLUSH, done))
+            while not done.wait(0.05):
+                if self._thread is None or not self._thread.is_alive():
+                    break
+            if self._error is not None:
+                raise DataError(f"writing {self.path} failed: {self._error}") from self._error
+            return
         self._mc.flush(fsync=True)
+        self._last_flush = time.monotonic()
 
     def finish(self, summary: Any) -> Path:
         """Write the summary, the index and the footer; fsync and close. Returns the path."""
+        self._stop_writer()
         self.event("trial end", t_ns=self._t_ns)
         self._mc.write("/trial/summary", summary_message(summary), self._t_ns)
         self._mc.finish()
@@ -352,6 +513,7 @@ class TrialLogger:
     def close_aborted(self, reason: str) -> Path:
         """Mark the log as aborted (an event, no summary) and close it without a footer."""
         try:
+            self._stop_writer()
             self.event(f"trial aborted: {reason}", level=Log.ERROR)
         finally:
             self._mc.close_unfinished()

@@ -63,33 +63,52 @@ def test_the_official_mcap_reader_decodes_every_protobuf_channel(tmp_path, recor
         topics = {}
         for schema, channel, message, proto in reader.iter_decoded_messages():
             topics.setdefault(channel.topic, proto)
-    assert set(topics) >= {"/trial/metadata", "/scene", "/step", "/tf", "/ee_pose", "/events", "/trial/summary"}
+    assert set(topics) >= {"/trial/metadata", "/scene", "/step", "/tf", "/ee_start", "/events", "/trial/summary"}
     assert topics["/tf"].transforms[0].child_frame_id == "ee"
     assert topics["/step"].user_x == pytest.approx(records[0].user_action[0])
 
 
 def test_a_file_cut_by_a_crash_keeps_every_flushed_step(tmp_path, records):
     path = tmp_path / "trial1.mcap"
-    lg = TrialLogger(path, trial_metadata(), flush_interval_s=1e9)  # flush only at events
-    for r in records:
+    lg = TrialLogger(path, trial_metadata(), flush_interval_s=1e9, threaded=False)  # flush only when asked
+    for r in records[:40]:
         lg(r, None, None)
-    # the synthetic records cycle robot/paused/user/idle every 10 steps; a pause or override onset
-    # is an event (-> a flush), the last at step 100 (user), so steps 101..119 sit in the open
-    # chunk, as at a SIGKILL
+    lg.flush()
+    first = path.stat().st_size
+    for r in records[40:80]:
+        lg(r, None, None)
+    lg.flush()
+    flushed = path.stat().st_size
+    for r in records[80:]:
+        lg(r, None, None)  # these sit in the open chunk, as when the process is killed
     cut = tmp_path / "cut.mcap"
     shutil.copyfile(path, cut)  # what the disk holds at the moment of a SIGKILL
-    flushed = cut.stat().st_size
+    assert cut.stat().st_size == flushed
     with pytest.raises(DataError, match="recover=True"):
         read_trial(cut, recover=False)
     log = read_trial(cut, recover=True)
     assert log.recovered and log.aborted and log.summary is None
-    assert len(log.steps) == 101
-    assert [s["t"] for s in log.steps] == [r.t for r in records[:101]]
-    # a cut in the middle of a chunk: the complete chunks before it are returned
+    assert [s["t"] for s in log.steps] == [r.t for r in records[:80]]
+    # a cut in the middle of the second chunk: the complete chunk before it is returned
     half = tmp_path / "half.mcap"
-    half.write_bytes(cut.read_bytes()[: int(flushed * 0.7)])
+    half.write_bytes(cut.read_bytes()[: first + (flushed - first) // 2])
     part = read_trial(half, recover=True)
-    assert part.recovered and 0 < len(part.steps) < len(log.steps)
+    assert part.recovered and [s["t"] for s in part.steps] == [r.t for r in records[:40]]
+
+
+def test_the_writer_thread_flushes_by_wall_time_so_a_kill_loses_at_most_that(tmp_path, records):
+    import time
+
+    path = tmp_path / "trial1.mcap"
+    lg = TrialLogger(path, trial_metadata(), flush_interval_s=0.2)
+    for r in records:
+        lg(r, None, None)
+    time.sleep(0.6)  # the writer flushes on its own within the interval
+    cut = tmp_path / "cut.mcap"
+    shutil.copyfile(path, cut)
+    assert len(read_trial(cut, recover=True).steps) == len(records)
+    lg.finish(synth_summary(records))
+    assert len(read_trial(path, recover=False).steps) == len(records)
 
 
 def test_garbage_is_a_data_error(tmp_path):
@@ -112,7 +131,7 @@ def test_rerun_decodes_the_mcap_into_transforms_and_plottable_fields(tmp_path, r
         for f in rb.schema:
             types[f"{chunk.entity_path}:{f.name}"] = str(f.type)
     assert "Transform3D:translation" in comps["/tf"]
-    assert "InstancePoses3D:translations" in comps["/ee_pose"]
+    assert "InstancePoses3D:translations" in comps["/ee_start"]
     assert "TextLog:text" in comps["/events"]
     step_type = types["/step:ilsa_study.StepRecord:message"]
     for field in ("user_x: double", "robot_x: double", "cosine: double", "executed_code: int32"):
@@ -127,7 +146,7 @@ def test_rerun_recovers_a_cut_mcap(tmp_path, records):
     lg = TrialLogger(path, trial_metadata(), flush_interval_s=1e9)
     for r in records:
         lg(r, None, None)
-    lg.flush()
+    lg.flush()  # waits for the writer thread
     cut = tmp_path / "cut.mcap"
     shutil.copyfile(path, cut)
     n = sum(c.num_rows for c in McapReader(cut, recover=True).stream().to_chunks()
@@ -177,3 +196,11 @@ def test_questionnaires_and_trial_logs_are_found_under_a_study(tmp_path, records
         {"participant": "PABC123", "group": "G1", "condition": "ilsa", "task": "cereal", "item": "no_errors",
          "response": 3, "simulated": True}]
     assert read_trial(t / "trial2.aborted1.mcap").aborted
+
+
+def test_the_reused_step_encoder_gives_the_bytes_of_a_fresh_message(records):
+    from study.logs.mcap_log import _StepEncoder, step_message
+
+    enc = _StepEncoder()
+    for r in records[:30]:
+        assert enc.encode(r) == step_message(r).SerializeToString()
