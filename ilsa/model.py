@@ -40,7 +40,7 @@ class ModelConfig:
 
     context: int = 10  # number of past states the transformer sees (released code, robomimic)
     embed: int = 64  # transformer width D
-    layers: int = 2  # number of transformer blocks
+    layers: int = 1  # number of transformer blocks
     heads: int = 4  # attention heads (embed must be divisible by heads)
     dropout: float = 0.1  # embedding/attention/block-output dropout (robomimic)
     mlp_hidden: int = 128  # width of the two hidden layers of each of the three MLPs
@@ -82,7 +82,7 @@ MODEL_CONFIGS.register(
 )
 MODEL_CONFIGS.register(
     "default",  # chosen by measurement on the 2-core CPU sandbox (docs/bench/learning.md)
-    ModelConfig(context=10, embed=64, layers=2, heads=4, dropout=0.1, mlp_hidden=128),
+    ModelConfig(context=10, embed=64, layers=1, heads=4, dropout=0.1, mlp_hidden=128),
 )
 MODEL_CONFIGS.register(
     "test",  # tiny, for fast tests only
