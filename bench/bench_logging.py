@@ -86,6 +86,7 @@ def one_trial(ckpt: Path, seconds: float, seed: int, log_dir: Path | None):
             inside[0] += time.process_time() - c
 
     inside = [0.0]
+    w0 = time.perf_counter()
     t0 = time.process_time()
     res = run_trial(robot, task, layout, "static", op, policy=policy, seed=seed, max_time_s=seconds,
                     on_step=sink, arbiter=Arbiter(None, robot.control_dt))
@@ -94,11 +95,12 @@ def one_trial(ckpt: Path, seconds: float, seed: int, log_dir: Path | None):
         logger.finish(res.summary)
         recorder.flush(res.summary)
         inside[0] += time.process_time() - c
-    wall = time.process_time() - t0
+    cpu = time.process_time() - t0
+    wall = time.perf_counter() - w0
     robot.close()
     size = (log_dir / f"trial{seed}.mcap").stat().st_size if log_dir is not None else 0
     sim_s = res.records[-1].t + robot.control_dt if res.records else 0.0
-    return wall, len(res.records), sim_s, size, inside[0]
+    return cpu, len(res.records), sim_s, size, inside[0], wall
 
 
 def session_peak_rss(tmp: Path, ckpt: Path, trials_per_block: int, timeout_s: float, model_config: str) -> tuple[float, float, int]:
@@ -163,16 +165,18 @@ def main() -> None:
     ap.add_argument("--model-config", default="default")
     ap.add_argument("--no-session", action="store_true", help="skip the peak-memory session run")
     args = ap.parse_args()
-    seconds, repeats, tpb, tmo = (20.0, 3, 2, 20.0) if args.quick else (60.0, 5, 4, 60.0)
+    seconds, repeats, tpb, tmo = (20.0, 3, 2, 20.0) if args.quick else (60.0, 7, 4, 60.0)
     with tempfile.TemporaryDirectory(prefix="bench-logging-") as t:
         tmp = Path(t)
         ckpt = make_checkpoint(tmp, args.model_config)
         one_trial(ckpt, 2.0, 0, None)  # warm-up (imports, first MuJoCo compile)
         one_trial(ckpt, 2.0, 0, tmp)
-        base, logged, sizes, steps, sims, inside = [], [], [], [], [], []
+        base, logged, sizes, steps, sims, inside, wb, wl = [], [], [], [], [], [], [], []
         for r in range(repeats):  # alternate so machine noise hits both alike
-            w0, n0, s0, _, _ = one_trial(ckpt, seconds, 100, None)
-            w1, n1, s1, b1, i1 = one_trial(ckpt, seconds, 100, tmp)
+            w0, n0, s0, _, _, x0 = one_trial(ckpt, seconds, 100, None)
+            w1, n1, s1, b1, i1, x1 = one_trial(ckpt, seconds, 100, tmp)
+            wb.append(x0)
+            wl.append(x1)
             assert n0 == n1, "the same seeded trial must take the same steps with and without logging"
             base.append(w0)
             logged.append(w1)
@@ -183,6 +187,9 @@ def main() -> None:
         b, lg = float(np.median(base)), float(np.median(logged))
         overhead = (lg - b) / b * 100.0
         share = float(np.median(inside)) / b * 100.0
+        wall_b, wall_l = float(np.median(wb)), float(np.median(wl))
+        wall_over = (wall_l - wall_b) / wall_b * 100.0
+        best_over = (min(logged) - min(base)) / min(base) * 100.0  # best-of-N: least disturbed by other load
         mb_per_min = float(np.median(sizes)) / 1e6 / (float(np.median(sims)) / 60.0)
         rss = swall = strials = None
         if not args.no_session:
@@ -192,10 +199,14 @@ def main() -> None:
           f"{int(np.median(steps))} steps = {np.median(sims):.1f} s simulated, {repeats} repeats (median)\n")
     print("| measure | value | target |")
     print("|---|---|---|")
-    print(f"| trial loop without logging (CPU time) | {b:.3f} s | baseline |")
-    print(f"| trial loop with MCAP + Rerun logging (CPU time, incl. finish/flush) | {lg:.3f} s | |")
-    print(f"| logging overhead, A/B difference | {overhead:+.1f} % | <= 5 % |")
-    print(f"| logging overhead, CPU time inside the loggers / baseline loop | {share:.1f} % | <= 5 % |")
+    print(f"| trial loop without logging (wall) | {wall_b:.3f} s | baseline |")
+    print(f"| trial loop with MCAP + Rerun logging (wall, incl. finish/flush) | {wall_l:.3f} s | |")
+    print(f"| logging overhead, wall A/B | {wall_over:+.1f} % | <= 5 % |")
+    print(f"| trial loop without logging (CPU time, all threads) | {b:.3f} s | baseline |")
+    print(f"| trial loop with logging (CPU time, all threads) | {lg:.3f} s | |")
+    print(f"| logging overhead, CPU A/B median (includes the writer thread) | {overhead:+.1f} % | <= 5 % |")
+    print(f"| logging overhead, CPU A/B best of {repeats} | {best_over:+.1f} % | <= 5 % |")
+    print(f"| logging CPU time in the control loop's thread / baseline loop | {share:.1f} % | <= 5 % |")
     print(f"| MCAP size per simulated minute | {mb_per_min:.2f} MB | <= 2 MB |")
     if rss is not None:
         print(f"| peak RSS of an `ilsa-study session` ({strials} trials, {tmo:.0f} s time-out, {swall:.0f} s wall) "
