@@ -170,7 +170,10 @@ class MujocoRobot:
 
     # ------------------------------------------------------------------ setup
     def reset(self, layout: Layout) -> Observation:
-        """Build the layout's scene, put the TCP at `layout.start_pos` (level, pointing forward)."""
+        """Build the layout's scene, put the TCP at `layout.start_pos` (level, pointing forward).
+
+        Each reset compiles a new `self.model` / `self.data` (the geometry depends on the layout):
+        anything that holds them (a MuJoCo viewer) must take the new ones after a reset."""
         if layout.task != self.task.name:
             raise ConfigError(f"layout is for task {layout.task!r}, this robot runs {self.task.name!r}")
         self.close()
