@@ -1,7 +1,8 @@
 """Small geometry helpers shared by data generation, the simulator and the operators.
 
 Orientation convention (used everywhere in this project): a pose is `(pos, rpy)` with `pos` in [m]
-in the world frame (x forward from the robot base, y left, z up; the table top is z = 0) and `rpy`
+in the world frame (origin: a reference point on the table top in front of the robot; x forward,
+y left, z up; the table top is z = 0; the simulated arm's base stands at `SimConfig.base_pos`) and `rpy`
 in [rad] the extrinsic X-Y-Z (roll, pitch, yaw) angles of the *tool frame*, whose x axis points
 along the fingers (the approach direction) and whose z axis points up when `rpy = 0`. With the
 gripper pointing forward and level, `rpy = (0, 0, 0)`; pouring is a roll about the approach axis.

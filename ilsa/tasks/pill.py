@@ -40,8 +40,9 @@ MAX_OPENING = 0.16
 """Slide joint range [m]."""
 BOTTLE_RADIUS, BOTTLE_HALF_HEIGHT = 0.025, 0.045
 """Pill bottle cylinder [m]."""
-PLACE_CLEARANCE = 0.02
-"""Height of the bottle's bottom above the drawer floor when released [m]."""
+PLACE_CLEARANCE = 0.085
+"""Height of the bottle's bottom above the drawer floor when released [m]: high enough that the hand
+(which reaches 0.13 m behind the tool point) clears the drawer's front panel; the bottle then drops in."""
 
 
 class PillTask(TaskSpec):
