@@ -101,6 +101,7 @@ def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_lab
     files["likert"], files["likert_codebook"] = codebook.write_csv_with_sidecar(loaded.likert, out / "likert.csv", codebook.LIKERT_CODEBOOK)
     files["tests"], files["tests_codebook"] = codebook.write_csv_with_sidecar(res.tests, out / "tests.csv", codebook.TESTS_CODEBOOK)
     files["key_findings"], files["key_findings_codebook"] = codebook.write_csv_with_sidecar(res.key_findings, out / "key_findings.csv", codebook.KEY_FINDINGS_CODEBOOK)
+    files["checks"], _ = codebook.write_csv_with_sidecar(res.checks, out / "checks.csv", codebook.CHECKS_CODEBOOK)
     files["summary_completion_time"], _ = codebook.write_csv_with_sidecar(res.time_descriptives, out / "summary_completion_time.csv", codebook.TIME_SUMMARY_CODEBOOK)
     files["summary_likert"], _ = codebook.write_csv_with_sidecar(res.likert_summary, out / "summary_likert.csv", codebook.LIKERT_SUMMARY_CODEBOOK)
     if len(res.ablation_descriptives):

@@ -140,6 +140,13 @@ KEY_FINDINGS_CODEBOOK: dict[str, dict] = {
 }
 
 
+CHECKS_CODEBOOK: dict[str, dict] = {
+    "check": {"Description": "acceptance criterion of the simulated reproduction (issue 5)"},
+    "task": {"Description": "task", "Levels": TASK_LEVELS},
+    "value": {"Description": "what the data give for the criterion"},
+    "met": {"Description": "whether the criterion holds (empty when the data lack it)", "Levels": {"True": "met", "False": "not met"}},
+}
+
 _SUMMARY_COMMON: dict[str, dict] = {
     "task": {"Description": "task", "Levels": TASK_LEVELS},
     "group": {"Description": "allocation group", "Levels": GROUP_LEVELS},

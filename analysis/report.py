@@ -93,6 +93,11 @@ def build_report(loaded: LoadedStudy, res: StudyResults, study_dir: str, figures
     out += [REPORT_SECTIONS[2], "", "The paper's headline numbers (Tao et al., §IV-B, §IV-C) and this study's; also in `key_findings.csv`.", ""]
     kf = res.key_findings if res.key_findings is not None else pd.DataFrame()
     out.append(_md(kf, "no findings computed"))
+    checks = res.checks if res.checks is not None else pd.DataFrame()
+    if len(checks):
+        shown = checks.assign(met=["n/a" if m is None or pd.isna(m) else ("yes" if bool(m) else "no") for m in checks["met"]])
+        out += ["", "The simulation's acceptance criteria (issue 5), evaluated on these data (also in `checks.csv`):", ""]
+        out.append(tables.to_markdown(shown))
     out += ["", REPORT_SECTIONS[3], "", "Mean ± SD of the completion time [s] per task × group × condition × trial.", ""]
     out.append(_md(tables.completion_time_table(res.time_descriptives), "no user-study trials"))
     if "fig4" in figures:

@@ -61,6 +61,16 @@ TESTS_COLUMNS: list[str] = [
 
 PAPER, EXTRA = "paper", "beyond paper"
 
+SIGNIFICANCE = 0.05
+"""Level used to list the significant Likert items (the paper's smallest reported level, §IV-C-2)."""
+
+ILSA_MIN_REDUCTION_PCT = 35.0
+"""Issue 5: in simulation ILSA's completion time must fall by >= 35 % from trial 1 to trial 4."""
+STATIC_MAX_ABS_CHANGE_PCT = 10.0
+"""Issue 5: static shared autonomy must stay within +-10 % from trial 1 to trial 4."""
+POOLED_P_MAX = 0.001
+"""Issue 5 / paper §IV-C-1: ILSA beats teleop with pooled Wilcoxon p < 0.001."""
+
 PAPER_FINDINGS: list[tuple[str, str, str, str]] = [
     # (finding, task, the paper's value, unit) — Tao et al., §IV-B (ablation) and §IV-C-1 (user study)
     ("ILSA mean, trial 1", "cereal", "92.1", "s"),
@@ -81,6 +91,8 @@ PAPER_FINDINGS: list[tuple[str, str, str, str]] = [
     ("Mann-Whitney teleop G1 vs G2 at the last trial, p", "pill", "> 0.05", ""),
     ("Mann-Whitney ILSA vs static at the last trial, p", "cereal", "< 0.01", ""),
     ("Mann-Whitney ILSA vs static at the last trial, p", "pill", "< 0.001", ""),
+    ("Likert items where ILSA > teleop, p < 0.05", "cereal", "low_mental_effort, intuitiveness, ease_of_task_completion, smooth_motions, no_errors", ""),
+    ("Likert items where ILSA > teleop, p < 0.05", "pill", "all 7", ""),
     ("ablation: ILSA mean, trial 1", "cereal", "55.2", "s"),
     ("ablation: ILSA mean, last trial", "cereal", "35.6", "s"),
     ("ablation: ILSA reduction, trial 1 to last", "cereal", "35.5", "%"),
@@ -102,6 +114,7 @@ class StudyResults:
     ablation_reductions: pd.DataFrame  # task, variant, ..., reduction_pct
     ablation_ranking: pd.DataFrame  # task, trial, variant, mean, rank (1 = lowest mean)
     key_findings: pd.DataFrame | None = None  # finding, task, paper, study, unit (see key_findings)
+    checks: pd.DataFrame | None = None  # check, task, value, met (see reproduction_checks)
 
 
 def _test_rows(frame: pd.DataFrame, test: str, source: str, task: str, item: str | None = None) -> pd.DataFrame:
@@ -227,12 +240,47 @@ def key_findings(res: StudyResults) -> pd.DataFrame:
             v = fmt_num(_value(ad, "mean", task=task, variant=ILSA, trial=int(ad["trial"].max())) if len(ad) else float("nan"))
         elif finding == "ablation: ILSA reduction, trial 1 to last":
             v = fmt_num(_value(res.ablation_reductions, "reduction_pct", task=task, variant=ILSA))
+        elif finding.startswith("Likert items"):
+            lk = tests.loc[(tests["test"] == "likert_wilcoxon") & (tests["task"] == task)]
+            if lk.empty:
+                v = "n/a"
+            else:
+                sig = lk.loc[(lk["p_value"] < SIGNIFICANCE) & (lk["effect_size"] > 0), "item"].tolist()
+                holm_sig = lk.loc[(lk["p_holm"] < SIGNIFICANCE) & (lk["effect_size"] > 0), "item"].tolist()
+                v = ("all 7" if len(sig) == len(LIKERT_ITEMS) else (", ".join(sig) or "none")) + f" (after Holm: {len(holm_sig)} of {len(lk)})"
         else:  # lowest-mean variant per late trial
             rk = res.ablation_ranking
             best = rk.loc[(rk["task"] == task) & (rk["trial"] >= ABLATION_FIRST_LATE_TRIAL) & (rk["rank"] == 1)]
             v = "; ".join(f"trial {t}: {', '.join(g['variant'])}" for t, g in best.groupby("trial")) or "n/a"
         out.append({"finding": finding, "task": task, "paper": paper, "study": v, "unit": unit})
     return pd.DataFrame(out, columns=["finding", "task", "paper", "study", "unit"])
+
+
+def reproduction_checks(res: StudyResults) -> pd.DataFrame:
+    """The simulation's acceptance criteria of issue 5, evaluated on this study: check, task,
+    value (text), met (True/False; empty when the data lack it)."""
+    from analysis.tables import fmt_num, fmt_p
+
+    rows = []
+    red, tests = res.reductions, res.tests
+    for task in sorted(red["task"].unique()) if len(red) else []:
+        r = _value(red, "reduction_pct", task=task, group=G1, condition=ILSA)
+        rows.append(("ILSA reduction trial 1 to last >= 35 %", task, fmt_num(r), None if np.isnan(r) else bool(r >= ILSA_MIN_REDUCTION_PCT)))
+        s = _value(red, "reduction_pct", task=task, group=G2, condition=STATIC)
+        rows.append(("static change trial 1 to last within +-10 %", task, fmt_num(s), None if np.isnan(s) else bool(abs(s) <= STATIC_MAX_ABS_CHANGE_PCT)))
+        p = _value(tests, "p_value", test="time_pooled_wilcoxon", task=task)
+        d = _value(res.differences, "diff", task=task)
+        met = None if np.isnan(p) else bool(p < POOLED_P_MAX and d < 0)
+        rows.append(("ILSA faster than teleop, pooled Wilcoxon p < 0.001", task, f"p {fmt_p(p)}, ILSA - teleop {fmt_num(d, 2)} s", met))
+    rk = res.ablation_ranking
+    for task in sorted(rk["task"].unique()) if len(rk) else []:
+        late = rk.loc[(rk["task"] == task) & (rk["trial"] >= ABLATION_FIRST_LATE_TRIAL)]
+        best = late.loc[late["rank"] == 1]
+        per_trial = {int(t): set(g["variant"]) for t, g in best.groupby("trial")}
+        met = bool(per_trial) and all(v == {ILSA} for v in per_trial.values())
+        text = "; ".join(f"trial {t}: {', '.join(sorted(v))}" for t, v in per_trial.items()) or "n/a"
+        rows.append(("ablation: ILSA has the lowest mean in every trial from 2 on", task, text, met if per_trial else None))
+    return pd.DataFrame(rows, columns=["check", "task", "value", "met"])
 
 
 def compute_results(trials: pd.DataFrame, likert: pd.DataFrame) -> StudyResults:
@@ -267,4 +315,5 @@ def compute_results(trials: pd.DataFrame, likert: pd.DataFrame) -> StudyResults:
         ablation_ranking=ablation_ranking(abl_desc),
     )
     res.key_findings = key_findings(res)
+    res.checks = reproduction_checks(res)
     return res

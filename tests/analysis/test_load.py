@@ -13,6 +13,7 @@ from mcap.reader import make_reader
 from analysis.load import load_study, read_indexed, trial_row
 from analysis.synthetic import write_synthetic_ablation, write_synthetic_study
 from ilsa.exceptions import DataError
+from ilsa.records import Executed, StepRecord
 from study.logs.mcap_log import TrialLogger, read_questionnaires, read_trial
 
 
@@ -93,11 +94,27 @@ def test_log_with_a_flipped_byte_is_excluded_as_damaged(study):
     assert exc.reason.endswith("excluded (nothing before the damage is readable)")
 
 
+def _rewrite_in_chunks(p: Path, n_steps: int = 30, flush_every: int = 10) -> None:
+    """Rewrite trial log `p` (same metadata and summary) flushing every `flush_every` steps, so
+    the file has several chunks whatever the writer's own flush policy."""
+    old = read_trial(p)
+    p.unlink()
+    log = TrialLogger(p, old.metadata)
+    for k in range(n_steps):
+        log.on_step(StepRecord(t=0.05 * (k + 1), state=[0.0] * 23, user_action=[0.1, 0.0, 0.0], a_m=[0.0] * 6,
+                               a_f=[0.0] * 6, cosine=1.0, executed=Executed.ROBOT, executed_action=[0.0] * 6,
+                               gripper=0.0, rotation_mode=False, phase=0, ee_pos=[0.4, 0.0, 0.3], ee_rpy=[0.0, 0.0, 0.0]))
+        if (k + 1) % flush_every == 0:
+            log.flush()
+    log.finish(old.summary)
+
+
 def test_log_damaged_in_a_middle_chunk_is_excluded_even_though_its_summary_survives(study):
     p = _trial(study, task="pill", k=2)
+    _rewrite_in_chunks(p)
     with open(p, "rb") as f:
         chunks = make_reader(f).get_summary().chunk_indexes
-    assert len(chunks) >= 3, "the fixture should give several chunks per file"
+    assert len(chunks) >= 3
     mid = chunks[1]
     data = bytearray(p.read_bytes())
     data[mid.chunk_start_offset + mid.chunk_length // 2] ^= 0x55

@@ -60,7 +60,7 @@ def test_csv_columns_are_the_documented_ones(run):
     assert len(trials) == 6 * 2 * 2 * 4 - 1 + 3 * 3 * 4
 
 
-@pytest.mark.parametrize("name", ["trials", "likert", "tests", "exclusions", "key_findings", "summary_completion_time", "summary_likert", "summary_ablation"])
+@pytest.mark.parametrize("name", ["trials", "likert", "tests", "exclusions", "key_findings", "summary_completion_time", "summary_likert", "summary_ablation", "checks"])
 def test_codebook_documents_every_column_and_every_observed_level(run, name):
     _, out, _ = run
     frame = pd.read_csv(out / f"{name}.csv", dtype=str)
