@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 from types import SimpleNamespace
 
+import pandas as pd
 import pytest
 from mcap.reader import make_reader
 
@@ -150,6 +151,12 @@ def test_duplicate_trial_keeps_one_copy_and_reports_the_other(study):
     [exc] = loaded.exclusions
     assert len(loaded.trials) == 32
     assert "duplicate of" in exc.reason
+
+
+def test_reading_with_worker_processes_gives_the_same_frames(study):
+    one, two = load_study(study, jobs=1), load_study(study, jobs=2)
+    pd.testing.assert_frame_equal(one.trials, two.trials)
+    pd.testing.assert_frame_equal(one.likert, two.likert)
 
 
 def test_missing_directory_and_empty_directory_raise_data_error(tmp_path):

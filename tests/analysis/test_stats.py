@@ -145,6 +145,24 @@ def test_mannwhitney_rank_biserial_matches_pingouin():
     assert row["effect_size"] == pytest.approx(float(pg["RBC"].iloc[0]), abs=1e-12)
 
 
+def test_mannwhitney_effect_size_equals_the_pairwise_dominance_count_with_ties():
+    x = np.array([1.0, 2, 2, 3, 5, 5])
+    y = np.array([2.0, 4, 5, 6, 6, 7])
+    # pairwise: x > y minus x < y over the 36 pairs, counted directly (ties count for neither)
+    assert stats.mannwhitney_arrays(x, y)["effect_size"] == pytest.approx(stats.rank_biserial_independent(x, y))
+    gt = sum(xi > yi for xi in x for yi in y)
+    lt = sum(xi < yi for xi in x for yi in y)
+    assert stats.rank_biserial_independent(x, y) == pytest.approx((gt - lt) / 36)
+
+
+def test_paired_rank_biserial_function_matches_the_test_row_and_pingouin():
+    a = np.array([5.0, 6, 4, 7, 7, 8, 3])
+    b = np.array([5.0, 5, 5, 5, 5, 5, 5])
+    assert stats.rank_biserial_paired(a - b) == pytest.approx(stats.wilcoxon_arrays(a, b)["effect_size"])
+    assert stats.rank_biserial_paired(a - b) == pytest.approx(float(pingouin.wilcoxon(a, b)["RBC"].iloc[0]))
+    assert math.isnan(stats.rank_biserial_paired(np.zeros(3)))
+
+
 def test_mannwhitney_all_values_tied_or_too_few_gives_nan_with_reason():
     tied = stats.mannwhitney_arrays(np.array([2.0, 2, 2]), np.array([2.0, 2]))
     assert math.isnan(tied["p_value"]) and tied["note"] == "all 5 values are tied: the test is undefined"
