@@ -37,10 +37,11 @@ METHODS_TEXT = f"""\
 - Likert: median and IQR (quartiles by linear interpolation) per item, task, group and condition;
   Wilcoxon signed-rank ILSA vs teleop within G1 per item; `p_holm` is Holm-corrected across the
   7 items of a task.
-- Wilcoxon p-values: exact null distribution without ties or zeros (n ≤ {stats.WILCOXON_EXACT_MAX_N});
-  exact conditional permutation distribution with ties or zeros (n ≤ {stats.PERMUTATION_MAX_N});
-  otherwise the tie-corrected normal approximation; zero differences are dropped
-  (zero_method='wilcox'), no continuity correction. Mann-Whitney U: exact without ties
+- Wilcoxon p-values: zero differences are dropped first (zero_method='wilcox'); then the exact
+  null distribution when the n non-zero differences have no ties (n ≤ {stats.WILCOXON_EXACT_MAX_N}), the
+  exact conditional distribution (all 2^n sign assignments of the average ranks, as scipy's
+  permutation method) when they have ties (n ≤ {stats.PERMUTATION_MAX_N}), otherwise the tie-corrected
+  normal approximation without continuity correction. Mann-Whitney U: exact without ties
   (n ≤ {stats.MWU_EXACT_MAX_N} per group), else the tie-corrected normal approximation with
   continuity correction. All tests two-sided. The exact scipy call of every row is in `tests.csv`
   (`method`).

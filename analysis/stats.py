@@ -173,10 +173,11 @@ def wilcoxon_arrays(
 ) -> dict:
     """Wilcoxon signed-rank test of paired samples a (n,), b (n,) (d = a - b); one test row.
 
-    Method (recorded in `method`): exact null distribution when there are no ties or zeros and
-    n <= WILCOXON_EXACT_MAX_N; exact conditional permutation distribution when there are ties or
-    zeros and n <= PERMUTATION_MAX_N; otherwise the tie-corrected normal approximation without
-    continuity correction. zero_method='wilcox' always.
+    Method (recorded in `method`): zero differences are dropped (zero_method='wilcox'); then the
+    exact null distribution when the n non-zero |d| have no ties and n <= WILCOXON_EXACT_MAX_N;
+    the exact conditional distribution (`signed_rank_exact_conditional_p`) when they have ties
+    and n <= PERMUTATION_MAX_N; otherwise the tie-corrected normal approximation without
+    continuity correction.
     """
     row = _empty_row("wilcoxon_signed_rank", comparison, "W", "rank_biserial")
     a = np.asarray(a, dtype=float)
