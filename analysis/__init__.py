@@ -55,6 +55,26 @@ class AnalysisResult:
     def exclusions(self) -> list:
         return self.loaded.exclusions
 
+    def summary_text(self) -> str:
+        """The key tables as Markdown, for printing (the demo): completion time per trial, the
+        paper's numbers next to this study's, and the acceptance checks."""
+        from analysis import tables
+
+        res = self.results
+        parts = []
+        if len(res.time_descriptives):
+            parts += ["Completion time [s], mean ± SD:", tables.to_markdown(tables.completion_time_table(res.time_descriptives))]
+        if len(res.ablation_descriptives):
+            parts += ["Ablation completion time [s], mean ± SD:", tables.to_markdown(tables.ablation_table(res.ablation_descriptives, res.ablation_reductions))]
+        kf = res.key_findings
+        if kf is not None and len(kf):
+            shown = kf.loc[kf["study"] != "n/a"]
+            parts += ["This study next to the paper:", tables.to_markdown(shown)]
+        if res.checks is not None and len(res.checks):
+            parts += ["Acceptance checks (issue 5):", tables.to_markdown(res.checks)]
+        parts.append(f"Files: {self.out_dir} (report.md, trials.csv, likert.csv, tests.csv, tables/, figures/)")
+        return "\n".join(parts)
+
 
 def analyze(
     study_dir: str | os.PathLike,

@@ -181,3 +181,79 @@ def test_a_seeded_trial_repeats_exactly_and_another_seed_differs():
     assert dump(a) == dump(b)
     assert a.summary == b.summary
     assert [r.user_action for r in a.records] != [r.user_action for r in c.records]
+
+
+# ---------------------------------------------------------------- closed loop with the simulator
+# The MuJoCo robot (ilsa.sim), the learned policy (ilsa.policy) and the core's arbitration.
+
+FIXTURE_PRETRAIN_STEPS = 400
+"""Gradient steps of the fixture's pretraining (tiny `test` model: a few seconds per task)."""
+
+
+@pytest.fixture(scope="session")
+def pretrained(tmp_path_factory):
+    """A pretrained (obstacle-unaware) policy per task, trained once per session and cached under tmp.
+
+    The `test` recipe with the direction/order weights at 1: with the paper's 100, a_f stays ~0 for
+    the first few thousand steps (both terms are zero at a_f = 0), far beyond a test's budget, and a
+    policy that proposes no motion cannot be disagreed with under the arbitration rule."""
+    torch = pytest.importorskip("torch")
+    from ilsa.losses import LossWeights
+    from ilsa.model import get_model_config
+    from ilsa.policy import Policy
+    from ilsa.training import clone_config, get_train_config, pretrain
+
+    torch.set_num_threads(1)
+    cache = tmp_path_factory.mktemp("policies")
+    cfg = clone_config(get_train_config("test"), pretrain_steps=FIXTURE_PRETRAIN_STEPS, threads=1,
+                       loss=LossWeights(gamma=1.0, delta=1.0))
+    out = {}
+    for name in ("cereal", "pill"):
+        model, norm, _ = pretrain(name, get_model_config("test"), seed=0, train_config=cfg)
+        torch.save({"model": model, "norm": norm}, cache / f"{name}.pt")
+        out[name] = Policy(model, norm)
+    return out
+
+
+def _sim_trial(task_name: str, condition: str, layout, k: int, policy, max_time_s: float = 300.0, seed: int = 0):
+    from ilsa.sim import MujocoRobot
+
+    task = get_task(task_name)
+    op = SimulatedParticipant(ParticipantProfile.sample(np.random.default_rng(k)), np.random.default_rng(k))
+    return run_trial(MujocoRobot(task), task, layout, condition, op, policy=policy, seed=seed, max_time_s=max_time_s)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("task_name", ["cereal", "pill"])
+@pytest.mark.parametrize("condition", ["teleop", "ilsa", "static"])
+def test_the_simulated_participant_completes_each_task_in_each_condition_in_the_simulator(
+        task_name, condition, pretrained):
+    layouts = get_task(task_name).sample_layouts(2026, 3)
+    for k, layout in enumerate(layouts):
+        res = _sim_trial(task_name, condition, layout, k, pretrained[task_name])
+        assert res.summary.success, (task_name, condition, k, res.summary)
+        assert res.summary.completion_time_s < 300.0
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_premise_the_obstacle_unaware_policy_makes_most_layouts_end_in_contact_or_override(pretrained):
+    """The paper's premise: the pretrained policy knows nothing of shelf and drawer, so with a user
+    who goes for the goal (around the obstacles) most layouts see an obstacle contact or an override."""
+    hit = total = 0
+    for task_name in ("cereal", "pill"):
+        for k, layout in enumerate(get_task(task_name).sample_layouts(77, 4)):
+            s = _sim_trial(task_name, "static", layout, k, pretrained[task_name], max_time_s=120.0).summary
+            total += 1
+            hit += int(s.contacts > 0 or s.overrides > 0)
+    assert hit / total > 0.5, (hit, total)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_a_seeded_closed_loop_trial_in_the_simulator_repeats_exactly(pretrained):
+    layout = get_task("pill").sample_layouts(5, 1)[0]
+    runs = [_sim_trial("pill", "ilsa", layout, 1, pretrained["pill"], max_time_s=30.0, seed=9) for _ in range(2)]
+    a, b = (json.dumps([r.to_dict() for r in res.records]) for res in runs)
+    assert a == b and runs[0].summary == runs[1].summary

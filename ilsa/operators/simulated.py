@@ -51,7 +51,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from ilsa.exceptions import ConfigError
-from ilsa.geometry import Box, wrap_angle
+from ilsa.geometry import Box, rpy_to_matrix, wrap_angle
 from ilsa.operators.base import DEAD_ZONE, UserInput, apply_dead_zone
 from ilsa.questionnaire import LIKERT_ITEMS, LIKERT_MAX, LIKERT_MIN
 from ilsa.records import Executed, StepRecord
@@ -84,6 +84,11 @@ drives; beyond it the participant counter-steers."""
 COUNTER_GAIN = 1.0
 """Counter-steering: the participant pushes against the noticed sideways drift this strongly (a
 person corrects a drifting vehicle by steering against the drift; 1 = cancels it)."""
+GRASP_DEPTH = 0.01
+"""[m] how far past an object's centre, along the approach (tool x) axis, the participant brings the
+tool centre point before closing: a person closes the hand with the object between the fingers,
+not at the fingertips (the middle of the simulator's grasp window `ilsa.sim.env.GRASP_X_RANGE`,
+-0.03..0.006 m object-minus-TCP, is about 1.2 cm)."""
 GRIP_ALIGN = 1.5
 """The participant toggles the gripper only with the tool within this many alignment tolerances."""
 STOPPED_FRACTION = 0.25
@@ -316,6 +321,8 @@ class SimulatedParticipant:
         # translation: follow the route to the phase target
         if self._target_obj is not None and self._target_obj in obs.objects:
             self._route[-1] = np.asarray(obs.objects[self._target_obj], dtype=float)
+            if phase.gripper_after > 0.5:  # to grasp it, close the hand with the object deep in it
+                self._route[-1] = self._route[-1] + GRASP_DEPTH * rpy_to_matrix(obs.ee_rpy)[:, 0]
         final = self._route[-1]
         while self._idx < len(self._route) - 1:
             if np.linalg.norm(self._route[self._idx] - pos) < VIA_TOL:

@@ -234,6 +234,14 @@ def test_analysis_of_a_study_without_questionnaires_or_ablation_still_writes_eve
     assert "| trial 1 mean [s] | trial 2 mean [s] |" in text
 
 
+def test_summary_text_holds_the_key_tables_for_printing(run):
+    result, out, _ = run
+    text = result.summary_text()
+    assert "Completion time [s], mean ± SD:" in text and "This study next to the paper:" in text
+    assert "Acceptance checks (issue 5):" in text and "Ablation completion time" in text
+    assert str(out) in text
+
+
 def test_computing_the_results_never_modifies_the_loaded_frames(run):
     from analysis.results import compute_results
 
