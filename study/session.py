@@ -428,9 +428,8 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
                          compression=protocol.logging.compression)
     recorder = None
     if use_rerun:
-        links = getattr(robot, "link_positions", None)
         recorder = RerunTrialRecorder(rrd_for(path), meta, obstacles=obstacles,
-                                      link_positions=(lambda _obs: links()) if callable(links) else None)
+                                      link_positions=_arm_points_for(robot))
 
     def on_step(rec: StepRecord, obs: Any, events: Any) -> None:
         logger.on_step(rec, obs, events)
@@ -473,6 +472,23 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
     save_state(paths, state)
     con.print(f"  done: {s.completion_time_s:.1f} s, success={s.success}, overrides={s.overrides}, "
               f"pauses={s.pauses}, contacts={s.contacts}")
+
+
+def _arm_points_for(robot: Any) -> Callable[[Any], Any] | None:
+    """obs -> (9, 3) arm polyline (base, joints, flange, TCP) [m] for the Rerun scene, from the
+    observation's joint angles by the Gen3 forward kinematics; None when the robot has no base pose."""
+    from study.logs.rerun_log import gen3_link_points
+
+    base = getattr(getattr(robot, "config", None), "base_pos", None)
+    if base is None:
+        return None
+
+    def points(obs: Any) -> Any:
+        if obs is None or obs.joints is None:
+            return None
+        return np.vstack([gen3_link_points(obs.joints, base), np.asarray(obs.ee_pos, dtype=float)[None]])
+
+    return points
 
 
 def _block_trials(study: Any, state: dict, block: dict, upto: int) -> list[Any]:

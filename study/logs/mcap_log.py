@@ -17,7 +17,7 @@ Message `log_time` is the trial's wall-clock start plus the *simulated* time of 
 a timeline in a viewer is simulated time.
 
 Crash safety: the file is written in zstd chunks by a writer thread (the control loop only
-queues each step, ~1 us) which `flush()`es (closes the open chunk, hands it to the OS) every
+appends each step to a deque) which `flush()`es (closes the open chunk, hands it to the OS) every
 `flush_interval_s` of wall time (default 0.5 s), after the metadata and at the end. A killed
 process loses at most the steps of the last half second (plus any still queued); the footer
 and index are then missing, and `read_trial(..., recover=True)` returns every complete chunk by
@@ -28,10 +28,10 @@ descriptions only). `threaded=False` writes in the caller's thread instead.
 
 from __future__ import annotations
 
+import collections
 import json
 import math
 import os
-import queue
 import threading
 import time
 from collections.abc import Iterator
@@ -65,7 +65,7 @@ OBJECT_MOVE_EPS = 1e-4
 objects jitter by micrometres in the physics, which is not worth a transform per step)."""
 EXECUTED_CODES = {"robot": 0, "paused": 1, "user": 2, "idle": 3}
 """Plottable code of `Executed` values (StepRecord.executed_code)."""
-_STEP, _EVENT, _FLUSH, _STOP = "step", "event", "flush", "stop"  # writer-thread queue items
+_STEP, _EVENT = "step", "event"  # kinds of pending items of the writer thread
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 METADATA_KEYS = ("participant", "group", "condition", "task", "trial", "layout", "seed", "model_hash",
                  "software_version", "variant", "study_kind", "experiment", "operator_kind")
@@ -350,10 +350,12 @@ class TrialLogger:
         self._mc.write("/ee_start", pose, self.start_ns)
         self._mc.flush()
         self._error: BaseException | None = None
-        self._queue: queue.SimpleQueue | None = None
+        self._pending: collections.deque | None = None
         self._thread: threading.Thread | None = None
+        self._io = threading.Lock()  # one writer of the MCAP stream at a time
+        self._stop = threading.Event()
         if threaded:
-            self._queue = queue.SimpleQueue()
+            self._pending = collections.deque()
             self._thread = threading.Thread(target=self._writer, name=f"mcap-{self.path.name}", daemon=True)
             self._thread.start()
 
@@ -364,14 +366,15 @@ class TrialLogger:
     def on_step(self, record: Any, obs: Any = None, events: Any = None) -> None:
         """Log one control step (StepRecord, Observation, StepEvents).
 
-        Threaded (the default): the step is queued and a writer thread encodes and writes it, so
-        the control loop pays ~1 us; the writer flushes every `flush_interval_s` of wall time.
-        The record and events must not be changed afterwards (the trial loop makes new ones).
+        Threaded (the default): the step is appended to a deque (well under a microsecond) and a
+        writer thread, waking every `flush_interval_s` of wall time, encodes, writes and flushes
+        everything pending in one burst. The record and events must not be changed afterwards
+        (the trial loop makes new ones every step).
         """
-        if self._queue is not None:
+        if self._pending is not None:
             if self._error is not None:
                 raise DataError(f"writing {self.path} failed: {self._error}") from self._error
-            self._queue.put((_STEP, record, obs, events))
+            self._pending.append((_STEP, record, obs, events))
             return
         self._write_step(record, obs, events)
         now = time.monotonic()
@@ -379,42 +382,37 @@ class TrialLogger:
             self._mc.flush()
             self._last_flush = now
 
+    def _drain(self) -> None:
+        """Write every pending item (caller holds `_io`)."""
+        dq = self._pending
+        if dq is None:
+            return
+        while dq:
+            item = dq.popleft()
+            if item[0] is _STEP:
+                self._write_step(item[1], item[2], item[3])
+            else:
+                self._write_event(item[1], item[2], item[3])
+
     def _writer(self) -> None:
-        assert self._queue is not None
-        q = self._queue
         try:
-            while True:
-                timeout = max(0.0, self.flush_interval_s - (time.monotonic() - self._last_flush))
-                try:
-                    item = q.get(timeout=timeout)
-                except queue.Empty:
-                    item = None
-                if item is not None:
-                    kind = item[0]
-                    if kind is _STOP:
-                        return
-                    if kind is _STEP:
-                        self._write_step(item[1], item[2], item[3])
-                    elif kind is _EVENT:
-                        self._write_event(item[1], item[2], item[3])
-                    elif kind is _FLUSH:
-                        self._mc.flush(fsync=True)
+            while not self._stop.wait(self.flush_interval_s):
+                with self._io:
+                    if self._pending:
+                        self._drain()
+                        self._mc.flush()
                         self._last_flush = time.monotonic()
-                        item[1].set()
-                        continue
-                now = time.monotonic()
-                if now - self._last_flush >= self.flush_interval_s:
-                    self._mc.flush()
-                    self._last_flush = now
         except BaseException as e:  # noqa: BLE001 - reported to the main thread on its next call
             self._error = e
 
     def _stop_writer(self) -> None:
-        if self._thread is not None and self._queue is not None:
-            self._queue.put((_STOP,))
+        if self._thread is not None:
+            self._stop.set()
             self._thread.join()
             self._thread = None
-            self._queue = None
+            with self._io:
+                self._drain()
+            self._pending = None
             if self._error is not None:
                 raise DataError(f"writing {self.path} failed: {self._error}") from self._error
 
@@ -477,8 +475,8 @@ class TrialLogger:
 
     def event(self, text: str, level: int = Log.INFO, t_ns: int | None = None) -> None:
         """Log a free-text event on /events (foxglove.Log)."""
-        if getattr(self, "_queue", None) is not None:
-            self._queue.put((_EVENT, text, level, t_ns))
+        if getattr(self, "_pending", None) is not None:
+            self._pending.append((_EVENT, text, level, t_ns))
         else:
             self._write_event(text, level, t_ns)
 
@@ -490,17 +488,12 @@ class TrialLogger:
 
     def flush(self) -> None:
         """Write everything logged so far: close the open chunk, hand it to the OS and fsync."""
-        if self._queue is not None:
-            done = threading.Event()
-            self._queue.put((_FLUSH, done))
-            while not done.wait(0.05):
-                if self._thread is None or not self._thread.is_alive():
-                    break
-            if self._error is not None:
-                raise DataError(f"writing {self.path} failed: {self._error}") from self._error
-            return
-        self._mc.flush(fsync=True)
-        self._last_flush = time.monotonic()
+        with self._io:
+            self._drain()
+            self._mc.flush(fsync=True)
+            self._last_flush = time.monotonic()
+        if self._error is not None:
+            raise DataError(f"writing {self.path} failed: {self._error}") from self._error
 
     def finish(self, summary: Any) -> Path:
         """Write the summary, the index and the footer; fsync and close. Returns the path."""

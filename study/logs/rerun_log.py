@@ -211,3 +211,23 @@ class RerunTrialRecorder:
                 start = i
         if strips:
             rec.log("world/trail", rr.LineStrips3D(strips, colors=colors, radii=[0.003]), static=True)
+
+
+def gen3_link_points(joints: Any, base_pos: Any) -> np.ndarray:
+    """Forward kinematics of the Gen3 chain (`ilsa.sim.gen3.GEN3_LINKS`, joint axes local z, base
+    world-aligned at `base_pos` [m]): the world positions (8, 3) [m] of the base, the six joint
+    origins and the flange, for drawing the arm as a polyline. `joints`: (6,) [rad]."""
+    from ilsa.geometry import rpy_to_matrix
+    from ilsa.sim.gen3 import FLANGE_OFFSET, GEN3_LINKS
+
+    q = np.asarray(joints, dtype=float).reshape(-1)
+    rot = np.eye(3)
+    pos = np.asarray(base_pos, dtype=float).copy()
+    pts = [pos.copy()]
+    for link, angle in zip(GEN3_LINKS, q):
+        pos = pos + rot @ np.asarray(link.xyz)
+        c, s = np.cos(angle), np.sin(angle)
+        rot = rot @ rpy_to_matrix(link.rpy) @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        pts.append(pos.copy())
+    pts.append(pos + rot @ np.asarray(FLANGE_OFFSET))
+    return np.asarray(pts)

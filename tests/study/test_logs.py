@@ -204,3 +204,22 @@ def test_the_reused_step_encoder_gives_the_bytes_of_a_fresh_message(records):
     enc = _StepEncoder()
     for r in records[:30]:
         assert enc.encode(r) == step_message(r).SerializeToString()
+
+
+def test_arm_forward_kinematics_matches_the_mujoco_bodies():
+    mujoco = pytest.importorskip("mujoco")
+    from ilsa.sim import MujocoRobot, SimConfig
+    from ilsa.tasks import get_task
+    from study.logs.rerun_log import gen3_link_points
+
+    task = get_task("cereal")
+    robot = MujocoRobot(task, SimConfig())
+    obs = robot.reset(task.sample_layouts(4, 1)[0])
+    if not hasattr(robot, "_require"):
+        pytest.skip("the simulator no longer exposes its MjModel/MjData")
+    m, d = robot._require()
+    pts = gen3_link_points(obs.joints, robot.config.base_pos)
+    names = ["base", "shoulder", "bicep", "forearm", "wrist1", "wrist2", "bracelet", "hand"]
+    want = np.array([d.xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)] for n in names])
+    np.testing.assert_allclose(pts, want, atol=1e-9)
+    robot.close()
