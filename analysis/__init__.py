@@ -98,7 +98,7 @@ def analyze(
         for e in loaded.exclusions:
             print(f"excluded: {e.path}: {e.reason}", file=log)
         for p in loaded.recovered:
-            print(f"recovered: {p} (lost footer/index rebuilt; included)", file=log)
+            print(f"recovered: {p} (footer/index lost or damaged, read by a scan; included)", file=log)
     if loaded.trials.empty:
         raise DataError(f"none of the {loaded.n_files} trial logs under {str(study_dir)!r} could be used (every one excluded; reasons listed above)")
     return analyze_frames(loaded, out_dir, study_label=str(study_dir))

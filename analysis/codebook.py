@@ -80,7 +80,7 @@ TRIALS_CODEBOOK: dict[str, dict] = {
     "software_version": {"Description": "ilsa-study version that ran the trial"},
     "operator_kind": {"Description": "who operated the robot", "Levels": {"simulated": "simulated participant", "keyboard": "human, keyboard", "gamepad": "human, gamepad"}},
     "simulated": {"Description": "the trial was run by the simulated participant", "Levels": {"True": "simulated", "False": "human"}},
-    "recovered": {"Description": "the log lost its footer/index (crash) and was read by the recovering reader", "Levels": {"True": "recovered", "False": "intact"}},
+    "recovered": {"Description": "the log's footer/index was lost (crash) or failed its CRC, and the file was read by the recovering reader", "Levels": {"True": "recovered", "False": "intact"}},
     "steps": {"Description": "number of control steps in the trial"},
     "file": {"Description": "trial log (MCAP) path relative to the study directory"},
 }

@@ -16,10 +16,12 @@ import io
 import json
 import math
 import os
+import struct
+import zlib
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import pandas as pd
 
@@ -82,7 +84,7 @@ class LoadedStudy:
     trials: pd.DataFrame  # TRIAL_COLUMNS, one row per included trial
     likert: pd.DataFrame  # LIKERT_COLUMNS, one row per included answer
     exclusions: list[Exclusion] = field(default_factory=list)
-    recovered: list[str] = field(default_factory=list)  # included files rebuilt by the recovering reader
+    recovered: list[str] = field(default_factory=list)  # included files whose index was lost or damaged (read by a scan)
     n_files: int = 0  # trial log files found
 
 
@@ -239,12 +241,38 @@ class _Damaged(Exception):
     """A chunk of the file fails its CRC (bytes changed after writing)."""
 
 
+_FOOTER_TAIL = struct.Struct("<QQI")
+"""Footer fields summary_start, summary_offset_start, summary_crc (MCAP spec, 'Footer'), which
+end 8 bytes (the closing magic) before the end of the file."""
+_MAGIC_BYTES = 8
+
+
+def _summary_crc_ok(f: BinaryIO) -> bool:
+    """Whether the footer's CRC over the summary section matches (True when the file records no
+    CRC); False for a file too short to hold a footer or whose summary start is out of range."""
+    size = f.seek(0, io.SEEK_END)
+    if size < _MAGIC_BYTES * 2 + _FOOTER_TAIL.size:
+        return False
+    f.seek(size - _MAGIC_BYTES - _FOOTER_TAIL.size)
+    summary_start, _, crc = _FOOTER_TAIL.unpack(f.read(_FOOTER_TAIL.size))
+    crc_field = size - _MAGIC_BYTES - 4
+    if crc == 0:
+        return True
+    if not 0 < summary_start < crc_field:
+        return False
+    f.seek(summary_start)
+    ok = zlib.crc32(f.read(crc_field - summary_start)) == crc
+    f.seek(0)
+    return ok
+
+
 def read_indexed(path: str | Path) -> _IndexedLog | None:
     """Fast path for an intact log: check every indexed chunk's CRC (decompressing, without parsing
     the per-step messages), then read only /trial/metadata and /trial/summary through the index.
 
-    Returns None when the file has no footer/index or lacks either message (the caller then uses
-    the platform's recovering reader); raises `_Damaged` naming the first bad chunk. Decoding uses
+    Returns None when the file has no footer/index, when the footer's CRC over the summary section
+    (the index) fails, or when either message is missing (the caller then uses the platform's
+    recovering reader); raises `_Damaged` naming the first chunk that fails its CRC. Decoding uses
     the platform's own message converters, so the result equals `read_trial`'s metadata/summary.
     """
     from mcap.data_stream import ReadDataStream
@@ -257,6 +285,8 @@ def read_indexed(path: str | Path) -> _IndexedLog | None:
     from study.logs.mcap_log import metadata_from_message, summary_from_message
 
     with open(path, "rb") as f:
+        if not _summary_crc_ok(f):
+            return None  # a damaged index is not trusted: the recovering reader rebuilds it
         try:
             reader = make_reader(f, validate_crcs=True)
             info = reader.get_summary()
@@ -305,8 +335,12 @@ def _read_one(path: str) -> tuple[str, dict | None, str | None]:
             before = "nothing before the damage is readable"
         return path, None, f"damaged: {e}; excluded ({before})"
     try:
-        if log is None:
+        if log is None:  # no usable index: the platform's recovering reader scans the file
             log = read_trial(Path(path), recover=True)
+            if not log.recovered:
+                with open(path, "rb") as f:
+                    if not _summary_crc_ok(f):  # footer present but the index is damaged: rebuilt too
+                        log.recovered = True
     except DataError as e:
         return path, None, f"unreadable: {e}"
     except Exception as e:  # a damaged file must never stop the analysis; the reason is reported

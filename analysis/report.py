@@ -86,7 +86,7 @@ def build_report(loaded: LoadedStudy, res: StudyResults, study_dir: str, figures
     else:
         out += ["_No file or answer was excluded._", ""]
     if loaded.recovered:
-        out += ["Read after recovery (lost footer/index; every complete record kept) and included:", ""]
+        out += ["Read after recovery (footer/index lost or failing its CRC; every complete, CRC-checked record kept) and included:", ""]
         out += [f"- `{p}`" for p in loaded.recovered] + [""]
     else:
         out += ["_No file needed recovery._", ""]

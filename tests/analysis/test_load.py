@@ -4,6 +4,7 @@ garbage, aborted and duplicated files are each handled and reported, never silen
 from __future__ import annotations
 
 import shutil
+import struct
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -79,6 +80,19 @@ def test_log_cut_after_its_summary_is_recovered_included_and_listed(study):
     assert loaded.exclusions == [] and loaded.recovered == [rel]
     row = loaded.trials.set_index("file").loc[rel]
     assert bool(row["recovered"]) and row["completion_time_s"] == original["completion_time_s"]
+
+
+def test_log_with_a_changed_byte_in_its_index_is_read_by_a_scan_and_listed_as_recovered(study):
+    p = _trial(study, cond="teleop", task="pill", k=3)
+    original = read_trial(p).summary
+    data = bytearray(p.read_bytes())
+    summary_start = struct.unpack("<Q", data[-28:-20])[0]  # footer: summary_start, ..., then 8 magic bytes
+    data[(summary_start + len(data) - 12) // 2] ^= 0xFF  # inside the summary section, which the footer's CRC covers
+    p.write_bytes(bytes(data))
+    loaded = load_study(study)
+    rel = "participants/P000000/trials/teleop/pill/trial3.mcap"
+    assert loaded.exclusions == [] and loaded.recovered == [rel]
+    assert loaded.trials.set_index("file").loc[rel, "completion_time_s"] == original["completion_time_s"]
 
 
 def test_log_with_a_flipped_byte_is_excluded_as_damaged(study):
