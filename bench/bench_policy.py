@@ -6,6 +6,8 @@
          `torch.tensor(np.stack(...))`, normalise in torch, call the model under `torch.no_grad()`
          with the process's default thread count.
 
+Wall time per step and, for the fast path, the calling thread's CPU time per step
+(`time.thread_time`, which excludes time the OS scheduler gives to other processes) are reported.
 Both run the same model on the same state sequence (a kinematic cereal trajectory, looped).
 
     python bench/bench_policy.py [--config default] [--steps 5000]
@@ -51,14 +53,16 @@ def main():
     default_threads = torch.get_num_threads()
 
     def run_fast():
-        ts = []
+        ts, cpu = [], []
         pol.reset()
         for k in range(args.steps):
             i = k % n
+            c0 = time.thread_time()
             t0 = time.perf_counter()
             pol.act(states[i], users[i])
             ts.append(time.perf_counter() - t0)
-        return ts
+            cpu.append(time.thread_time() - c0)
+        return ts, cpu
 
     c = torch.as_tensor(norm.center)
     h = torch.as_tensor(norm.half_range)
@@ -81,8 +85,9 @@ def main():
 
     run_fast()  # warm-up
     run_plain()
+    fast_wall, fast_cpu = run_fast()
     res = {"config": args.config, "steps": args.steps, "load_avg_1min_at_start": os.getloadavg()[0],
-           "fast": percentiles(run_fast()), "plain": percentiles(run_plain()),
+           "fast": percentiles(fast_wall), "fast_thread_cpu": percentiles(fast_cpu), "plain": percentiles(run_plain()),
            "plain_threads": default_threads,
            "machine": f"{platform.machine()} {os.cpu_count()} cores, torch {torch.__version__}"}
     res["speedup_p50"] = res["plain"]["p50_ms"] / res["fast"]["p50_ms"]
