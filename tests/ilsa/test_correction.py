@@ -1,5 +1,4 @@
 import numpy as np
-import pytest
 
 from ilsa.correction import correct_trajectory, override_stretches, raw_trajectory
 from ilsa.records import Executed, StepRecord
