@@ -266,9 +266,33 @@ def _summary_crc_ok(f: BinaryIO) -> bool:
     return ok
 
 
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+"""Message record head: opcode, length, channel_id, sequence, log_time, publish_time (MCAP spec)."""
+_MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")
+"""MessageIndex record head: opcode, length, channel_id, records_length; then (u64 time, u64 offset) pairs."""
+_INDEX_ENTRY = struct.Struct("<QQ")
+_WANTED_TOPICS = ("/trial/metadata", "/trial/summary")
+
+
+def _decompress(chunk: Any) -> bytes:
+    """The uncompressed content of an MCAP chunk (zstd, lz4 or none), as the mcap reader does."""
+    if chunk.compression == "zstd":
+        import zstandard
+
+        return zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    if chunk.compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.decompress(chunk.data)
+    if chunk.compression == "":
+        return chunk.data
+    raise ValueError(f"unknown chunk compression {chunk.compression!r}")
+
+
 def read_indexed(path: str | Path) -> _IndexedLog | None:
     """Fast path for an intact log: check every indexed chunk's CRC (decompressing, without parsing
-    the per-step messages), then read only /trial/metadata and /trial/summary through the index.
+    the per-step messages), then decode only the /trial/metadata and /trial/summary messages,
+    found through the chunks' message indexes.
 
     Returns None when the file has no footer/index, when the footer's CRC over the summary section
     (the index) fails, or when either message is missing (the caller then uses the platform's
@@ -279,21 +303,23 @@ def read_indexed(path: str | Path) -> _IndexedLog | None:
     from mcap.opcode import Opcode
     from mcap.reader import make_reader
     from mcap.records import Chunk
-    from mcap.stream_reader import CRCValidationError, get_chunk_data_stream
 
     from study.logs import ilsa_study_pb2 as pb
     from study.logs.mcap_log import metadata_from_message, summary_from_message
 
+    decoders = {"/trial/metadata": lambda b: metadata_from_message(pb.TrialMetadata.FromString(b)),
+                "/trial/summary": lambda b: summary_from_message(pb.TrialSummary.FromString(b))}
+    found: dict[str, dict] = {}
     with open(path, "rb") as f:
         if not _summary_crc_ok(f):
             return None  # a damaged index is not trusted: the recovering reader rebuilds it
         try:
-            reader = make_reader(f, validate_crcs=True)
-            info = reader.get_summary()
+            info = make_reader(f, validate_crcs=True).get_summary()
         except Exception:  # no footer or summary section (cut by a crash): the recovering reader judges
             return None
         if info is None:
             return None
+        wanted = {c.id: c.topic for c in info.channels.values() if c.topic in _WANTED_TOPICS}
         for ci in info.chunk_indexes:
             f.seek(ci.chunk_start_offset)
             raw = f.read(ci.chunk_length)
@@ -302,24 +328,32 @@ def read_indexed(path: str | Path) -> _IndexedLog | None:
                 raise _Damaged(f"{where} is missing or not a chunk record")
             try:
                 chunk = Chunk.read(ReadDataStream(io.BytesIO(raw[_RECORD_HEADER_BYTES:])))
-                get_chunk_data_stream(chunk, validate_crc=True)  # decompress + CRC of the content
-            except CRCValidationError as e:
-                raise _Damaged(f"{where} fails its CRC check ({type(e).__name__})") from None
+                data = _decompress(chunk)
             except Exception as e:  # a garbled length or compression stream
                 raise _Damaged(f"{where} cannot be decoded ({type(e).__name__})") from None
-        try:
-            meta = summary = None
-            for _, channel, msg in reader.iter_messages(topics=["/trial/metadata", "/trial/summary"]):
-                if channel.topic == "/trial/metadata":
-                    meta = metadata_from_message(pb.TrialMetadata.FromString(msg.data))
-                else:
-                    summary = summary_from_message(pb.TrialSummary.FromString(msg.data))
-        except Exception:
-            return None
-    if meta is None or summary is None:
+            if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+                raise _Damaged(f"{where} fails its CRC check (CRCValidationError)")
+            for cid in wanted.keys() & ci.message_index_offsets.keys():
+                try:
+                    f.seek(ci.message_index_offsets[cid])
+                    op, _, _, n_bytes = _MESSAGE_INDEX_HEAD.unpack(f.read(_MESSAGE_INDEX_HEAD.size))
+                    if op != Opcode.MESSAGE_INDEX:
+                        return None
+                    entries = f.read(n_bytes)
+                    for k in range(0, n_bytes, _INDEX_ENTRY.size):
+                        _, off = _INDEX_ENTRY.unpack_from(entries, k)
+                        op, length, channel, *_ = _MESSAGE_HEAD.unpack_from(data, off)
+                        if op != Opcode.MESSAGE or channel != cid:
+                            return None
+                        body = data[off + _MESSAGE_HEAD.size : off + _RECORD_HEADER_BYTES + length]
+                        found[wanted[cid]] = decoders[wanted[cid]](body)  # the last one wins, as in read_trial
+                except Exception:  # an index entry that does not fit: let the scan judge
+                    return None
+    if set(found) != set(_WANTED_TOPICS):
         return None
-    aborted = bool(summary.get("aborted")) or ".aborted" in Path(path).name
-    return _IndexedLog(metadata=meta, summary=summary, aborted=aborted)
+    summary = found["/trial/summary"]
+    aborted = bool(summary.get("aborted")) or ABORTED_MARK in Path(path).name
+    return _IndexedLog(metadata=found["/trial/metadata"], summary=summary, aborted=aborted)
 
 
 def _read_one(path: str) -> tuple[str, dict | None, str | None]:
