@@ -22,6 +22,8 @@ the way the paper's users did, through the same 3-D stick input a person produce
   human simple visual reaction time is about 0.2-0.3 s (Welford 1980; Jensen 2006).
 - **Containers.** A phase target inside an obstacle box (the bottle's place in the drawer) is
   reached from above: the participant releases at the box's top plus `CLEARANCE`.
+- **Pushing.** If the object to be grasped moves while the hand is near it, the hand is pushing
+  it: the participant stops and closes the gripper on it (then checks, as below).
 - **Gripper.** At a phase target it dwells `decision_s` (checking the alignment), then toggles the
   gripper if the phase ends with the other gripper state. If the phase does not advance within
   `GRASP_CHECK_S` it toggles back and retries with half the alignment tolerance.
@@ -89,6 +91,10 @@ GRASP_DEPTH = 0.01
 tool centre point before closing: a person closes the hand with the object between the fingers,
 not at the fingertips (the middle of the simulator's grasp window `ilsa.sim.env.GRASP_X_RANGE`,
 -0.03..0.006 m object-minus-TCP, is about 1.2 cm)."""
+PUSH_TOL = 0.002
+"""[m] per-step motion of the object to be grasped that shows the participant the hand is pushing it."""
+PUSH_NEAR = 0.06
+"""[m] ... when the object is this close to the tool centre point."""
 GRIP_ALIGN = 1.5
 """The participant toggles the gripper only with the tool within this many alignment tolerances."""
 STOPPED_FRACTION = 0.25
@@ -245,6 +251,7 @@ class SimulatedParticipant:
         self._aim: np.ndarray | None = None  # perception error (3,) [m] of the current submovement
         self._target_obj: str | None = None
         self._arrived = False  # at the phase target (translation done)
+        self._prev_obj: np.ndarray | None = None  # last seen position of the object to grasp
 
     def close(self) -> None:
         pass
@@ -320,9 +327,19 @@ class SimulatedParticipant:
 
         # translation: follow the route to the phase target
         if self._target_obj is not None and self._target_obj in obs.objects:
-            self._route[-1] = np.asarray(obs.objects[self._target_obj], dtype=float)
+            obj = np.asarray(obs.objects[self._target_obj], dtype=float)
+            pushed = (self._prev_obj is not None and np.linalg.norm(obj - self._prev_obj) > PUSH_TOL
+                      and np.linalg.norm(obj - pos) < PUSH_NEAR)
+            self._prev_obj = obj
+            self._route[-1] = obj
             if phase.gripper_after > 0.5:  # to grasp it, close the hand with the object deep in it
-                self._route[-1] = self._route[-1] + GRASP_DEPTH * rpy_to_matrix(obs.ee_rpy)[:, 0]
+                self._route[-1] = obj + GRASP_DEPTH * rpy_to_matrix(obs.ee_rpy)[:, 0]
+                if pushed and self._grip < 0.5 and self._await_until is None:
+                    # the hand is pushing the object along: stop and close on it now
+                    self._aim = None
+                    self._busy_until = t + prof.reaction_s
+                    self._pending = "grip"
+                    return self._hold()
         final = self._route[-1]
         while self._idx < len(self._route) - 1:
             if np.linalg.norm(self._route[self._idx] - pos) < VIA_TOL:
