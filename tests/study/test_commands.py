@@ -110,6 +110,13 @@ def test_session_status_verify_and_replay_on_a_teleop_study(tmp_path):
     r = invoke("verify", d)
     assert r.exit_code == 0 and r.output.startswith("ok:"), r.output
     trial = d / "participants" / pid / "trials" / "teleop" / "cereal" / "trial1.mcap"
+    import shutil
+    import subprocess
+
+    if shutil.which("rerun"):  # the session's recording (scene with the arm, plots, events) verifies
+        v = subprocess.run(["rerun", "rrd", "verify", str(trial.with_suffix(".rrd"))], capture_output=True, text=True,
+                           timeout=120)
+        assert v.returncode == 0, v.stderr
     out = tmp_path / "copy.rrd"
     r = invoke("replay", trial, "--save", out)
     assert r.exit_code == 0 and out.stat().st_size > 0
