@@ -172,7 +172,7 @@ def main() -> None:
         one_trial(ckpt, 2.0, 0, None)  # warm-up (imports, first MuJoCo compile)
         one_trial(ckpt, 2.0, 0, tmp)
         base, logged, sizes, steps, sims, inside, wb, wl = [], [], [], [], [], [], [], []
-        for r in range(repeats):  # alternate so machine noise hits both alike
+        for _ in range(repeats):  # alternate so machine noise hits both alike
             w0, n0, s0, _, _, x0 = one_trial(ckpt, seconds, 100, None)
             w1, n1, s1, b1, i1, x1 = one_trial(ckpt, seconds, 100, tmp)
             wb.append(x0)

@@ -191,3 +191,26 @@ def simulate(
     typer.echo(f"simulated {len(ids)} participants")
     for pid in ids:
         typer.echo(pid)
+
+
+@app.command()
+def correction(
+    directory: Annotated[Path, typer.Argument(help="study directory")],
+    event: Annotated[int, typer.Option(help="seq number of the audit event to correct")],
+    reason: Annotated[str, typer.Option(help="why the event is corrected")],
+    set_: Annotated[list[str], typer.Option("--set", help="KEY=VALUE: the corrected value (repeatable)")],
+    staff: Annotated[Optional[str], typer.Option(help="initials of the staff member")] = None,
+) -> None:
+    """Correct an audit event: a new `correction` event pointing at the old one (never a rewrite)."""
+    from study.management import open_study
+
+    changes = {}
+    for item in set_:
+        if "=" not in item:
+            raise ConfigError(f"--set {item!r} is not KEY=VALUE")
+        k, v = item.split("=", 1)
+        changes[k.strip()] = v
+    if not reason.strip():
+        raise ConfigError("a correction needs a non-empty --reason")
+    ev = open_study(directory).audit.correction(event, reason, changes, staff=staff)
+    typer.echo(f"correction recorded (audit event {ev['seq']} corrects {event})")

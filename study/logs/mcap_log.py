@@ -424,7 +424,7 @@ class TrialLogger:
         moved = []
         for name, pos in objects.items():
             prev = self._obj_last.get(name)
-            if prev is None or any(abs(float(a) - b) > OBJECT_MOVE_EPS for a, b in zip(pos, prev)):
+            if prev is None or any(abs(float(a) - b) > OBJECT_MOVE_EPS for a, b in zip(pos, prev, strict=False)):
                 moved.append((str(name), pos))
                 self._obj_last[name] = [float(a) for a in pos]
         if moved:  # objects only when they move (a fresh message; rare outside transport)

@@ -224,7 +224,7 @@ def gen3_link_points(joints: Any, base_pos: Any) -> np.ndarray:
     rot = np.eye(3)
     pos = np.asarray(base_pos, dtype=float).copy()
     pts = [pos.copy()]
-    for link, angle in zip(GEN3_LINKS, q):
+    for link, angle in zip(GEN3_LINKS, q, strict=False):
         pos = pos + rot @ np.asarray(link.xyz)
         c, s = np.cos(angle), np.sin(angle)
         rot = rot @ rpy_to_matrix(link.rpy) @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])

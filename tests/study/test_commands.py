@@ -217,3 +217,18 @@ def test_a_keyboard_session_prompts_between_trials_records_deviations_and_asks_l
 
     q = read_questionnaires(d)
     assert [a["response"] for a in q] == [4] * 7 and not any(a["simulated"] for a in q)
+
+
+def test_a_correction_command_appends_an_event_pointing_at_the_old_one(tmp_path):
+    d = init_teleop_study(tmp_path)
+    invoke("enroll", d, "--staff", "XX")
+    events = [json.loads(line) for line in (d / "audit.jsonl").read_text().splitlines()]
+    consent = [e for e in events if e["type"] == "consent"][0]
+    r = invoke("correction", d, "--event", consent["seq"], "--reason", "initials mistyped", "--set", "staff=XY")
+    assert r.exit_code == 0
+    after = [json.loads(line) for line in (d / "audit.jsonl").read_text().splitlines()]
+    assert after[: len(events)] == events
+    c = after[-1]
+    assert c["type"] == "correction" and c["data"]["corrects_seq"] == consent["seq"]
+    assert c["data"]["corrects_hash"] == consent["hash"] and c["data"]["changes"] == {"staff": "XY"}
+    assert invoke("verify", d).exit_code == 0

@@ -15,7 +15,7 @@ from ilsa.geometry import Box, rpy_to_matrix
 from study.logs.mcap_log import (QuestionnaireLogger, TrialLogger, iter_trial_logs, read_questionnaires,
                                  read_trial, rpy_to_quaternion)
 from study.logs.rerun_log import RerunTrialRecorder
-from tests.study.conftest import synth_records, synth_summary, trial_metadata
+from tests.study.conftest import synth_summary, trial_metadata
 
 SHELF = Box("shelf", (0.5, 0.0, 0.2), (0.1, 0.3, 0.01))
 
@@ -44,7 +44,7 @@ def test_a_trial_log_reads_back_exactly_with_the_mcap_reader(tmp_path, records):
     assert log.metadata["layout"]["seed"] == 3 and log.metadata["study_kind"] == "user_study"
     assert log.summary == synth_summary(records).to_dict()
     assert len(log.steps) == len(records)
-    for got, want in zip(log.steps, records):
+    for got, want in zip(log.steps, records, strict=True):
         w = want.to_dict()
         assert got.keys() == w.keys()
         assert all(_same(got[k], w[k]) for k in w), [k for k in w if not _same(got[k], w[k])]
@@ -61,7 +61,7 @@ def test_the_official_mcap_reader_decodes_every_protobuf_channel(tmp_path, recor
     with open(path, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         topics = {}
-        for schema, channel, message, proto in reader.iter_decoded_messages():
+        for _schema, channel, _message, proto in reader.iter_decoded_messages():
             topics.setdefault(channel.topic, proto)
     assert set(topics) >= {"/trial/metadata", "/scene", "/step", "/tf", "/ee_start", "/events", "/trial/summary"}
     assert topics["/tf"].transforms[0].child_frame_id == "ee"
