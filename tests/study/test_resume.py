@@ -74,3 +74,23 @@ def test_sigkill_mid_teleop_session_then_resume_loses_nothing(tmp_path):
     d = init_teleop_study(tmp_path, timeout=30.0)
     pid = invoke("enroll", d).output.strip().splitlines()[-1]
     kill_and_resume(d, pid, d / "participants" / pid / "trials" / "teleop" / "cereal")
+
+
+@pytest.mark.slow
+def test_ctrl_c_closes_the_partial_log_as_aborted_and_resume_completes(tmp_path):
+    d = init_teleop_study(tmp_path, timeout=30.0)
+    pid = invoke("enroll", d).output.strip().splitlines()[-1]
+    tdir = d / "participants" / pid / "trials" / "teleop" / "cereal"
+    proc = subprocess.Popen([*CLI, "session", str(d), "--participant", pid, "--operator", "sim"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    t1 = tdir / "trial1.mcap"
+    _wait_for(lambda: t1.exists() and t1.stat().st_size > 20_000, 240, proc)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 2 and "--resume" in err and "Traceback" not in err
+    log = read_trial(t1)
+    assert log.aborted and any("trial aborted: KeyboardInterrupt" in text for _, text in log.events)
+    r = subprocess.run([*CLI, "session", str(d), "--participant", pid, "--operator", "sim", "--resume"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert (tdir / "trial1.aborted1.mcap").exists() and not read_trial(t1).aborted
