@@ -127,7 +127,7 @@ TESTS_CODEBOOK: dict[str, dict] = {
     "median_b": {"Description": "median of sample b"},
     "method": {"Description": "the exact scipy call: method, zero_method, correction/use_continuity, alternative"},
     "note": {"Description": "why a value is missing, zeros dropped, small-sample warnings"},
-    "library_versions": {"Description": "versions of scipy, pingouin, numpy and pandas that produced the row"},
+    "library_versions": {"Description": "versions of scipy, numpy and pandas that produced the row (pingouin serves only as the tests' oracle)"},
 }
 
 

@@ -45,6 +45,8 @@ METHODS_TEXT = f"""\
   (n ≤ {stats.MWU_EXACT_MAX_N} per group), else the tie-corrected normal approximation with
   continuity correction. All tests two-sided. The exact scipy call of every row is in `tests.csv`
   (`method`).
+- Holm: step-down Holm-Bonferroni implemented here (`analysis.stats.holm`), checked against
+  pingouin.multicomp in the tests, as the rank-biserial effect sizes are against pingouin's RBC.
 - Effect sizes: matched-pairs rank-biserial r = (R+ − R−)/(R+ + R−) of d = a − b (zeros dropped)
   and, for Mann-Whitney, r = 2U/(n_a n_b) − 1; negative when a tends to be smaller.
 - Ablation: mean ± SD over experiments per variant and trial; rank of the variant means per trial;

@@ -24,7 +24,6 @@ from collections.abc import Sequence
 
 import numpy as np
 import pandas as pd
-import pingouin
 import scipy
 import scipy.stats as ss
 
@@ -75,8 +74,10 @@ TEST_COLUMNS: list[str] = [
 
 
 def library_versions() -> str:
-    """The versions of the libraries that computed the statistics, as one string."""
-    return f"scipy={scipy.__version__}; pingouin={pingouin.__version__}; numpy={np.__version__}; pandas={pd.__version__}"
+    """The versions of the libraries that computed the statistics, as one string. pingouin is not
+    among them: it is the tests' independent oracle (RBC, Holm), and importing it would cost the
+    command half a second."""
+    return f"scipy={scipy.__version__}; numpy={np.__version__}; pandas={pd.__version__}"
 
 
 def _check_columns(data: pd.DataFrame, columns: Sequence[str]) -> None:
@@ -340,13 +341,19 @@ def mannwhitney_test(data: pd.DataFrame, dv: str, between: str, a: str, b: str, 
 
 
 def holm(p_values: Sequence[float]) -> np.ndarray:
-    """Holm-Bonferroni adjusted p-values (n,); NaN entries are left out of the family and stay NaN
-    (pingouin.multicomp, method='holm')."""
+    """Holm-Bonferroni adjusted p-values (n,) (Holm 1979, step-down): sort the m finite p-values
+    ascending, multiply the k-th smallest (k = 0..m-1) by m - k, take the running maximum and cap
+    at 1. NaN entries are left out of the family and stay NaN."""
     p = np.asarray(p_values, dtype=float)
-    if p.size == 0:
-        return p.copy()
-    _, adjusted = pingouin.multicomp(p.copy(), method="holm")
-    return np.asarray(adjusted, dtype=float)
+    out = np.full(p.shape, np.nan)
+    ok = np.flatnonzero(~np.isnan(p))
+    m = ok.size
+    if m == 0:
+        return out
+    order = ok[np.argsort(p[ok], kind="stable")]  # indices of the finite p-values, ascending
+    scaled = p[order] * (m - np.arange(m))  # (m,)
+    out[order] = np.minimum(1.0, np.maximum.accumulate(scaled))
+    return out
 
 
 def add_holm(tests: pd.DataFrame, family: Sequence[str], p_col: str = "p_value", out_col: str = "p_holm") -> pd.DataFrame:

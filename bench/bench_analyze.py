@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import resource
 import shutil
 import statistics
 import subprocess
@@ -68,8 +69,13 @@ def main() -> None:
     cli = [sys.executable, "-c", "from study.cli import main; main()", "analyze", str(study), "--out", str(out)]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
 
+    cli_cpu: list[float] = []
+
     def run_cli() -> None:
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         subprocess.run(cli, check=True, capture_output=True, env=env)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cli_cpu.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
 
     def run_in_process() -> None:
         analyze(study, out, log=None)
@@ -79,12 +85,15 @@ def main() -> None:
             read_trial(p, recover=True)
 
     run_in_process()  # warm the imports and the page cache once
+    load0 = f"{os.getloadavg()[0]:.2f}"
     t_cli, all_cli = _median_time(run_cli, args.repeats)
     t_in, all_in = _median_time(run_in_process, args.repeats)
     t_base, all_base = _median_time(full_read, args.repeats)
 
     print(f"machine: {platform.platform()}, {os.cpu_count()} CPUs visible, python {platform.python_version()}")
+    print(f"load average before/after: {load0} / {os.getloadavg()[0]:.2f}")
     print(f"cli         median {t_cli:6.2f} s  runs {', '.join(f'{t:.2f}' for t in all_cli)}  (budget {BUDGET_S:.0f} s: {'OK' if t_cli <= BUDGET_S else 'OVER'})")
+    print(f"cli CPU     median {statistics.median(cli_cpu):6.2f} s  runs {', '.join(f'{t:.2f}' for t in cli_cpu)}  (user + sys of the process)")
     print(f"in_process  median {t_in:6.2f} s  runs {', '.join(f'{t:.2f}' for t in all_in)}")
     print(f"baseline full_read (read_trial of every log, no statistics) median {t_base:6.2f} s  runs {', '.join(f'{t:.2f}' for t in all_base)}")
     if args.dir is None:

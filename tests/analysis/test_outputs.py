@@ -109,7 +109,7 @@ def test_report_has_every_section_in_order_and_links_the_figures(run):
     assert positions == sorted(positions)
     for f in FIGURES:
         assert f"(figures/{f})" in text
-    assert "scipy=" in text and "pingouin=" in text
+    assert "scipy=" in text and "numpy=" in text
 
 
 def test_unreadable_file_is_reported_on_stderr_in_the_report_and_in_exclusions_csv(run):

@@ -180,6 +180,19 @@ def test_holm_adjustment_matches_hand_computation_and_skips_nan():
     assert math.isnan(out[2])
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_holm_equals_pingouin_multicomp(seed):
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(0, 0.2, 7)
+    p[rng.integers(0, 7)] = np.nan
+    _, oracle = pingouin.multicomp(p.copy(), method="holm")
+    np.testing.assert_allclose(stats.holm(p), oracle, rtol=1e-12, equal_nan=True)
+
+
+def test_holm_of_tied_p_values_and_capping_at_one():
+    assert list(stats.holm([0.5, 0.5, 0.01])) == pytest.approx([1.0, 1.0, 0.03])
+
+
 def test_add_holm_adjusts_within_each_family_only():
     t = pd.DataFrame({"fam": ["a", "a", "b"], "p_value": [0.02, 0.04, 0.02]})
     out = stats.add_holm(t, ["fam"])
@@ -283,4 +296,4 @@ def test_statistics_functions_never_modify_their_input():
 def test_every_test_row_records_library_versions():
     row = stats.wilcoxon_arrays(np.array([1.0, 2, 3]), np.array([0.0, 0, 0]))
     assert f"scipy={ss.__name__ and __import__('scipy').__version__}" in row["library_versions"]
-    assert f"pingouin={pingouin.__version__}" in row["library_versions"]
+    assert f"numpy={np.__version__}" in row["library_versions"] and "pandas=" in row["library_versions"]
