@@ -95,6 +95,8 @@ PUSH_TOL = 0.002
 """[m] per-step motion of the object to be grasped that shows the participant the hand is pushing it."""
 PUSH_NEAR = 0.06
 """[m] ... when the object is this close to the tool centre point."""
+TRACK_LIMIT = 0.05
+"""[m] how far from where it stood the participant follows an object it means to grasp."""
 GRIP_ALIGN = 1.5
 """The participant toggles the gripper only with the tool within this many alignment tolerances."""
 STOPPED_FRACTION = 0.25
@@ -331,6 +333,10 @@ class SimulatedParticipant:
             pushed = (self._prev_obj is not None and np.linalg.norm(obj - self._prev_obj) > PUSH_TOL
                       and np.linalg.norm(obj - pos) < PUSH_NEAR)
             self._prev_obj = obj
+            home = self._layout.obj(self._target_obj)
+            off = obj - home  # a nudged object is followed a few cm, never chased across the table
+            if np.linalg.norm(off) > TRACK_LIMIT:
+                obj = home + off * (TRACK_LIMIT / np.linalg.norm(off))
             self._route[-1] = obj
             if phase.gripper_after > 0.5:  # to grasp it, close the hand with the object deep in it
                 self._route[-1] = obj + GRASP_DEPTH * rpy_to_matrix(obs.ee_rpy)[:, 0]
