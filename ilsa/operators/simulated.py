@@ -22,8 +22,9 @@ the way the paper's users did, through the same 3-D stick input a person produce
   human simple visual reaction time is about 0.2-0.3 s (Welford 1980; Jensen 2006).
 - **Containers.** A phase target inside an obstacle box (the bottle's place in the drawer) is
   reached from above: the participant releases at the box's top plus `CLEARANCE`.
-- **Pushing.** If the object to be grasped moves while the hand is near it, the hand is pushing
-  it: the participant stops and closes the gripper on it (then checks, as below).
+- **Pushing.** The target of a grasp follows the object if it is nudged (up to `TRACK_LIMIT`), and
+  is approached `GRASP_DEPTH` past its centre. If the object moves while the hand is near it, the
+  hand is pushing it: the participant stops and closes the gripper on it (then checks, as below).
 - **Gripper.** At a phase target it dwells `decision_s` (checking the alignment), then toggles the
   gripper if the phase ends with the other gripper state. If the phase does not advance within
   `GRASP_CHECK_S` it toggles back and retries with half the alignment tolerance.
