@@ -69,8 +69,10 @@ class Operator(Protocol):
 
     kind: str  # "simulated", "keyboard" or "gamepad"
 
-    def reset(self, task: TaskSpec, layout: Layout, condition: str, control_dt: float) -> None:
-        """Start a trial of `task` on `layout` under `condition`; `control_dt` is the period [s]."""
+    def reset(self, task: TaskSpec, layout: Layout, condition: str, control_dt: float,
+              rng: np.random.Generator | None = None) -> None:
+        """Start a trial of `task` on `layout` under `condition`; `control_dt` is the period [s];
+        `rng`: the trial's randomness (operators without randomness ignore it)."""
         ...
 
     def act(self, obs: Observation, events: StepEvents, last: StepRecord | None) -> UserInput:
