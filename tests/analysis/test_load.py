@@ -16,7 +16,7 @@ from analysis.load import load_study, read_indexed, trial_row
 from analysis.synthetic import write_synthetic_ablation, write_synthetic_study
 from ilsa.exceptions import DataError
 from ilsa.records import Executed, StepRecord
-from study.logs.mcap_log import TrialLogger, read_questionnaires, read_trial
+from study.logs.mcap_log import QuestionnaireLogger, TrialLogger, read_questionnaires, read_trial
 
 
 @pytest.fixture(scope="module")
@@ -165,6 +165,19 @@ def test_duplicate_trial_keeps_one_copy_and_reports_the_other(study):
     [exc] = loaded.exclusions
     assert len(loaded.trials) == 32
     assert "duplicate of" in exc.reason
+
+
+def test_out_of_range_likert_answer_and_damaged_questionnaire_are_excluded_with_reasons(study):
+    qdir = study / "participants" / "P000000" / "questionnaires"
+    q = QuestionnaireLogger(qdir / "extra-cereal.mcap")
+    q.answer("P000000", "G1", "ilsa", "cereal", "no_errors", 9, simulated=True)
+    q.finish()
+    (qdir / "broken-pill.mcap").write_bytes(b"not mcap")
+    loaded = load_study(study)
+    reasons = sorted(e.reason for e in loaded.exclusions)
+    assert any(r.startswith("questionnaire unreadable:") for r in reasons)
+    assert any("Likert answer 9 for no_errors is out of range; allowed: 1..7" in r for r in reasons)
+    assert len(loaded.likert) == 2 * 2 * 2 * 7  # the invalid answer is dropped, the valid original kept
 
 
 def test_reading_with_worker_processes_gives_the_same_frames(study):
