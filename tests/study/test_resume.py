@@ -78,7 +78,7 @@ def test_sigkill_mid_teleop_session_then_resume_loses_nothing(tmp_path):
 
 @pytest.mark.slow
 def test_ctrl_c_closes_the_partial_log_as_aborted_and_resume_completes(tmp_path):
-    d = init_teleop_study(tmp_path, timeout=30.0)
+    d = init_teleop_study(tmp_path, timeout=60.0)
     pid = invoke("enroll", d).output.strip().splitlines()[-1]
     tdir = d / "participants" / pid / "trials" / "teleop" / "cereal"
     proc = subprocess.Popen([*CLI, "session", str(d), "--participant", pid, "--operator", "sim"], cwd=ROOT,
@@ -88,9 +88,12 @@ def test_ctrl_c_closes_the_partial_log_as_aborted_and_resume_completes(tmp_path)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 2 and "--resume" in err and "Traceback" not in err
-    log = read_trial(t1)
+    state = json.loads((d / "participants" / pid / "state.json").read_text())
+    k = min(set(range(1, 3)) - set(state["blocks"][0]["completed"]))  # the trial Ctrl-C interrupted
+    cut = tdir / f"trial{k}.mcap"
+    log = read_trial(cut)
     assert log.aborted and any("trial aborted: KeyboardInterrupt" in text for _, text in log.events)
     r = subprocess.run([*CLI, "session", str(d), "--participant", pid, "--operator", "sim", "--resume"],
                        cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    assert (tdir / "trial1.aborted1.mcap").exists() and not read_trial(t1).aborted
+    assert (tdir / f"trial{k}.aborted1.mcap").exists() and not read_trial(cut).aborted
