@@ -21,12 +21,7 @@ app = typer.Typer(
 )
 
 # Registration happens on import; keep these imports below `app`.
-for _optional in ("learning", "study_cmds", "analysis_cmds"):
-    try:
-        __import__(f"study.commands.{_optional}")
-    except ModuleNotFoundError as _e:  # a command group not written yet
-        if _e.name != f"study.commands.{_optional}":
-            raise
+from study.commands import analysis_cmds, learning, pipeline_cmds, study_cmds  # noqa: E402,F401
 
 
 def main() -> None:
@@ -41,5 +36,7 @@ def main() -> None:
         sys.exit(130)
 
 
-if __name__ == "__main__":
-    main()
+if __name__ == "__main__":  # `python -m study.cli`: the commands registered on `study.cli.app`
+    from study.cli import main as _main
+
+    _main()

@@ -173,7 +173,7 @@ def enrolled_ids(study: Study) -> list[str]:
 
 def enroll(root: str | Path, staff: str, consent_form_version: str | None = None,
            participant_id: str | None = None, id_rng: np.random.Generator | None = None,
-           simulated: bool = False) -> dict:
+           simulated: bool = False, experiments: list[int] | None = None) -> dict:
     """Enrol one participant: new ID, consent event, next allocation slot, session plan.
 
     Returns the participant's initial state (see `study.session.initial_state`).
@@ -203,12 +203,15 @@ def enroll(root: str | Path, staff: str, consent_form_version: str | None = None
         slot = alloc.next_slot(table, len(draws))
         form = consent_form_version or study.protocol.study.consent_form_version
         pseed = participant_seed(study.seed, slot.index)
-        study.audit.append(EventType.ENROLMENT, {"participant": pid, "index": slot.index, "simulated": simulated})
+        enrolment = {"participant": pid, "index": slot.index, "simulated": simulated}
+        if experiments is not None:
+            enrolment["experiments"] = [int(e) for e in experiments]
+        study.audit.append(EventType.ENROLMENT, enrolment)
         study.audit.append(EventType.CONSENT, {"participant": pid, "form_version": form, "staff": staff,
                                                "time_utc": utc_now()})
         study.audit.append(EventType.ALLOCATION_DRAW, {"participant": pid, **slot.to_dict(),
                                                        "table_sha256": study.record["allocation_sha256"]})
-        state = initial_state(study, pid, slot, pseed, simulated=simulated)
+        state = initial_state(study, pid, slot, pseed, simulated=simulated, experiments=experiments)
         save_state(study.paths, state)
     return state
 

@@ -350,3 +350,41 @@ def load_protocol(path: str | Path) -> Protocol:
 def protocol_dict(p: Protocol) -> dict:
     """The protocol as a plain JSON-able dict (for hashing and recording)."""
     return p.model_dump(mode="json")
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise ConfigError(f"cannot write {type(v).__name__} value {v!r} to a protocol TOML")
+
+
+def protocol_toml(p: Protocol, header: str = "") -> str:
+    """The protocol as TOML text that `load_protocol` reads back to an equal protocol.
+
+    Unset optional keys (None) are left out, so they take their defaults again on reading.
+    """
+    lines = [f"# {line}" for line in header.splitlines()]
+
+    def table(name: str, d: dict) -> None:
+        scalars = {k: v for k, v in d.items() if v is not None and not isinstance(v, dict)}
+        lines.append(f"\n[{name}]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
+        for k, v in d.items():
+            if isinstance(v, dict):
+                table(f"{name}.{k}", v)
+
+    for name, d in protocol_dict(p).items():
+        if d is None:
+            continue
+        if name == "groups":
+            for g, sec in d.items():
+                table(f"groups.{g}", sec)
+            continue
+        table(name, d)
+    return "\n".join(lines).lstrip("\n") + "\n"

@@ -58,13 +58,21 @@ def _seed(*parts: int) -> int:
     return int(np.random.SeedSequence([int(p) for p in parts]).generate_state(1)[0])
 
 
-def plan_blocks(protocol: Any, study_seed: int, pseed: int, order: tuple[str, ...]) -> list[dict]:
-    """The blocks of a session (see the module docstring). Each block is a JSON-able dict."""
+def plan_blocks(protocol: Any, study_seed: int, pseed: int, order: tuple[str, ...],
+                experiments: list[int] | None = None) -> list[dict]:
+    """The blocks of a session (see the module docstring). Each block is a JSON-able dict.
+
+    `experiments` (ablation only): run just these experiment numbers in this session (an ablation
+    split across parallel sessions, one per experiment); None runs them all.
+    """
     n = protocol.tasks.trials_per_block
     blocks: list[dict] = []
     if protocol.study.kind == "ablation":
         ab = protocol.ablation
-        for e in range(1, ab.experiments + 1):
+        wanted = range(1, ab.experiments + 1) if experiments is None else experiments
+        for e in wanted:
+            if not 1 <= int(e) <= ab.experiments:
+                raise ConfigError(f"experiment {e} is out of range; the protocol has experiments 1..{ab.experiments}")
             variants = list(order)
             if ab.interleave == "random":
                 rng = np.random.default_rng(np.random.SeedSequence([pseed, 11, e]))
@@ -98,12 +106,13 @@ def _block(cond: str, task: str, n: int, lseed: int, variant: str | None, experi
             "checkpoint": None, "checkpoint_sha256": None, "questionnaire_done": False, "aborted_attempts": {}}
 
 
-def initial_state(study: Any, pid: str, slot: Any, pseed: int, simulated: bool = False) -> dict:
-    """A new participant's state (written by `enroll`)."""
+def initial_state(study: Any, pid: str, slot: Any, pseed: int, simulated: bool = False,
+                  experiments: list[int] | None = None) -> dict:
+    """A new participant's state (written by `enroll`); `experiments` see `plan_blocks`."""
     return {"participant": pid, "group": slot.group, "order": list(slot.order), "slot": slot.index,
             "seed": pseed, "simulated": simulated, "status": "enrolled", "enrolled_utc": utc_now(),
             "started_utc": None, "completed_utc": None, "operator": None,
-            "blocks": plan_blocks(study.protocol, study.seed, pseed, tuple(slot.order))}
+            "blocks": plan_blocks(study.protocol, study.seed, pseed, tuple(slot.order), experiments)}
 
 
 def save_state(paths: StudyPaths, state: dict) -> None:
@@ -252,7 +261,9 @@ def run_session(root: str | Path, pid: str, opts: SessionOptions | None = None) 
     if opts.operator not in OPERATOR_CHOICES:
         raise ConfigError(f"unknown operator {opts.operator!r}; valid: {', '.join(OPERATOR_CHOICES)}")
     use_rerun = protocol.logging.rerun if opts.rerun is None else opts.rerun
-    operator = make_operator(opts.operator, state["seed"])
+    # An ablation is one researcher's work (paper §IV-B): however many sessions it is split into,
+    # the simulated researcher is the same person, drawn from the study seed.
+    operator = make_operator(opts.operator, study.seed if protocol.study.kind == "ablation" else state["seed"])
     ev = EventType.SESSION_RESUME if opts.resume else EventType.SESSION_START
     audit.append(ev, {"participant": pid, "operator": opts.operator, "pid_os": os.getpid()})
     if state["status"] == "enrolled":
@@ -275,7 +286,10 @@ def run_session(root: str | Path, pid: str, opts: SessionOptions | None = None) 
                         _between_trials(study, state, block, k, operator, opts, con)
                     _run_one_trial(study, state, bi, k, operator, robots, use_rerun, con)
                     trials_run += 1
-                if _updates(block) and block["updates_done"] < k:
+                # an ablation's model after its last trial is never used again (no later trial
+                # or session starts from it), so that update is skipped
+                last_of_ablation = protocol.study.kind == "ablation" and k == block["trials"]
+                if _updates(block) and block["updates_done"] < k and not last_of_ablation:
                     _update_model(study, state, bi, k, kinematic, con)
                 if (protocol.study.kind == "user_study" and k == protocol.questionnaire.after_trial
                         and not block["questionnaire_done"]):

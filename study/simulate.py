@@ -44,7 +44,17 @@ def simulate_study(root: str | Path, participants: int, jobs: int = 1, rerun: bo
         new_ids.append(enroll(root, staff=SIM_STAFF, id_rng=rng, simulated=True)["participant"])
     todo = [(s["participant"], s["status"] == "in_progress") for s in participant_states(open_study(root))
             if s["status"] != "completed" and (s["participant"] in new_ids or s.get("simulated"))]
-    if jobs == 1:
+    run_sessions(root, todo, jobs, rerun)
+    return new_ids
+
+
+def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, rerun: bool | None = None) -> None:
+    """Run the simulated sessions `todo` = [(participant, resume)], `jobs` processes at a time."""
+    if jobs < 1:
+        from ilsa.exceptions import ConfigError
+
+        raise ConfigError(f"--jobs must be >= 1, got {jobs}")
+    if jobs == 1 or len(todo) <= 1:
         for pid, resume in todo:
             _run_one(str(root), pid, resume, rerun)
     else:
@@ -53,4 +63,3 @@ def simulate_study(root: str | Path, participants: int, jobs: int = 1, rerun: bo
             futures = [ex.submit(_run_one, str(root), pid, resume, rerun) for pid, resume in todo]
             for f in futures:
                 f.result()
-    return new_ids

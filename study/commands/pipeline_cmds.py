@@ -1,0 +1,80 @@
+"""Pipeline commands: `ablation` (the simulated ablation study) and `demo` (the README's main job)."""
+
+from __future__ import annotations
+
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from study.cli import app
+
+
+def _pretrain_with_bar(proto_path: Path):
+    """A base-model maker that shows a rich progress bar per task (as `init` does)."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from study.protocol import load_protocol
+    from study.session import pretrain_base_model
+
+    console = Console(stderr=True)
+
+    def make(task: str, out: Path) -> None:
+        proto = load_protocol(out.parents[2] / "protocol.toml")
+        with Progress(TextColumn(f"pretraining {task}"), BarColumn(),
+                      TextColumn("{task.completed}/{task.total} loss {task.fields[loss]:.4f}"), TimeElapsedColumn(),
+                      console=console) as bar:
+            tid = bar.add_task(task, total=None, loss=float("nan"))
+            pretrain_base_model(proto, task, out,
+                                progress=lambda s, n, loss: bar.update(tid, completed=s, total=n, loss=float(loss)))
+
+    return make
+
+
+@app.command()
+def ablation(
+    directory: Annotated[Path, typer.Argument(help="new study directory for the ablation")],
+    task: Annotated[str, typer.Option(help="task of the ablation (paper: cereal)")] = "cereal",
+    experiments: Annotated[int, typer.Option(help="experiments per variant (paper: 5)", min=1, max=100)] = 5,
+    jobs: Annotated[int, typer.Option(help="experiments run in parallel processes", min=1)] = 1,
+    protocol: Annotated[Optional[Path], typer.Option(help="ablation protocol (default: protocols/ablation.toml)")] = None,
+    seed: Annotated[Optional[int], typer.Option(help="study seed (default: the protocol's)")] = None,
+    base: Annotated[Optional[Path], typer.Option(help="reuse base checkpoints DIR/<task>.pt")] = None,
+) -> None:
+    """The ablation study of paper §IV-B in simulation: every variant, 4 trials per experiment, the
+    same layout sequence for every variant within an experiment, one simulated researcher."""
+    from study.pipeline import run_ablation
+
+    t0 = time.monotonic()
+    ids = run_ablation(directory, protocol, task=task, experiments=experiments, jobs=jobs, seed=seed,
+                       base=base, make_base_model=_pretrain_with_bar(directory))
+    typer.echo(f"ablation done: {len(ids)} experiments in {time.monotonic() - t0:.0f} s; "
+               f"analyse with: ilsa-study analyze {directory} --out {directory}/analysis")
+
+
+@app.command()
+def demo(
+    directory: Annotated[Optional[Path], typer.Argument(help="new directory for the demo study (default: data/demo-<time>)")] = None,
+    participants: Annotated[int, typer.Option(help="simulated participants (4 = each group x order once)", min=1)] = 4,
+    jobs: Annotated[int, typer.Option(help="sessions run in parallel processes", min=1)] = 2,
+    cache: Annotated[Path, typer.Option(help="where pretrained base models are cached between demos")] = Path("data/cache"),
+    seed: Annotated[Optional[int], typer.Option(help="study seed (default: the protocol's)")] = None,
+) -> None:
+    """The main job, on embedded defaults: pretrain (or reuse cached) base models, run a small
+    simulated user study of the paper's protocol, analyse it, print the key tables."""
+    from study.pipeline import run_demo
+
+    if directory is None:
+        directory = Path("data") / f"demo-{datetime.now(timezone.utc):%Y%m%d-%H%M%S}"
+    t0 = time.monotonic()
+    result = run_demo(directory, cache, participants=participants, jobs=jobs, seed=seed,
+                      make_base_model=_pretrain_with_bar(directory))
+    typer.echo(result.summary_text())
+    typer.echo(f"\ndemo done in {time.monotonic() - t0:.0f} s")
+    typer.echo(f"study:   {directory}   (ilsa-study status {directory}; ilsa-study verify {directory})")
+    typer.echo(f"report:  {result.files['report']}")
+    typer.echo(f"figures: {result.out_dir / 'figures'}   tables: {result.out_dir / 'tables'}")
+    typer.echo(f"replay a trial: ilsa-study replay {next(iter(sorted(Path(directory).rglob('trial1.mcap'))), '<trial.mcap>')}")
