@@ -3,25 +3,40 @@
 Each control step, with user action a_u (3,) and the policy's final action a_f (6,):
 
 1. ||a_u|| < `zero_eps`                      -> IDLE: nothing moves; any pause/override ends.
-2. cos(a_u, a_f[:3]) >= `threshold` (0.5)    -> ROBOT: execute a_f; any pause/override ends.
-3. otherwise (disagreement):
-   - first disagreeing step                  -> PAUSED (the robot stands still to alert the user);
-   - while paused, if the user keeps pushing the same way (cos(a_u,t, a_u,t-1) >= `persist_cos`)
-     the pause runs on; after `pause_steps` paused steps the next step is a USER override;
-     a change of direction restarts the pause;
-   - while overriding                        -> USER: execute the user's translation
-     (a_u, clipped to [-1, 1], i.e. |a_u,i| * POS_STEP per step: full-scale joystick = full speed)
-     with zero rotation (an override moves the hand, it keeps the orientation; the policy's rotation
-     is not trusted while the user disagrees with it). The override lasts until cos >= threshold
-     again (the robot resumes, rule 2) or the input drops to zero (rule 1).
+2. no disagreement episode running and cos(a_u, a_f[:3]) >= `threshold` (0.5)
+                                             -> ROBOT: execute a_f.
+3. otherwise a *disagreement episode* runs:
+   - its first step                          -> PAUSED (the robot stands still to alert the user);
+   - while the user keeps pushing the same way the pause runs on; after `pause_steps` paused steps
+     the next step is a USER override: the user's translation is executed (a_u, clipped to [-1, 1],
+     i.e. |a_u,i| * POS_STEP per step: full-scale joystick = full speed) with zero rotation (an
+     override moves the hand, it keeps the orientation; the policy's rotation is not trusted while
+     the user disagrees with it);
+   - "the same way" is judged against the user's input over the episode, not the previous noisy
+     step: the current a_u must be within `persist_cos` of the mean a_u over the episode's last
+     `pause_steps` steps; a real change of direction ends the episode: the robot resumes if the
+     new input agrees with a_f (cos >= `threshold`), else the pause restarts;
+   - agreement during an episode is also judged over that window: the episode ends (the robot
+     resumes, ROBOT) when cos(mean a_u, mean a_f[:3]) over the window reaches `threshold`.
 
-When the policy proposes no translation (||a_f[:3]|| < `zero_eps`, e.g. pure pouring rotation) it
-has no direction to disagree with: the cosine is defined as 1 and a_f is executed.
+Why windows (measured, docs/bench/e2e.md): a_f depends on a_u, and with the simulated participant's
+stick noise (SD 0.03-0.15 per axis) the per-step cosine of a disagreeing policy wanders across 0.5
+(e.g. 0.43, 0.45, 0.47, 0.34, 0.51, 0.38, ...). Judged per step, every crossing ended the pause and
+the next step began a new one: 100-500 pause episodes per trial and almost no overrides, so the user
+could neither let the robot drive nor take over. Over the window the noise averages out; the user's
+intent (the mean) decides.
+
+When the policy proposes no translation (||a_f[:3]|| < `zero_eps`) while the user pushes, it does
+not move the way the user asks: the cosine is defined as 0 (a disagreement), so the user gets a
+pause and then an override. (Defining it as 1 executed a zero action on every step while the user
+pushed: nothing moved, no pause, no override. Direct rotation in rotation mode bypasses the
+arbiter, so pure-rotation phases do not need that rule.)
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,7 +50,8 @@ PAUSE_S = 0.5
 """How long the robot pauses on a disagreement before a persisting user takes over [s] (project
 choice: the paper says "briefly"; the released code has no fixed rate)."""
 PERSIST_COS = 0.8
-"""Successive user inputs count as "the same input" at or above this cosine (project choice)."""
+"""A user input counts as "the same input" as the episode's mean input at or above this cosine
+(project choice)."""
 ZERO_EPS = 1e-3
 """Norms below this count as zero input (the joystick dead zone is applied before, by the operator)."""
 
@@ -46,7 +62,7 @@ class ArbitrationConfig:
 
     threshold: float = COSINE_THRESHOLD  # cos(a_u, a_f[:3]) at or above: the robot executes a_f (paper)
     pause_s: float = PAUSE_S  # pause before a persisting user overrides [s]
-    persist_cos: float = PERSIST_COS  # successive a_u at or above this cosine are "the same input"
+    persist_cos: float = PERSIST_COS  # a_u at or above this cosine to the episode's mean a_u is "the same input"
     zero_eps: float = ZERO_EPS  # user / policy translation norms below this count as zero
 
     def __post_init__(self) -> None:
@@ -70,12 +86,12 @@ class Decision:
 
 
 def cosine(a: np.ndarray, b: np.ndarray, eps: float = ZERO_EPS) -> float:
-    """cos between two 3-vectors; nan if `a` is ~0, 1.0 if only `b` is ~0 (no direction to disagree)."""
+    """cos between two 3-vectors; nan if `a` is ~0, 0.0 if only `b` is ~0 (no motion along `a`)."""
     na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
     if na < eps:
         return float("nan")
     if nb < eps:
-        return 1.0
+        return 0.0
     return float(np.dot(a, b) / (na * nb))
 
 
@@ -95,7 +111,15 @@ class Arbiter:
     def reset(self) -> None:
         self.mode = self.NORMAL
         self._paused = 0
-        self._prev_u: np.ndarray | None = None
+        self._win_u: deque[np.ndarray] = deque(maxlen=self.pause_steps)
+        self._win_f: deque[np.ndarray] = deque(maxlen=self.pause_steps)
+
+    def _start_episode(self, u: np.ndarray, f3: np.ndarray) -> None:
+        self.mode, self._paused = self.PAUSING, 1
+        self._win_u.clear()
+        self._win_f.clear()
+        self._win_u.append(u)
+        self._win_f.append(f3)
 
     def step(self, a_u: np.ndarray, a_f: np.ndarray) -> Decision:
         """a_u (3,) in [-1, 1], a_f (6,) normalised -> Decision for this step."""
@@ -107,20 +131,30 @@ class Arbiter:
             self.reset()
             return Decision(Executed.IDLE, zero, float("nan"))
         c = cosine(u, f[:3], cfg.zero_eps)
-        prev, self._prev_u = self._prev_u, u
-        if c >= cfg.threshold:
-            self.mode, self._paused = self.NORMAL, 0
+        if self.mode == self.NORMAL:
+            if c >= cfg.threshold:
+                return Decision(Executed.ROBOT, f.astype(np.float32), c)
+            self._start_episode(u, f[:3])
+            return Decision(Executed.PAUSED, zero, c)
+        # a disagreement episode runs: judge persistence and agreement over its window
+        mean_u = np.mean(self._win_u, axis=0)
+        if cosine(u, mean_u, cfg.zero_eps) < cfg.persist_cos:  # the user changed direction:
+            if c >= cfg.threshold:  # ... to the policy's way: the robot resumes
+                self.reset()
+                return Decision(Executed.ROBOT, f.astype(np.float32), c)
+            self._start_episode(u, f[:3])  # ... to another disagreeing one: pause again
+            return Decision(Executed.PAUSED, zero, c)
+        self._win_u.append(u)
+        self._win_f.append(f[:3])
+        if cosine(np.mean(self._win_u, axis=0), np.mean(self._win_f, axis=0), cfg.zero_eps) >= cfg.threshold:
+            self.reset()  # the policy now goes the user's way: the robot resumes
             return Decision(Executed.ROBOT, f.astype(np.float32), c)
         if self.mode == self.OVERRIDE:
             return Decision(Executed.USER, self._user_action(u), c)
-        same = prev is not None and cosine(u, prev, cfg.zero_eps) >= cfg.persist_cos
-        if self.mode == self.PAUSING and same:
-            if self._paused >= self.pause_steps:
-                self.mode = self.OVERRIDE
-                return Decision(Executed.USER, self._user_action(u), c)
-            self._paused += 1
-            return Decision(Executed.PAUSED, zero, c)
-        self.mode, self._paused = self.PAUSING, 1  # a new disagreement (or a change of direction)
+        if self._paused >= self.pause_steps:
+            self.mode = self.OVERRIDE
+            return Decision(Executed.USER, self._user_action(u), c)
+        self._paused += 1
         return Decision(Executed.PAUSED, zero, c)
 
     @staticmethod

@@ -56,10 +56,48 @@ def test_releasing_the_stick_ends_an_override():
     assert arb.step(down, AF_X).executed == Executed.PAUSED
 
 
-def test_policy_without_translation_is_followed():
-    arb = Arbiter(control_dt=0.05)
-    d = arb.step(np.array([0, 0, -1.0]), np.array([0, 0, 0, -1.0, 0, 0]))
-    assert d.executed == Executed.ROBOT and d.cosine == 1.0
+def test_a_policy_without_translation_counts_as_disagreement_so_a_pushing_user_takes_over():
+    arb = Arbiter(ArbitrationConfig(pause_s=0.1), control_dt=0.05)  # 2 paused steps
+    rot_only = np.array([0, 0, 0, -1.0, 0, 0])
+    down = np.array([0, 0, -1.0])
+    d = arb.step(down, rot_only)
+    assert d.executed == Executed.PAUSED and d.cosine == 0.0
+    seq = [arb.step(down, rot_only).executed for _ in range(2)]
+    assert seq == [Executed.PAUSED, Executed.USER]
+
+
+def test_noisy_agreement_crossings_do_not_restart_the_pause():
+    # per-step cosines 0.36, 0.54, 0.36, 0.54, ...: judged per step the pause would end every other
+    # step; over the window the mean user input and mean a_f disagree (cos 0.45), so it persists
+    arb = Arbiter(ArbitrationConfig(pause_s=0.2), control_dt=0.05)  # 4 paused steps
+    u = np.array([-0.6, 0.8, 0.0])
+    f_lo = np.array([0.5, 0.8, 0.0, 0, 0, 0])
+    f_hi = np.array([0.3, 0.8, 0.0, 0, 0, 0])
+    from ilsa.arbitration import cosine
+    assert cosine(u, f_lo[:3]) < 0.5 <= cosine(u, f_hi[:3])
+    fs = [f_lo, f_hi] * 4
+    seq = [arb.step(u, f).executed for f in fs]
+    assert seq == [Executed.PAUSED] * 4 + [Executed.USER] * 4
+
+
+def test_a_noisy_but_persisting_push_counts_as_the_same_input():
+    # successive inputs 0.7 apart in cosine (noise), each within 0.8 of the running mean
+    arb = Arbiter(ArbitrationConfig(pause_s=0.15), control_dt=0.05)  # 3 paused steps
+    us = [np.array([0, 0.3, -1.0]), np.array([0, -0.3, -1.0])] * 3
+    from ilsa.arbitration import cosine
+    assert cosine(us[0], us[1]) < 0.85
+    seq = [arb.step(u, AF_X).executed for u in us]
+    assert seq == [Executed.PAUSED] * 3 + [Executed.USER] * 3
+
+
+def test_during_an_override_the_robot_resumes_once_the_window_agrees():
+    arb = Arbiter(ArbitrationConfig(pause_s=0.1), control_dt=0.05)  # 2 paused steps, window 2
+    u = np.array([0.0, 1.0, 0.0])
+    away = np.array([1.0, 0.0, 0, 0, 0, 0])  # cos 0
+    along = np.array([0.0, 1.0, 0, 0, 0, 0])  # cos 1
+    seq = [arb.step(u, f).executed for f in (away, away, away, along, along)]
+    # window mean of a_f after the 4th step: (0.5, 0.5, 0) -> cos 0.707 >= 0.5: resumes
+    assert seq == [Executed.PAUSED, Executed.PAUSED, Executed.USER, Executed.ROBOT, Executed.ROBOT]
 
 
 def test_bad_arbitration_values_raise():
