@@ -26,11 +26,22 @@ the next step began a new one: 100-500 pause episodes per trial and almost no ov
 could neither let the robot drive nor take over. Over the window the noise averages out; the user's
 intent (the mean) decides.
 
-When the policy proposes no translation (||a_f[:3]|| < `zero_eps`) while the user pushes, it does
-not move the way the user asks: the cosine is defined as 0 (a disagreement), so the user gets a
-pause and then an override. (Defining it as 1 executed a zero action on every step while the user
-pushed: nothing moved, no pause, no override. Direct rotation in rotation mode bypasses the
-arbiter, so pure-rotation phases do not need that rule.)
+When the policy proposes no motion while the user pushes, it does not move the way the user asks:
+the cosine is defined as 0 (a disagreement), so the user gets a pause and then an override. "No
+motion" is a translation ||a_f[:3]|| and a rotation ||a_f[3:]|| both below `still` (0.25 of full
+speed, the joystick dead zone: a deflection the device itself reads as no motion command). A
+proposal that rotates in place (translation below `still`, rotation not) is the robot's
+orientation work (the paper: the robot generates the orientation, e.g. the pour): it has no
+translation to disagree with, the cosine is 1 and a_f is executed.
+
+Measured reasons (docs/bench/e2e.md): with a zero-translation proposal always followed (cos 1),
+a zero action was executed on every step while the user pushed (nothing moved, no pause, no
+override); and a pretrained policy facing a user who pushes against its kinematic path (never
+seen in training: the synthetic user always agrees in sign) answers a_f ~ 0.03 *in the user's
+direction*, so the per-direction cosine was ~1 and the robot crawled at ~3 mm/s for 15 s at a
+time instead of handing over. Treating every translation below `still` as a disagreement instead
+stopped the policy's pour (cereal phase 3: the participant's small re-alignment pushes paused the
+rotation every time; trials took 90-175 s instead of 65 s), hence the rotation exception.
 """
 
 from __future__ import annotations
@@ -54,6 +65,10 @@ PERSIST_COS = 0.8
 (project choice)."""
 ZERO_EPS = 1e-3
 """Norms below this count as zero input (the joystick dead zone is applied before, by the operator)."""
+POLICY_STILL = 0.25
+"""A policy translation ||a_f[:3]|| or rotation ||a_f[3:]|| below this (normalised, 1 = full speed)
+counts as none: the joystick dead zone (`ilsa.operators.base.DEAD_ZONE`, released code), applied to
+the robot's side."""
 
 
 @dataclass(frozen=True)
@@ -63,7 +78,8 @@ class ArbitrationConfig:
     threshold: float = COSINE_THRESHOLD  # cos(a_u, a_f[:3]) at or above: the robot executes a_f (paper)
     pause_s: float = PAUSE_S  # pause before a persisting user overrides [s]
     persist_cos: float = PERSIST_COS  # a_u at or above this cosine to the episode's mean a_u is "the same input"
-    zero_eps: float = ZERO_EPS  # user / policy translation norms below this count as zero
+    zero_eps: float = ZERO_EPS  # user translation norms below this count as zero input
+    still: float = POLICY_STILL  # policy translation / rotation norms below this count as none
 
     def __post_init__(self) -> None:
         if not -1.0 <= self.threshold <= 1.0:
@@ -74,6 +90,8 @@ class ArbitrationConfig:
             raise ConfigError(f"arbitration persist_cos must be in [-1, 1]; got {self.persist_cos!r}")
         if not self.zero_eps > 0:
             raise ConfigError(f"arbitration zero_eps must be > 0; got {self.zero_eps!r}")
+        if not 0 < self.still <= 1.0:
+            raise ConfigError(f"arbitration still must be in (0, 1]; got {self.still!r}")
 
 
 @dataclass(frozen=True)
@@ -82,7 +100,7 @@ class Decision:
 
     executed: Executed
     action: np.ndarray  # (6,) normalised action to execute (zeros when PAUSED / IDLE)
-    cosine: float  # cos(a_u, a_f[:3]); nan for zero user input
+    cosine: float  # cos(a_u, a_f[:3]); 0 / 1 for a policy without motion / rotating in place; nan for zero input
 
 
 def cosine(a: np.ndarray, b: np.ndarray, eps: float = ZERO_EPS) -> float:
@@ -114,12 +132,12 @@ class Arbiter:
         self._win_u: deque[np.ndarray] = deque(maxlen=self.pause_steps)
         self._win_f: deque[np.ndarray] = deque(maxlen=self.pause_steps)
 
-    def _start_episode(self, u: np.ndarray, f3: np.ndarray) -> None:
+    def _start_episode(self, u: np.ndarray, f: np.ndarray) -> None:
         self.mode, self._paused = self.PAUSING, 1
         self._win_u.clear()
         self._win_f.clear()
         self._win_u.append(u)
-        self._win_f.append(f3)
+        self._win_f.append(f)
 
     def step(self, a_u: np.ndarray, a_f: np.ndarray) -> Decision:
         """a_u (3,) in [-1, 1], a_f (6,) normalised -> Decision for this step."""
@@ -130,11 +148,11 @@ class Arbiter:
         if float(np.linalg.norm(u)) < cfg.zero_eps:
             self.reset()
             return Decision(Executed.IDLE, zero, float("nan"))
-        c = cosine(u, f[:3], cfg.zero_eps)
+        c = self._agreement(u, f)
         if self.mode == self.NORMAL:
             if c >= cfg.threshold:
                 return Decision(Executed.ROBOT, f.astype(np.float32), c)
-            self._start_episode(u, f[:3])
+            self._start_episode(u, f)
             return Decision(Executed.PAUSED, zero, c)
         # a disagreement episode runs: judge persistence and agreement over its window
         mean_u = np.mean(self._win_u, axis=0)
@@ -142,11 +160,11 @@ class Arbiter:
             if c >= cfg.threshold:  # ... to the policy's way: the robot resumes
                 self.reset()
                 return Decision(Executed.ROBOT, f.astype(np.float32), c)
-            self._start_episode(u, f[:3])  # ... to another disagreeing one: pause again
+            self._start_episode(u, f)  # ... to another disagreeing one: pause again
             return Decision(Executed.PAUSED, zero, c)
         self._win_u.append(u)
-        self._win_f.append(f[:3])
-        if cosine(np.mean(self._win_u, axis=0), np.mean(self._win_f, axis=0), cfg.zero_eps) >= cfg.threshold:
+        self._win_f.append(f)
+        if self._agreement(np.mean(self._win_u, axis=0), np.mean(self._win_f, axis=0)) >= cfg.threshold:
             self.reset()  # the policy now goes the user's way: the robot resumes
             return Decision(Executed.ROBOT, f.astype(np.float32), c)
         if self.mode == self.OVERRIDE:
@@ -156,6 +174,13 @@ class Arbiter:
             return Decision(Executed.USER, self._user_action(u), c)
         self._paused += 1
         return Decision(Executed.PAUSED, zero, c)
+
+    def _agreement(self, u: np.ndarray, f: np.ndarray) -> float:
+        """cos(u (3,), f[:3]) for a policy action f (6,); 1.0 when f rotates in place and 0.0 when it
+        neither translates nor rotates (both norms below `still`)."""
+        if float(np.linalg.norm(f[:3])) < self.config.still:
+            return 1.0 if float(np.linalg.norm(f[3:])) >= self.config.still else 0.0
+        return cosine(u, f[:3], self.config.zero_eps)
 
     @staticmethod
     def _user_action(u: np.ndarray) -> np.ndarray:

@@ -37,7 +37,14 @@ the way the paper's users did, through the same 3-D stick input a person produce
   except that with probability 1 - `persistence` it first hesitates `hesitation_s` (once per route
   segment). When the robot has drifted more than `deviation_tol` off the route and the straight line
   back to the waypoint is not clear, it steers back to the route; after a contact it backs away from
-  the obstacle for `BACKOFF_S`. While the robot drives, the participant counter-steers against any
+  the obstacle for `BACKOFF_S` of motion (paused steps do not count: it pushes through the pause,
+  so the arbitration hands it the override). When the hand stays pressed against an obstacle without moving
+  (in contact, and the last commanded motion did not happen: `_stopped`) it backs away again,
+  away from the obstacle and against the motion that pressed the hand in (the part touching may be
+  the fingers or the arm, not the tool centre point the "away" direction is computed from), and
+  takes the task's collision-free route from where it is (measured: without this, a participant
+  whose hand rested on the pill housing's edge pushed into it, agreeing with the policy, for the
+  rest of a 300 s trial; docs/bench/e2e.md). While the robot drives, the participant counter-steers against any
   noticeable sideways drift off its intended direction (`DRIFT_TOL`, `COUNTER_GAIN`), which makes
   the disagreement visible to the arbitration; when the robot's motion agrees with its route it
   just keeps pushing toward the waypoint and lets the robot drive.
@@ -287,6 +294,14 @@ class SimulatedParticipant:
         self._aim = None
         self._arrived = False
 
+    def _replan(self, obs: Observation, pos: np.ndarray) -> None:
+        """Take the task's collision-free via points again, from the current position `pos` (3,) [m]
+        to the current phase target (a person who finds the way blocked looks for another)."""
+        assert self._task is not None and self._layout is not None
+        vias = self._task.safe_route(self._layout, obs.phase, pos)
+        self._route = [pos.copy()] + [np.asarray(v, float) for v in vias] + [self._route[-1]]
+        self._idx = 1
+
     def _hold(self) -> UserInput:
         return UserInput(rotation_mode=self._mode)
 
@@ -419,11 +434,22 @@ class SimulatedParticipant:
                    pos: np.ndarray, goal: np.ndarray, tol: float) -> UserInput:
         prof, t = self.profile, float(obs.time_s)
         obstacles = self._obstacles(obs)
-        if events.new_contacts:
-            self._backoff_dir = self._away_from(pos, events.new_contacts, obstacles)
+        blocked = bool(events.contacts) and last is not None and _stopped(last, pos) and t >= self._backoff_until
+        if events.new_contacts or blocked:
+            touched = events.new_contacts or events.contacts
+            self._backoff_dir = self._away_from(pos, touched, obstacles)
+            if blocked:  # ... and pull back against the motion that pressed the hand in
+                pressed = np.asarray(last.executed_action[:3], float)
+                back = self._backoff_dir - pressed / max(float(np.linalg.norm(pressed)), 1e-9)
+                if np.linalg.norm(back) > 1e-6:
+                    self._backoff_dir = back / np.linalg.norm(back)
             self._backoff_until = t + BACKOFF_S
             self._aim = None  # a touch is news about where things are: look again afterwards
+            if blocked:  # pressed against an obstacle and not moving: find a way round from here
+                self._replan(obs, pos)
         if t < self._backoff_until:
+            if last is not None and last.executed == Executed.PAUSED:
+                self._backoff_until += self._dt  # it pushes through a pause: the time away counts only moving
             return UserInput(translation=self._noisy(prof.speed * self._backoff_dir))
 
         paused = last is not None and last.executed == Executed.PAUSED

@@ -56,9 +56,15 @@ def test_releasing_the_stick_ends_an_override():
     assert arb.step(down, AF_X).executed == Executed.PAUSED
 
 
-def test_a_policy_without_translation_counts_as_disagreement_so_a_pushing_user_takes_over():
+def test_a_policy_rotating_in_place_is_followed():
+    arb = Arbiter(control_dt=0.05)
+    d = arb.step(np.array([0, 0, -1.0]), np.array([0, 0, 0, -1.0, 0, 0]))  # e.g. the pour
+    assert d.executed == Executed.ROBOT and d.cosine == 1.0
+
+
+def test_a_policy_without_motion_counts_as_disagreement_so_a_pushing_user_takes_over():
     arb = Arbiter(ArbitrationConfig(pause_s=0.1), control_dt=0.05)  # 2 paused steps
-    rot_only = np.array([0, 0, 0, -1.0, 0, 0])
+    rot_only = np.array([0, 0, 0, -0.1, 0, 0])  # neither translation nor rotation >= 0.25
     down = np.array([0, 0, -1.0])
     d = arb.step(down, rot_only)
     assert d.executed == Executed.PAUSED and d.cosine == 0.0
@@ -100,8 +106,24 @@ def test_during_an_override_the_robot_resumes_once_the_window_agrees():
     assert seq == [Executed.PAUSED, Executed.PAUSED, Executed.USER, Executed.ROBOT, Executed.ROBOT]
 
 
+def test_a_crawling_proposal_in_the_users_direction_counts_as_no_translation():
+    arb = Arbiter(ArbitrationConfig(pause_s=0.05), control_dt=0.05)  # 1 paused step
+    u = np.array([-0.5, 0.0, 0.0])
+    crawl = np.array([-0.03, -0.01, 0.0, 0, 0, 0])  # same direction, 3% of full speed (< 0.25)
+    d = arb.step(u, crawl)
+    assert d.executed == Executed.PAUSED and d.cosine == 0.0
+    d = arb.step(u, crawl)
+    assert d.executed == Executed.USER
+    np.testing.assert_allclose(d.action[:3], u)
+    # a proposal at the threshold moves
+    arb.reset()
+    assert arb.step(u, np.array([-0.25, 0, 0, 0, 0, 0])).executed == Executed.ROBOT
+
+
 def test_bad_arbitration_values_raise():
     with pytest.raises(ConfigError, match="threshold must be in"):
         ArbitrationConfig(threshold=2.0)
+    with pytest.raises(ConfigError, match="still must be in"):
+        ArbitrationConfig(still=0.0)
     with pytest.raises(ConfigError, match="control_dt"):
         Arbiter(control_dt=0.0)

@@ -138,3 +138,34 @@ def test_experience_is_the_mean_over_trials_and_counts_mode_switches():
     e = Experience.from_results("teleop", [r1, r2])
     assert e.completion_time_s == pytest.approx((r1.summary.completion_time_s + r2.summary.completion_time_s) / 2)
     assert e.mode_switches >= 1 and e.success_rate == 1.0
+
+
+def test_a_hand_pressed_against_an_obstacle_without_moving_pulls_back_against_the_press():
+    from ilsa.records import StepRecord
+    from ilsa.robot import Observation, StepEvents
+    from ilsa.tasks.base import HOME_RPY
+
+    task = get_task("pill")
+    layout = task.sample_layouts(21, 1)[0]
+    housing = next(o for o in task.obstacles(layout) if o.name == "housing")
+    # the tool centre point just above the housing's top, near its -x edge; the robot was told to
+    # go +x (into the housing) and did not move
+    pos = np.array([housing.center[0] - housing.half[0] + 0.01, housing.center[1],
+                    housing.center[2] + housing.half[2] + 0.02])
+    op = SimulatedParticipant(ParticipantProfile(reaction_s=0.0, noise=0.0), np.random.default_rng(0))
+    op.reset(task, layout, "static", 0.05, rng=np.random.default_rng(0))
+    objs = {k: np.asarray(layout.obj(k), float) for k in layout.objects}
+    obs = Observation(time_s=5.0, ee_pos=pos, ee_rpy=np.asarray(HOME_RPY, float), gripper=0.0,
+                      objects=objs, phase=2)
+    last = StepRecord(t=4.95, state=[], user_action=[0.8, 0, 0], a_m=[0.0] * 6, a_f=[0.9, 0, 0, 0, 0, 0],
+                      cosine=1.0, executed=Executed.ROBOT, executed_action=[0.9, 0, 0, 0, 0, 0], gripper=0.0,
+                      rotation_mode=False, phase=2, ee_pos=list(pos), ee_rpy=list(HOME_RPY), contacts=["housing"])
+    ui = op.act(obs, StepEvents(contacts=("housing",), new_contacts=()), last)
+    assert ui.translation[0] < 0  # pulls back against the +x press
+    assert ui.translation[2] > 0  # and away from the housing's top
+    # without the contact (free space) the same stuck step is no reason to back off
+    op2 = SimulatedParticipant(ParticipantProfile(reaction_s=0.0, noise=0.0), np.random.default_rng(0))
+    op2.reset(task, layout, "static", 0.05, rng=np.random.default_rng(0))
+    assert op2._backoff_until < 0
+    op2.act(obs, StepEvents(), last)
+    assert op2._backoff_until < 0
