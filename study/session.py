@@ -231,6 +231,11 @@ class SessionOptions:
     likert_ask: LikertSource | None = None  # None: input() at the terminal
     prompt: Callable[[str], str] | None = None  # between-trial prompt for human operators; None: input()
     quiet: bool = False
+    pace: float | None = None  # simulated seconds per wall second (None: as fast as possible)
+
+    def __post_init__(self) -> None:
+        if self.pace is not None and not self.pace > 0:
+            raise ConfigError(f"--pace must be > 0 (simulated seconds per wall second), got {self.pace}")
 
 
 class _Console:
@@ -284,7 +289,7 @@ def run_session(root: str | Path, pid: str, opts: SessionOptions | None = None) 
                                                  "continue with --resume")
                     if opts.operator != "sim":
                         _between_trials(study, state, block, k, operator, opts, con)
-                    _run_one_trial(study, state, bi, k, operator, robots, use_rerun, con)
+                    _run_one_trial(study, state, bi, k, operator, robots, use_rerun, con, opts.pace)
                     trials_run += 1
                 # an ablation's model after its last trial is never used again (no later trial
                 # or session starts from it), so that update is skipped
@@ -414,7 +419,7 @@ def _policy_for(study: Any, block: dict) -> tuple[Any, str | None]:
 
 
 def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robots: dict, use_rerun: bool,
-                   con: _Console) -> None:
+                   con: _Console, pace: float | None = None) -> None:
     from ilsa.tasks import get_task
     from ilsa.trial import run_trial
     from study.logs.rerun_log import RerunTrialRecorder
@@ -445,10 +450,16 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
         recorder = RerunTrialRecorder(rrd_for(path), meta, obstacles=obstacles,
                                       link_positions=_arm_points_for(robot))
 
+    wall0 = time.monotonic()
+
     def on_step(rec: StepRecord, obs: Any, events: Any) -> None:
         logger.on_step(rec, obs, events)
         if recorder is not None:
             recorder.on_step(rec, obs, events)
+        if pace is not None:  # hold the simulation to `pace` x real time (to watch it, or to interrupt it)
+            ahead = wall0 + rec.t / pace - time.monotonic()
+            if ahead > 0:
+                time.sleep(ahead)
 
     audit.append(EventType.TRIAL_START, {"participant": pid, "block": block["key"], "trial": k,
                                          "layout_seed": layout.seed, "model_hash": model_hash,

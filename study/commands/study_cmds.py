@@ -89,6 +89,7 @@ def session(
     resume: Annotated[bool, typer.Option("--resume", help="continue at the first trial not completed")] = False,
     rerun: Annotated[Optional[bool], typer.Option("--rerun/--no-rerun", help="write Rerun recordings (default: protocol)")] = None,
     max_trials: Annotated[Optional[int], typer.Option(help="stop after this many trials (pilots; resume later)")] = None,
+    pace: Annotated[Optional[float], typer.Option(help="simulated operator: hold the simulation to this many x real time (watch it live)")] = None,
 ) -> None:
     """Run a participant's whole session per protocol (or continue it with --resume)."""
     from study.session import OPERATOR_CHOICES, SessionOptions, run_session
@@ -98,7 +99,7 @@ def session(
     if max_trials is not None and max_trials < 1:
         raise ConfigError(f"--max-trials must be >= 1, got {max_trials}")
     run_session(directory, participant, SessionOptions(operator=operator, resume=resume, rerun=rerun,
-                                                       max_trials=max_trials))
+                                                       max_trials=max_trials, pace=pace))
 
 
 @app.command()

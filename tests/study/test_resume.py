@@ -20,6 +20,9 @@ from tests.study.test_commands import init_teleop_study, invoke
 
 ROOT = Path(__file__).resolve().parents[2]
 CLI = [sys.executable, "-c", "from study.cli import main; main()"]
+PACE = "5"
+"""The killed sessions run at 5x real time, so the kill lands inside a trial on any machine (a
+30 s teleop trial runs in ~1.5 s unpaced on an idle machine, shorter than the wait for its log)."""
 
 
 def _wait_for(cond, timeout: float, proc: subprocess.Popen) -> None:
@@ -42,7 +45,8 @@ def kill_and_resume(d: Path, pid: str, trial_dir: Path, first_block_trials: int 
         except (OSError, json.JSONDecodeError):
             return 0
 
-    proc = subprocess.Popen([*CLI, "session", str(d), "--participant", pid, "--operator", "sim"], cwd=ROOT,
+    proc = subprocess.Popen([*CLI, "session", str(d), "--participant", pid, "--operator", "sim",
+                             "--pace", PACE], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env={**os.environ, "PYTHONUNBUFFERED": "1"})
     t2 = trial_dir / f"trial{first_block_trials + 1}.mcap"
@@ -81,7 +85,8 @@ def test_ctrl_c_closes_the_partial_log_as_aborted_and_resume_completes(tmp_path)
     d = init_teleop_study(tmp_path, timeout=60.0)
     pid = invoke("enroll", d).output.strip().splitlines()[-1]
     tdir = d / "participants" / pid / "trials" / "teleop" / "cereal"
-    proc = subprocess.Popen([*CLI, "session", str(d), "--participant", pid, "--operator", "sim"], cwd=ROOT,
+    proc = subprocess.Popen([*CLI, "session", str(d), "--participant", pid, "--operator", "sim",
+                             "--pace", PACE], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     t1 = tdir / "trial1.mcap"
     _wait_for(lambda: t1.exists() and t1.stat().st_size > 20_000, 240, proc)
