@@ -13,14 +13,13 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
 import ilsa
+from ilsa.atomic import atomic_open
 from ilsa.exceptions import DataError
 from ilsa.model import ActionModel, ModelConfig
 from ilsa.normalization import Normalizer
@@ -59,26 +58,8 @@ def save_checkpoint(path: str | Path, model: ActionModel, config: ModelConfig, n
         "normalizer": normalizer.to_dict(),
         "meta": m,
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    try:
-        dfd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
+    with atomic_open(path) as f:
+        torch.save(payload, f)
     return file_sha256(path)
 
 

@@ -31,14 +31,13 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ilsa.atomic import atomic_open
 from ilsa.exceptions import ConfigError, DataError
 from ilsa.geometry import wrap_angle
 from ilsa.state import ACTION_DIM, POS_STEP, ROT_STEP, STATE_DIM, USER_DIM, build_state, delta_to_action
@@ -124,19 +123,8 @@ class TrajectorySet:
             "content_hash": digest,
             "extra": self.meta,
         }
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, meta=np.array(json.dumps(meta)), **arrays)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-        _fsync_dir(path.parent)
+        with atomic_open(path) as f:
+            np.savez(f, meta=np.array(json.dumps(meta)), **arrays)
         return digest
 
     @classmethod
@@ -177,19 +165,6 @@ def _hash_arrays(task: str, sources: Sequence[str], arrays: dict[str, np.ndarray
         h.update(str(a.shape).encode())
         h.update(a.tobytes())
     return h.hexdigest()
-
-
-def _fsync_dir(d: Path) -> None:
-    try:
-        fd = os.open(d, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 def synthetic_user_action(rng: np.random.Generator, delta_pos: np.ndarray) -> np.ndarray:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ilsa.exceptions import ConfigError, DataError, StudyError
-from study.atomic import canonical_json
+from ilsa.atomic import canonical_json
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from ilsa.exceptions import ConfigError, DataError
-from study.atomic import canonical_json
+from ilsa.atomic import canonical_json
 
 GENESIS = "0" * 64
 TAIL_READ = 1 << 16

@@ -13,7 +13,7 @@ import stat
 from pathlib import Path
 
 from ilsa.exceptions import DataError, StudyError
-from study.atomic import write_json_atomic
+from ilsa.atomic import write_json_atomic
 from study.audit import utc_now
 from study.paths import StudyPaths
 

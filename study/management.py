@@ -19,7 +19,7 @@ import numpy as np
 
 from ilsa.exceptions import DataError, StudyError
 from study import allocation as alloc
-from study.atomic import sha256_file, write_bytes_atomic, write_json_atomic
+from ilsa.atomic import sha256_file, write_bytes_atomic, write_json_atomic
 from study.audit import AuditLog, EventType, utc_now
 from study.manifest import add_file, verify_manifest
 from study.paths import PARTICIPANT_ID_RE, StudyPaths, study_paths
@@ -275,7 +275,7 @@ def copy_file_atomic(src: Path, dst: Path) -> None:
     """Copy `src` to `dst` atomically (used for checkpoints)."""
     tmp = dst.with_name(f".{dst.name}.copy.tmp")
     shutil.copyfile(src, tmp)
-    from study.atomic import replace_atomic
+    from ilsa.atomic import replace_atomic
 
     replace_atomic(tmp, dst)
 

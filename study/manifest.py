@@ -13,7 +13,7 @@ import os
 from pathlib import Path
 
 from ilsa.exceptions import DataError
-from study.atomic import canonical_json, sha256_file
+from ilsa.atomic import canonical_json, sha256_file
 from study.audit import AuditLog, EventType, utc_now
 from study.paths import StudyPaths
 

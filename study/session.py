@@ -39,7 +39,7 @@ import numpy as np
 from ilsa.exceptions import ConfigError, DataError, StudyError
 from ilsa.questionnaire import LIKERT_PROMPTS, parse_likert
 from ilsa.records import Executed, StepRecord, TrialSummary
-from study.atomic import sha256_file, write_json_atomic
+from ilsa.atomic import sha256_file, write_json_atomic
 from study.audit import EventType, utc_now
 from study.logs.mcap_log import QuestionnaireLogger, TrialLogger, read_trial
 from study.manifest import add_file

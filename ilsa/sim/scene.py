@@ -138,7 +138,7 @@ def pill_scene(task: TaskSpec, layout: Layout):
         _box("drawer_right", (0, -dh[1] + WALL / 2, 0), (dh[0] - WALL, WALL / 2, dz), DRAWER, "0.6 0.45 0.3 1"),
         _box("handle_geom", (-dh[0] - HANDLE_HALF[0], 0, pill.HANDLE_Z - dz), HANDLE_HALF, DRAWER, "0.2 0.2 0.2 1"),
         f'<site name="handle_site" pos="{_f((-dh[0] - pill.HANDLE_OFFSET, 0, pill.HANDLE_Z - dz))}" size="0.005"/>',
-        f'<inertial pos="0 0 0" mass="0.6" diaginertia="0.003 0.003 0.004"/>',
+        '<inertial pos="0 0 0" mass="0.6" diaginertia="0.003 0.003 0.004"/>',
         "</body>",
     ]
     parts.extend(d_parts)

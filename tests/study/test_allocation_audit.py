@@ -10,7 +10,7 @@ import pytest
 
 from ilsa.exceptions import ConfigError, StudyError
 from study.allocation import balance, generate_table, next_slot, table_sha256, table_to_json
-from study.atomic import canonical_json, sha256_file, write_json_atomic
+from ilsa.atomic import canonical_json, sha256_file, write_json_atomic
 from study.audit import GENESIS, AuditLog, EventType
 
 CELLS = [("G1", ("ilsa", "teleop")), ("G1", ("teleop", "ilsa")), ("G2", ("teleop", "static")),

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from study.atomic import sha256_file
+from ilsa.atomic import sha256_file
 from study.logs.mcap_log import read_trial
 from tests.study.test_commands import init_teleop_study, invoke
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from study.atomic import sha256_file
+from ilsa.atomic import sha256_file
 from study.cli import app
 from study.logs.mcap_log import iter_trial_logs, read_questionnaires, read_trial
 from study.protocol import load_protocol

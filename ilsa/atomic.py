@@ -4,12 +4,14 @@ old file or the new one, never a half-written one."""
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 HASH_BLOCK = 1 << 20
 """Read size [bytes] when hashing files (1 MiB)."""
@@ -39,8 +41,10 @@ def fsync_dir(path: str | os.PathLike) -> None:
         os.close(fd)
 
 
-def write_bytes_atomic(path: str | os.PathLike, data: bytes, mode: int | None = None) -> Path:
-    """Write `data` to `path` atomically (tmp file, fsync, rename, fsync dir); returns the path.
+@contextlib.contextmanager
+def atomic_open(path: str | os.PathLike, mode: int | None = None) -> Iterator[IO[bytes]]:
+    """Open a binary file that replaces `path` atomically when the `with` block ends without error
+    (tmp file beside it, flush, fsync, rename, fsync dir); on an error the old file stays.
 
     `mode`: optional permission bits for the new file (e.g. 0o600), set before the rename.
     """
@@ -49,7 +53,7 @@ def write_bytes_atomic(path: str | os.PathLike, data: bytes, mode: int | None = 
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
-            f.write(data)
+            yield f
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp, DEFAULT_MODE if mode is None else mode)
@@ -61,7 +65,13 @@ def write_bytes_atomic(path: str | os.PathLike, data: bytes, mode: int | None = 
             pass
         raise
     fsync_dir(path.parent)
-    return path
+
+
+def write_bytes_atomic(path: str | os.PathLike, data: bytes, mode: int | None = None) -> Path:
+    """Write `data` to `path` atomically (see `atomic_open`); returns the path."""
+    with atomic_open(path, mode) as f:
+        f.write(data)
+    return Path(path)
 
 
 def write_text_atomic(path: str | os.PathLike, text: str, mode: int | None = None) -> Path:
