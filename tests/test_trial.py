@@ -194,19 +194,18 @@ FIXTURE_PRETRAIN_STEPS = 400
 def pretrained(tmp_path_factory):
     """A pretrained (obstacle-unaware) policy per task, trained once per session and cached under tmp.
 
-    The `test` recipe with the direction/order weights at 1: with the paper's 100, a_f stays ~0 for
-    the first few thousand steps (both terms are zero at a_f = 0), far beyond a test's budget, and a
-    policy that proposes no motion cannot be disagreed with under the arbitration rule."""
+    The `test` recipe with the default loss (the paper's weights on the user-alignment terms in
+    metres per step, as released; `ilsa.losses`). Evaluated on the normalised action instead, the
+    paper's 100 kept a_f ~0 for the first few thousand steps (both terms are zero at a_f = 0), far
+    beyond a test's budget."""
     torch = pytest.importorskip("torch")
-    from ilsa.losses import LossWeights
     from ilsa.model import get_model_config
     from ilsa.policy import Policy
     from ilsa.training import clone_config, get_train_config, pretrain
 
     torch.set_num_threads(1)
     cache = tmp_path_factory.mktemp("policies")
-    cfg = clone_config(get_train_config("test"), pretrain_steps=FIXTURE_PRETRAIN_STEPS, threads=1,
-                       loss=LossWeights(gamma=1.0, delta=1.0))
+    cfg = clone_config(get_train_config("test"), pretrain_steps=FIXTURE_PRETRAIN_STEPS, threads=1)
     out = {}
     for name in ("cereal", "pill"):
         model, norm, _ = pretrain(name, get_model_config("test"), seed=0, train_config=cfg)

@@ -1,0 +1,131 @@
+"""End-to-end check of the paper's mechanism in simulation (docs/bench/e2e.md).
+
+For each task: pretrain the obstacle-unaware policy on the kinematic trajectories (default recipe,
+seed 0; cached as a checkpoint under --cache), then for each simulated participant p (profile from
+seed 1000 + p, layouts `task.sample_layouts(500 + p, 4)`, trial k's operator noise from seed 7 + k)
+run 4 trials per condition: `teleop`, `static` (the pretrained policy throughout) and `ilsa` (an
+incremental update after each of trials 1-3 with that trial's corrected trajectory plus the earlier
+ones, variant `ilsa`: layered supervision, transformer only, 10 epochs). The same layouts and seeds
+are used in every condition, so static and ILSA trial 1 are the same trial.
+
+Prints per task and condition the mean completion time per trial, the % change trial 1 -> 4, and
+ILSA vs teleop over all four trials pooled (mean difference, Wilcoxon signed-rank), plus mean
+pauses / overrides / contacts per trial. `--json OUT` writes every trial's numbers.
+
+    python bench/e2e_check.py [--tasks cereal,pill] [--participants 4] [--cache DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ilsa.checkpoint import load_checkpoint, save_checkpoint
+from ilsa.kinematic import generate_kinematic
+from ilsa.model import get_model_config
+from ilsa.operators.simulated import ParticipantProfile, SimulatedParticipant
+from ilsa.policy import Policy
+from ilsa.sim import MujocoRobot, SimConfig
+from ilsa.tasks import get_task
+from ilsa.training import incremental_update, pretrain
+from ilsa.trial import run_trial
+from ilsa.variants import get_variant
+
+CONDITIONS = ("teleop", "static", "ilsa")
+
+
+def pretrained(task_name: str, cache: Path):
+    """(model, normalizer) pretrained with the default recipe, seed 0; cached at cache/<task>.pt."""
+    path = cache / f"{task_name}.pt"
+    if path.is_file():
+        ck = load_checkpoint(path)
+        return ck.model, ck.normalizer
+    t0 = time.perf_counter()
+    cfg = get_model_config("default")
+    model, norm, stats = pretrain(task_name, cfg, seed=0)
+    print(f"[{task_name}] pretrained in {time.perf_counter() - t0:.0f} s, loss {stats['loss_last']:.3f}", flush=True)
+    cache.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(path, model, cfg, norm, {"data_hash": stats["data_hash"], "recipe": "default", "seed": 0})
+    return model, norm
+
+
+def run_task(task_name: str, participants: int, cache: Path, verbose: bool) -> list[dict]:
+    task = get_task(task_name)
+    kin = generate_kinematic(task, seed=0)
+    model, norm = pretrained(task_name, cache)
+    robot = MujocoRobot(task, SimConfig())
+    rows = []
+    for p in range(participants):
+        profile = ParticipantProfile.sample(np.random.default_rng(1000 + p))
+        layouts = task.sample_layouts(500 + p, 4)
+        for cond in CONDITIONS:
+            m, new = model, []
+            for k, layout in enumerate(layouts):
+                op = SimulatedParticipant(profile, np.random.default_rng(7 + k))
+                pol = None if cond == "teleop" else Policy(m, norm)
+                res = run_trial(robot, task, layout, cond, op, policy=pol, seed=k)
+                s = res.summary
+                rows.append({"task": task_name, "participant": p, "condition": cond, "trial": k + 1,
+                             "time_s": s.completion_time_s, "success": s.success, "pauses": s.pauses,
+                             "overrides": s.overrides, "contacts": s.contacts})
+                if verbose:
+                    print(f"  p{p} {cond} t{k + 1}: {s.completion_time_s:.1f} s, pauses {s.pauses}, "
+                          f"overrides {s.overrides}, contacts {s.contacts}, success {s.success}", flush=True)
+                if cond == "ilsa" and k < 3:
+                    new.append(get_variant("ilsa").prepare(res.records, task, layout))
+                    m, _ = incremental_update(m, norm, kin, new, "ilsa", seed=k)
+    return rows
+
+
+def report(rows: list[dict]) -> None:
+    from scipy.stats import wilcoxon
+
+    for task_name in sorted({r["task"] for r in rows}):
+        print(f"\n{task_name}: mean completion time [s] per trial (n = "
+              f"{len({r['participant'] for r in rows if r['task'] == task_name})} participants)")
+        pooled = {}
+        for cond in CONDITIONS:
+            sel = [r for r in rows if r["task"] == task_name and r["condition"] == cond]
+            t = np.array([[r["time_s"] for r in sel if r["trial"] == k] for k in range(1, 5)])  # (4, P)
+            mean = t.mean(axis=1)
+            extra = {key: np.mean([r[key] for r in sel]) for key in ("pauses", "overrides", "contacts")}
+            fails = sum(not r["success"] for r in sel)
+            print(f"  {cond:7s} " + " ".join(f"{v:6.1f}" for v in mean)
+                  + f"   t1->t4 {100 * (mean[3] - mean[0]) / mean[0]:+6.1f}%   per trial: pauses {extra['pauses']:.1f}, "
+                  f"overrides {extra['overrides']:.1f}, contacts {extra['contacts']:.1f}; failures {fails}")
+            pooled[cond] = t.T.reshape(-1)  # participant-major, trial-minor
+        d = pooled["ilsa"] - pooled["teleop"]
+        p = wilcoxon(pooled["ilsa"], pooled["teleop"]).pvalue if np.any(d != 0) else float("nan")
+        print(f"  ILSA - teleop, 4 trials pooled: {d.mean():+.1f} s ({100 * d.mean() / pooled['teleop'].mean():+.1f}%), "
+              f"Wilcoxon p = {p:.3g} (n = {len(d)})")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--tasks", default="cereal,pill")
+    ap.add_argument("--participants", type=int, default=4)
+    ap.add_argument("--cache", default=os.path.join(tempfile.gettempdir(), "ilsa-e2e"),
+                    help="directory of the cached pretrained checkpoints")
+    ap.add_argument("--json", default="", help="write every trial's numbers here")
+    ap.add_argument("--quiet", action="store_true")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    t0 = time.perf_counter()
+    rows = []
+    for name in args.tasks.split(","):
+        rows += run_task(name, args.participants, Path(args.cache), not args.quiet)
+    report(rows)
+    print(f"\nwall {time.perf_counter() - t0:.0f} s, torch threads 1, load {os.getloadavg()[0]:.1f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()
