@@ -40,7 +40,7 @@ override); and a pretrained policy facing a user who pushes against its kinemati
 seen in training: the synthetic user always agrees in sign) answers a_f ~ 0.03 *in the user's
 direction*, so the per-direction cosine was ~1 and the robot crawled at ~3 mm/s for 15 s at a
 time instead of handing over. Treating every translation below `still` as a disagreement instead
-stopped the policy's pour (cereal phase 3: the participant's small re-alignment pushes paused the
+stopped the policy's pour (the cereal task's last phase: the participant's small re-alignment pushes paused the
 rotation every time; trials took 90-175 s instead of 65 s), hence the rotation exception.
 """
 
