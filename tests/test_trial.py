@@ -186,18 +186,15 @@ def test_a_seeded_trial_repeats_exactly_and_another_seed_differs():
 # ---------------------------------------------------------------- closed loop with the simulator
 # The MuJoCo robot (ilsa.sim), the learned policy (ilsa.policy) and the core's arbitration.
 
-FIXTURE_PRETRAIN_STEPS = 400
-"""Gradient steps of the fixture's pretraining (tiny `test` model: a few seconds per task)."""
-
-
 @pytest.fixture(scope="session")
 def pretrained(tmp_path_factory):
-    """A pretrained (obstacle-unaware) policy per task, trained once per session and cached under tmp.
+    """The studies' pretrained (obstacle-unaware) policy per task: the `default` model and recipe
+    (3000 steps, about 25 s per task on one thread), trained once per session and cached under tmp.
 
-    The `test` recipe with the default loss (the paper's weights on the user-alignment terms in
-    metres per step, as released; `ilsa.losses`). Evaluated on the normalised action instead, the
-    paper's 100 kept a_f ~0 for the first few thousand steps (both terms are zero at a_f = 0), far
-    beyond a test's budget."""
+    A tinier policy (the `test` model, 400 steps) is not good enough for cereal: measured, it timed
+    out on 2 of these 3 cereal layouts under shared autonomy (the open hand pressed into the table
+    beside the cup), while the `default` policy completed all 80 cereal shared-autonomy trials of
+    the simulated user study (docs/results.md)."""
     torch = pytest.importorskip("torch")
     from ilsa.model import get_model_config
     from ilsa.policy import Policy
@@ -205,10 +202,10 @@ def pretrained(tmp_path_factory):
 
     torch.set_num_threads(1)
     cache = tmp_path_factory.mktemp("policies")
-    cfg = clone_config(get_train_config("test"), pretrain_steps=FIXTURE_PRETRAIN_STEPS, threads=1)
+    cfg = clone_config(get_train_config("default"), threads=1)
     out = {}
     for name in ("cereal", "pill"):
-        model, norm, _ = pretrain(name, get_model_config("test"), seed=0, train_config=cfg)
+        model, norm, _ = pretrain(name, get_model_config("default"), seed=0, train_config=cfg)
         torch.save({"model": model, "norm": norm}, cache / f"{name}.pt")
         out[name] = Policy(model, norm)
     return out
@@ -222,24 +219,16 @@ def _sim_trial(task_name: str, condition: str, layout, k: int, policy, max_time_
     return run_trial(MujocoRobot(task), task, layout, condition, op, policy=policy, seed=seed, max_time_s=max_time_s)
 
 
-SA_KNOWN_FAILURE = pytest.mark.xfail(strict=False, reason=(
-    "known (H3 report): with the fixture's weak policy, on some layouts a_f presses the open hand "
-    "into the table beside the cup and sweeps the cup out of reach, or pushes into an obstacle at "
-    "cos ~ 0.5 to the user's route so that pauses restart instead of turning into an override"))
-
-
 @pytest.mark.slow
-@pytest.mark.timeout(600)
+@pytest.mark.timeout(900)
 @pytest.mark.parametrize("task_name", ["cereal", "pill"])
-@pytest.mark.parametrize("condition", ["teleop", pytest.param("ilsa", marks=SA_KNOWN_FAILURE),
-                                       pytest.param("static", marks=SA_KNOWN_FAILURE)])
+@pytest.mark.parametrize("condition", ["teleop", "ilsa", "static"])
 def test_the_simulated_participant_completes_each_task_in_each_condition_in_the_simulator(
         task_name, condition, pretrained):
     layouts = get_task(task_name).sample_layouts(2026, 3)
-    for k, layout in enumerate(layouts):
-        res = _sim_trial(task_name, condition, layout, k, pretrained[task_name])
-        assert res.summary.success, (task_name, condition, k, res.summary)
-        assert res.summary.completion_time_s < 300.0
+    results = [_sim_trial(task_name, condition, layout, k, pretrained[task_name]).summary
+               for k, layout in enumerate(layouts)]
+    assert all(s.success and s.completion_time_s < 300.0 for s in results), results
 
 
 @pytest.mark.slow
