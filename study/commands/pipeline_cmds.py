@@ -10,28 +10,7 @@ from typing import Annotated, Optional
 import typer
 
 from study.cli import app
-
-
-def _pretrain_with_bar(proto_path: Path):
-    """A base-model maker that shows a rich progress bar per task (as `init` does)."""
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from study.protocol import load_protocol
-    from study.session import pretrain_base_model
-
-    console = Console(stderr=True)
-
-    def make(task: str, out: Path) -> None:
-        proto = load_protocol(out.parents[2] / "protocol.toml")
-        with Progress(TextColumn(f"pretraining {task}"), BarColumn(),
-                      TextColumn("{task.completed}/{task.total} loss {task.fields[loss]:.4f}"), TimeElapsedColumn(),
-                      console=console) as bar:
-            tid = bar.add_task(task, total=None, loss=float("nan"))
-            pretrain_base_model(proto, task, out,
-                                progress=lambda s, n, loss: bar.update(tid, completed=s, total=n, loss=float(loss)))
-
-    return make
+from study.commands.progress import pretrain_with_bar
 
 
 @app.command()
@@ -50,7 +29,7 @@ def ablation(
 
     t0 = time.monotonic()
     ids = run_ablation(directory, protocol, task=task, experiments=experiments, jobs=jobs, seed=seed,
-                       base=base, make_base_model=_pretrain_with_bar(directory))
+                       base=base, make_base_model=pretrain_with_bar())
     typer.echo(f"ablation done: {len(ids)} experiments in {time.monotonic() - t0:.0f} s; "
                f"analyse with: ilsa-study analyze {directory} --out {directory}/analysis")
 
@@ -71,7 +50,7 @@ def demo(
         directory = Path("data") / f"demo-{datetime.now(timezone.utc):%Y%m%d-%H%M%S}"
     t0 = time.monotonic()
     result = run_demo(directory, cache, participants=participants, jobs=jobs, seed=seed,
-                      make_base_model=_pretrain_with_bar(directory))
+                      make_base_model=pretrain_with_bar())
     typer.echo(result.summary_text())
     typer.echo(f"\ndemo done in {time.monotonic() - t0:.0f} s")
     typer.echo(f"study:   {directory}   (ilsa-study status {directory}; ilsa-study verify {directory})")

@@ -27,29 +27,16 @@ def init(
     base: Annotated[Optional[Path], typer.Option(help="reuse base checkpoints DIR/<task>.pt (e.g. another study's models/base)")] = None,
 ) -> None:
     """Create a study directory: protocol copy, seeded allocation table (SHA-256 recorded), base models."""
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
+    from study.commands.progress import pretrain_with_bar
     from study.management import init_study
     from study.protocol import load_protocol
-    from study.session import pretrain_base_model
 
     proto = load_protocol(protocol)
     checkpoints = {k: v for k, v in (("cereal", checkpoint_cereal), ("pill", checkpoint_pill)) if v is not None}
     for task in checkpoints:
         if task not in proto.tasks.names:
             raise ConfigError(f"--checkpoint-{task} given, but the protocol's tasks are {', '.join(proto.tasks.names)}")
-    console = Console(stderr=True)
-
-    def make(task: str, out: Path) -> None:
-        with Progress(TextColumn(f"pretraining {task}"), BarColumn(),
-                      TextColumn("{task.completed}/{task.total} loss {task.fields[loss]:.4f}"), TimeElapsedColumn(),
-                      console=console) as bar:
-            tid = bar.add_task(task, total=None, loss=float("nan"))
-            pretrain_base_model(proto, task, out,
-                                progress=lambda s, n, loss: bar.update(tid, completed=s, total=n, loss=float(loss)))
-
-    study = init_study(directory, protocol, seed=seed, checkpoints=checkpoints, base_dir=base, make_base_model=make)
+    study = init_study(directory, protocol, seed=seed, checkpoints=checkpoints, base_dir=base, make_base_model=pretrain_with_bar())
     typer.echo(f"study initialised at {directory} (seed {study.seed}, allocation sha256 "
                f"{study.record['allocation_sha256'][:12]}...)")
 
