@@ -465,7 +465,13 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
                                          "layout_seed": layout.seed, "model_hash": model_hash,
                                          "path": paths.rel(path)})
     con.print(f"{pid} [bold]{block['key']}[/] trial {k}/{block['trials']} ...")
-    trial_seed = _seed(state["seed"], 23, bi, k)
+    if block["experiment"] is not None:
+        # ablation: common random numbers. Trial k of an experiment gives the simulated researcher the
+        # same noise under every variant (the layouts are shared too), so variants differ only by
+        # their models; trial 1, before any update, is then the same trial for all of them.
+        trial_seed = _seed(block["layout_seed"], 23, k)
+    else:
+        trial_seed = _seed(state["seed"], 23, bi, k)
     arbiter = None
     if policy is not None:
         from ilsa.arbitration import Arbiter

@@ -68,6 +68,13 @@ def test_ablation_runs_each_experiment_as_a_session_on_shared_layouts(tmp_path):
         layouts.setdefault((m["experiment"], m["trial"]), set()).add(json.dumps(m["layout"], sort_keys=True))
     assert all(len(v) == 1 for v in layouts.values())  # every variant saw the same layout
     assert layouts[(1, 1)] != layouts[(2, 1)]  # experiments differ
+    first = {}
+    for log in logs:  # trial 1 runs the base model: the same trial under every variant
+        if log.metadata["trial"] == 1:
+            steps = [(s["executed"], s["user_action"]) for s in log.steps]
+            first.setdefault(log.metadata["experiment"], []).append((log.summary["completion_time_s"], steps))
+    for runs in first.values():
+        assert len(runs) == 3 and all(r == runs[0] for r in runs[1:])
     states = [json.loads(p.read_text()) for p in study.glob("participants/*/state.json")]
     assert sorted(b["experiment"] for s in states for b in s["blocks"]) == [1] * 3 + [2] * 3
     for s in states:
