@@ -12,7 +12,6 @@ variant adopted the correction). Seeds fixed; numbers depend on the thread count
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 
@@ -23,6 +22,8 @@ from ilsa.kinematic import Trajectory, generate_kinematic
 from ilsa.model import get_model_config
 from ilsa.tasks import get_task
 from ilsa.training import build_windows, incremental_update, pretrain
+
+from _common import emit
 
 
 def main():
@@ -53,10 +54,7 @@ def main():
         t0 = time.perf_counter()
         m2, st = incremental_update(model, norm, kin, [new], v, seed=0)
         out[v] = {**err(m2), "wall_s": time.perf_counter() - t0, "threads": st.get("threads")}
-    print(json.dumps(out, indent=2))
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
+    emit(out, args.json)
 
 
 if __name__ == "__main__":

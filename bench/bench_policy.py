@@ -16,7 +16,6 @@ Both run the same model on the same state sequence (a kinematic cereal trajector
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -29,6 +28,8 @@ from ilsa.model import ActionModel, get_model_config
 from ilsa.normalization import Normalizer
 from ilsa.policy import Policy
 from ilsa.tasks import get_task
+
+from _common import emit
 
 
 def percentiles(ts):
@@ -91,10 +92,7 @@ def main():
            "plain_threads": default_threads,
            "machine": f"{platform.machine()} {os.cpu_count()} cores, torch {torch.__version__}"}
     res["speedup_p50"] = res["plain"]["p50_ms"] / res["fast"]["p50_ms"]
-    print(json.dumps(res, indent=2))
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(res, f, indent=2)
+    emit(res, args.json)
 
 
 if __name__ == "__main__":

@@ -10,7 +10,6 @@ kinematic trajectories (seed 0), then `ilsa.policy.kinematic_rollout` on 20 held
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 
@@ -20,6 +19,8 @@ from ilsa.model import get_model_config
 from ilsa.policy import Policy, kinematic_rollout
 from ilsa.tasks import get_task
 from ilsa.training import get_train_config, pretrain
+
+from _common import emit
 
 
 def main():
@@ -45,10 +46,7 @@ def main():
                      "loss_first": st["loss_first"], "loss_last": st["loss_last"], "parts_mean": st["parts_mean"],
                      "all_phases_reached": float(np.mean(np.all(ok, axis=1))),
                      "per_phase_reached": np.mean(ok, axis=0).tolist()}
-    print(json.dumps(out, indent=2))
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
+    emit(out, args.json)
 
 
 if __name__ == "__main__":

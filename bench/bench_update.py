@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import platform
 import time
 
@@ -36,6 +35,8 @@ from ilsa.normalization import Normalizer
 from ilsa.tasks import get_task
 from ilsa.training import auto_threads, get_train_config, incremental_update, set_trainable, update_data
 from ilsa.variants import get_variant
+
+from _common import emit
 
 
 class WindowDataset(Dataset):
@@ -144,10 +145,7 @@ def main():
     res["matmul_flops_per_s"] = matmul_flops()
     res["fast_fraction_of_matmul"] = res["fast_flops_per_s"] / res["matmul_flops_per_s"]
     res["machine"] = f"{platform.machine()} {__import__('os').cpu_count()} cores, torch {torch.__version__}"
-    print(json.dumps(res, indent=2))
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump(res, f, indent=2)
+    emit(res, args.json)
 
 
 if __name__ == "__main__":
