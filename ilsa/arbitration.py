@@ -8,10 +8,12 @@ Each control step, with user action a_u (3,) and the policy's final action a_f (
 3. otherwise a *disagreement episode* runs:
    - its first step                          -> PAUSED (the robot stands still to alert the user);
    - while the user keeps pushing the same way the pause runs on; after `pause_steps` paused steps
-     the next step is a USER override: the user's translation is executed (a_u, clipped to [-1, 1],
-     i.e. |a_u,i| * POS_STEP per step: full-scale joystick = full speed) with zero rotation (an
-     override moves the hand, it keeps the orientation; the policy's rotation is not trusted while
-     the user disagrees with it);
+     the next steps are a USER override for `obey_s`, then the robot stops for `repause_s`, and so
+     on while the user persists (the released code's cycle: 0.3 s obeyed, 0.4 s stopped). In an
+     override the user's translation is executed (a_u clipped to [-1, 1], i.e. USER_SPEED *
+     |a_u,i| * POS_STEP per step, the released code's user speed) with zero rotation (an override
+     moves the hand, it keeps the orientation; the policy's rotation is not trusted while the user
+     disagrees with it);
    - "the same way" is judged against the user's input over the episode, not the previous noisy
      step: the current a_u must be within `persist_cos` of the mean a_u over the episode's last
      `pause_steps` steps; a real change of direction ends the episode: the robot resumes if the
@@ -54,12 +56,19 @@ import numpy as np
 
 from ilsa.exceptions import ConfigError
 from ilsa.records import Executed
+from ilsa.state import USER_SPEED
 
 COSINE_THRESHOLD = 0.5
 """Agreement threshold on cos(a_u, a_f) over xyz (paper §III-D, released code)."""
 PAUSE_S = 0.5
 """How long the robot pauses on a disagreement before a persisting user takes over [s] (project
 choice: the paper says "briefly"; the released code has no fixed rate)."""
+OBEY_S = 0.3
+"""How long a persisting user's input is executed before the robot stops again [s] (released code:
+`obey_seconds`)."""
+REPAUSE_S = 0.4
+"""How long the robot stops between two such stretches while the user keeps disagreeing [s]
+(released code: `fight_seconds_after_obey`). 0 with `obey_s` 0: one continuous override."""
 PERSIST_COS = 0.8
 """A user input counts as "the same input" as the episode's mean input at or above this cosine
 (project choice)."""
@@ -78,6 +87,8 @@ class ArbitrationConfig:
     threshold: float = COSINE_THRESHOLD  # cos(a_u, a_f[:3]) at or above: the robot executes a_f (paper)
     pause_s: float = PAUSE_S  # pause before a persisting user overrides [s]
     persist_cos: float = PERSIST_COS  # a_u at or above this cosine to the episode's mean a_u is "the same input"
+    obey_s: float = OBEY_S  # an override runs this long, then the robot stops again [s]; 0: no limit
+    repause_s: float = REPAUSE_S  # ... for this long before the next override stretch [s]
     zero_eps: float = ZERO_EPS  # user translation norms below this count as zero input
     still: float = POLICY_STILL  # policy translation / rotation norms below this count as none
 
@@ -86,6 +97,8 @@ class ArbitrationConfig:
             raise ConfigError(f"arbitration threshold must be in [-1, 1]; got {self.threshold!r}")
         if not self.pause_s >= 0:
             raise ConfigError(f"arbitration pause_s must be >= 0 [s]; got {self.pause_s!r}")
+        if not (self.obey_s >= 0 and self.repause_s >= 0):
+            raise ConfigError(f"arbitration obey_s and repause_s must be >= 0 [s]; got {self.obey_s!r}, {self.repause_s!r}")
         if not -1.0 <= self.persist_cos <= 1.0:
             raise ConfigError(f"arbitration persist_cos must be in [-1, 1]; got {self.persist_cos!r}")
         if not self.zero_eps > 0:
@@ -124,16 +137,20 @@ class Arbiter:
         self.config = config or ArbitrationConfig()
         self.control_dt = control_dt
         self.pause_steps = max(1, math.ceil(self.config.pause_s / control_dt - 1e-9))
+        self.obey_steps = math.ceil(self.config.obey_s / control_dt - 1e-9)  # 0: no limit
+        self.repause_steps = max(1, math.ceil(self.config.repause_s / control_dt - 1e-9))
         self.reset()
 
     def reset(self) -> None:
         self.mode = self.NORMAL
         self._paused = 0
+        self._obeyed = 0
+        self._pause_len = self.pause_steps
         self._win_u: deque[np.ndarray] = deque(maxlen=self.pause_steps)
         self._win_f: deque[np.ndarray] = deque(maxlen=self.pause_steps)
 
     def _start_episode(self, u: np.ndarray, f: np.ndarray) -> None:
-        self.mode, self._paused = self.PAUSING, 1
+        self.mode, self._paused, self._pause_len = self.PAUSING, 1, self.pause_steps
         self._win_u.clear()
         self._win_f.clear()
         self._win_u.append(u)
@@ -168,9 +185,13 @@ class Arbiter:
             self.reset()  # the policy now goes the user's way: the robot resumes
             return Decision(Executed.ROBOT, f.astype(np.float32), c)
         if self.mode == self.OVERRIDE:
+            if self.obey_steps and self._obeyed >= self.obey_steps:  # the stretch is over: stop again
+                self.mode, self._paused, self._pause_len = self.PAUSING, 1, self.repause_steps
+                return Decision(Executed.PAUSED, zero, c)
+            self._obeyed += 1
             return Decision(Executed.USER, self._user_action(u), c)
-        if self._paused >= self.pause_steps:
-            self.mode = self.OVERRIDE
+        if self._paused >= self._pause_len:
+            self.mode, self._obeyed = self.OVERRIDE, 1
             return Decision(Executed.USER, self._user_action(u), c)
         self._paused += 1
         return Decision(Executed.PAUSED, zero, c)
@@ -185,5 +206,5 @@ class Arbiter:
     @staticmethod
     def _user_action(u: np.ndarray) -> np.ndarray:
         a = np.zeros(6, dtype=np.float32)
-        a[:3] = np.clip(u, -1.0, 1.0)
+        a[:3] = USER_SPEED * np.clip(u, -1.0, 1.0)
         return a

@@ -37,6 +37,12 @@ POS_STEP = 0.005
 """Kinematic interpolation step and full-scale translation per control step [m] (released code)."""
 ROT_STEP = 0.04
 """Full-scale rotation per control step [rad] (0.8 rad/s at 20 Hz, within the Gen3's 0.87 rad/s)."""
+USER_SPEED = 0.8
+"""Translation speed of the user's full-scale stick, as a fraction of the policy's full-scale action,
+wherever the user's input is executed (teleoperation, overrides). The authors' released code moves
+the arm at stick x 0.04 m/s per axis for the user (`move_speed`) and at the policy's delta x 10 per
+second, at least 0.05 m/s (`fast_speed`, the speed of a full-scale kinematic step): 0.04 / 0.05."""
+
 
 SLICES = {
     "ee_pos": slice(0, 3),

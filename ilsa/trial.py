@@ -30,7 +30,7 @@ from ilsa.exceptions import ConfigError
 from ilsa.operators.base import Operator, UserInput
 from ilsa.records import Executed, StepRecord, TrialSummary, count_episodes
 from ilsa.robot import Command, Observation, Robot, StepEvents
-from ilsa.state import ACTION_DIM, action_to_delta, build_state
+from ilsa.state import ACTION_DIM, USER_SPEED, action_to_delta, build_state
 from ilsa.tasks.base import Layout, TaskSpec
 
 TRIAL_TIMEOUT_S = 300.0
@@ -178,7 +178,7 @@ def run_trial(
             tm["arbitration"] += clock() - t2
         else:
             action = (np.concatenate([np.zeros(3), ui.rotation]) if ui.rotation_mode
-                      else np.concatenate([ui.translation, np.zeros(3)]))
+                      else np.concatenate([USER_SPEED * np.clip(ui.translation, -1.0, 1.0), np.zeros(3)]))
             executed = Executed.USER if np.any(action != 0) else Executed.IDLE
         was_rot = ui.rotation_mode
         action = np.clip(action, -1.0, 1.0)

@@ -13,7 +13,7 @@ import pytest
 from ilsa.exceptions import ConfigError, UnknownNameError
 from ilsa.operators import ParticipantProfile, SimulatedParticipant, UserInput
 from ilsa.records import Executed, StepRecord
-from ilsa.state import POS_STEP, ROT_STEP
+from ilsa.state import POS_STEP, ROT_STEP, USER_SPEED
 from ilsa.tasks import get_task
 from ilsa.trial import run_trial, summarize
 from tests.operators.fakes import KinematicRobot, OraclePolicy, PaperArbiter
@@ -48,15 +48,16 @@ def cereal():
     return task, task.sample_layouts(7, 1)[0]
 
 
-def test_teleop_executes_the_stick_at_full_scale_and_quitting_aborts(cereal):
+def test_teleop_executes_the_stick_at_the_user_speed_and_quitting_aborts(cereal):
     task, layout = cereal
     robot = KinematicRobot(task)
     ui = UserInput(translation=np.array([0.5, 0.0, -1.0]))
     res = run_trial(robot, task, layout, "teleop", Scripted([ui] * 10))
     moved = res.records[-1].ee_pos  # pose before the last step
     start = np.asarray(layout.start_pos)
-    np.testing.assert_allclose(robot.pos - start, 10 * np.array([0.5, 0, -1.0]) * POS_STEP, atol=1e-12)
-    np.testing.assert_allclose(np.asarray(moved) - start, 9 * np.array([0.5, 0, -1.0]) * POS_STEP, atol=1e-12)
+    step = USER_SPEED * np.array([0.5, 0, -1.0]) * POS_STEP  # the released code's user speed
+    np.testing.assert_allclose(robot.pos - start, 10 * step, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(moved) - start, 9 * step, atol=1e-12)
     assert [r.executed for r in res.records] == [Executed.USER] * 10
     assert res.summary.aborted and not res.summary.success and res.summary.steps == 10
     assert res.summary.overrides == 0  # teleoperation is never an override

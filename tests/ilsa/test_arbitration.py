@@ -4,6 +4,7 @@ import pytest
 from ilsa.arbitration import Arbiter, ArbitrationConfig
 from ilsa.exceptions import ConfigError
 from ilsa.records import Executed
+from ilsa.state import USER_SPEED
 
 AF_X = np.array([1.0, 0, 0, 0.1, 0, 0])  # the policy goes +x
 
@@ -33,7 +34,7 @@ def test_persisting_user_overrides_after_the_pause_then_robot_resumes():
     seq = [arb.step(down, AF_X).executed for _ in range(7)]
     assert seq == [Executed.PAUSED] * 4 + [Executed.USER] * 3
     d = arb.step(down, AF_X)
-    np.testing.assert_allclose(d.action, [0, 0, -0.8, 0, 0, 0])  # user translation, no rotation
+    np.testing.assert_allclose(d.action, [0, 0, -0.8 * USER_SPEED, 0, 0, 0], rtol=1e-6)  # user translation at the user's speed, no rotation
     assert np.all(d.action[3:] == 0)
     back = arb.step(np.array([1.0, 0, 0]), AF_X)
     assert back.executed == Executed.ROBOT
@@ -114,10 +115,26 @@ def test_a_crawling_proposal_in_the_users_direction_counts_as_no_translation():
     assert d.executed == Executed.PAUSED and d.cosine == 0.0
     d = arb.step(u, crawl)
     assert d.executed == Executed.USER
-    np.testing.assert_allclose(d.action[:3], u)
+    np.testing.assert_allclose(d.action[:3], USER_SPEED * u, rtol=1e-6)
     # a proposal at the threshold moves
     arb.reset()
     assert arb.step(u, np.array([-0.25, 0, 0, 0, 0, 0])).executed == Executed.ROBOT
+
+
+def test_a_persisting_override_alternates_obeyed_and_stopped_stretches():
+    # released code: 0.3 s of the user's input, then 0.4 s stopped, while the user keeps disagreeing
+    arb = Arbiter(ArbitrationConfig(pause_s=0.1, obey_s=0.15, repause_s=0.1), control_dt=0.05)
+    down = np.array([0.0, 0.0, -1.0])
+    seq = [arb.step(down, AF_X).executed for _ in range(12)]
+    P, U = Executed.PAUSED, Executed.USER
+    assert seq == [P, P, U, U, U, P, P, U, U, U, P, P]
+
+
+def test_obey_s_zero_gives_one_continuous_override():
+    arb = Arbiter(ArbitrationConfig(pause_s=0.1, obey_s=0.0), control_dt=0.05)
+    down = np.array([0.0, 0.0, -1.0])
+    seq = [arb.step(down, AF_X).executed for _ in range(30)]
+    assert seq == [Executed.PAUSED] * 2 + [Executed.USER] * 28
 
 
 def test_bad_arbitration_values_raise():
@@ -125,5 +142,7 @@ def test_bad_arbitration_values_raise():
         ArbitrationConfig(threshold=2.0)
     with pytest.raises(ConfigError, match="still must be in"):
         ArbitrationConfig(still=0.0)
+    with pytest.raises(ConfigError, match="obey_s and repause_s"):
+        ArbitrationConfig(obey_s=-1.0)
     with pytest.raises(ConfigError, match="control_dt"):
         Arbiter(control_dt=0.0)
