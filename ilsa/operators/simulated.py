@@ -18,6 +18,22 @@ the way the paper's users did, through the same 3-D stick input a person produce
   within `align_tol`, starts a new submovement. A robot that stops on its own at the target (shared
   autonomy), or does not move although it was commanded to (blocked, e.g. at the drawer's end
   stop), ends the submovement at once: the participant sees it.
+- **Depth.** The endpoint error is stretched `depth_factor` times along the line of sight from
+  the participant's eyes (`EYE`, seated beside the robot's base): pointing and reaching errors form
+  ellipsoids elongated along the viewing direction (McIntyre et al. 1997).
+- **Corrections one stick at a time.** The first submovement of a final approach uses both sticks;
+  each correction after it uses one stick, x-y or z, whichever error looks larger (the paper's
+  dual-stick mapping, §III-B; a novice with a multi-axis controller commands one control group at a
+  time, the assumption behind mode-switching assistance, Herlant et al. 2016).
+- **Going along with the robot.** When the robot drives on the final approach and its heading passes
+  within the participant's own endpoint uncertainty of the believed target (`FOLLOW_SIGMAS`), the
+  participant takes the robot's line as the better estimate and pushes along it (cue combination
+  weighted by reliability, Ernst & Banks 2002): it does not fight a robot that goes where it wants
+  to go, only one that goes elsewhere.
+- **Steering law.** Far from obstacles the stick is pushed to `speed`; within `steer_width` of one
+  the deflection falls in proportion to the clearance (speed through a constrained path grows with
+  its width, Accot & Zhai 1997). This slows the participant's own driving (teleoperation,
+  overrides) but not the robot's: in shared autonomy the robot moves at the policy's speed.
 - **Reaction delay.** Every input reaches the device `reaction_s` late (a FIFO of control steps);
   human simple visual reaction time is about 0.2-0.3 s (Welford 1980; Jensen 2006).
 - **Containers.** A phase target inside an obstacle box (the bottle's place in the drawer) is
@@ -103,8 +119,10 @@ PUSH_TOL = 0.002
 """[m] per-step motion of the object to be grasped that shows the participant the hand is pushing it."""
 PUSH_NEAR = 0.06
 """[m] ... when the object is this close to the tool centre point."""
-TRACK_LIMIT = 0.05
-"""[m] how far from where it stood the participant follows an object it means to grasp."""
+TRACK_LIMIT = 0.15
+"""[m] how far from where it stood the participant follows an object it means to grasp (measured:
+at 0.05 m a cup pushed 6.7 cm ended 9 mm beyond the grasp window of a hand parked at the limit,
+and the participant re-tried the grasp there until the 300 s time-out)."""
 GRIP_ALIGN = 1.5
 """The participant toggles the gripper only with the tool within this many alignment tolerances."""
 STOPPED_FRACTION = 0.25
@@ -112,6 +130,15 @@ STOPPED_FRACTION = 0.25
 (plus `STOPPED_SLACK`) in a step that executed a motion (the policy's or the user's)."""
 STOPPED_SLACK = 2e-4
 """[m] per-step motion a person cannot see."""
+EYE = np.array([-0.70, -0.45, 0.60])
+"""[m] where the participant's eyes are: seated beside and behind the robot's base (as a wheelchair
+user beside an assistive arm), looking across the table along the arm's reach."""
+TABLE = "table"
+"""The contact name of the table top (`ilsa.sim.scene.TABLE_NAME`): a surface, not an obstacle box."""
+FOLLOW_SIGMAS = 2.0
+"""On the final approach the participant goes along with the robot's heading when the robot's line
+passes this many endpoint-error SDs (per axis, times sqrt(3) for the 3-D norm) or fewer from where
+the participant believes the target is."""
 
 
 @dataclass(frozen=True)
@@ -123,6 +150,8 @@ class ParticipantProfile:
     noise: float = 0.08  # std of the stick noise per axis; sampled 0.03-0.15 (lower with skill)
     reaction_s: float = 0.25  # input delay [s]; sampled N(0.25, 0.05) clipped to 0.15-0.40
     slow_radius: float = 0.06  # [m] distance inside which it eases off; sampled 0.04-0.09
+    steer_width: float = 0.10  # [m] obstacle clearance at which it stops slowing; 0.06-0.15
+    depth_factor: float = 2.0  # endpoint error SD along the line of sight / across it; 1.5-3.0
     align_tol: float = 0.012  # [m] alignment it accepts at a target; sampled 0.008-0.016 (skill)
     rot_tol: float = 0.15  # [rad] orientation error it accepts at a target (about 9 degrees)
     mode_switch_s: float = 1.0  # [s] lost per rotation-mode switch; sampled lognormal, median 1 s
@@ -142,10 +171,10 @@ class ParticipantProfile:
             raise ConfigError(f"ParticipantProfile.speed must be in (0, 1], got {self.speed}")
         if not 0.0 <= self.persistence <= 1.0:
             raise ConfigError(f"ParticipantProfile.persistence must be in [0, 1], got {self.persistence}")
-        for name in ("perception", "noise", "reaction_s", "mode_switch_s", "decision_s", "hesitation_s", "likert_noise"):
+        for name in ("perception", "depth_factor", "noise", "reaction_s", "mode_switch_s", "decision_s", "hesitation_s", "likert_noise"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"ParticipantProfile.{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("slow_radius", "align_tol", "rot_tol", "deviation_tol"):
+        for name in ("slow_radius", "steer_width", "align_tol", "rot_tol", "deviation_tol"):
             if getattr(self, name) <= 0:
                 raise ConfigError(f"ParticipantProfile.{name} must be > 0, got {getattr(self, name)}")
 
@@ -166,6 +195,8 @@ class ParticipantProfile:
             persistence=float(rng.uniform(0.5, 1.0)),
             hesitation_s=float(rng.uniform(0.3, 1.0)),
             leniency=float(rng.normal(0.0, 0.5)),
+            steer_width=float(rng.uniform(0.06, 0.15)),  # drawn last: earlier draws unchanged
+            depth_factor=float(rng.uniform(1.5, 3.0)),
         )
 
     def to_dict(self) -> dict[str, float]:
@@ -259,6 +290,8 @@ class SimulatedParticipant:
         self._hesitated = False
         self._was_paused = False
         self._aim: np.ndarray | None = None  # perception error (3,) [m] of the current submovement
+        self._subs = 0  # submovements started on this phase's final approach
+        self._stick: str | None = None  # "xy" / "z": the one stick a correction uses; None: both
         self._target_obj: str | None = None
         self._arrived = False  # at the phase target (translation done)
         self._prev_obj: np.ndarray | None = None  # last seen position of the object to grasp
@@ -291,6 +324,8 @@ class SimulatedParticipant:
         self._tol = self.profile.align_tol
         self._await_until = None
         self._hesitated = False
+        self._subs = 0
+        self._stick = None
         self._aim = None
         self._arrived = False
 
@@ -376,9 +411,11 @@ class SimulatedParticipant:
             goal, tol, need_move = self._route[self._idx], VIA_TOL, True
         else:  # the final approach: aimed submovements at the perceived target
             tol = self._tol
+            if self._aim is not None and last is not None and last.executed == Executed.ROBOT:
+                self._follow_robot(pos, last, final)
             if self._aim is not None:
                 stopped = last is not None and _stopped(last, pos)
-                if np.linalg.norm(final + self._aim - pos) <= tol:  # believes it has arrived: look again
+                if np.linalg.norm(self._sub_goal(final, pos) - pos) <= tol:  # believes it has arrived: look again
                     self._aim = None
                     self._busy_until = t + prof.reaction_s
                     return self._hold()
@@ -389,9 +426,13 @@ class SimulatedParticipant:
             need_move = self._aim is not None or np.linalg.norm(final - pos) > slack * tol
             self._arrived = not need_move
             if need_move and self._aim is None:
-                dist = float(np.linalg.norm(final - pos))
-                self._aim = self._trial_rng.normal(0.0, prof.perception * dist, size=3)
-            goal = final + self._aim if self._aim is not None else final
+                self._aim = self._perceive(pos, final)
+                self._subs += 1
+                self._stick = None
+                if self._subs > 1:  # a correction: one stick at a time, the larger perceived error first
+                    e = final + self._aim - pos
+                    self._stick = "xy" if np.linalg.norm(e[:2]) >= abs(e[2]) else "z"
+            goal = self._sub_goal(final, pos) if self._aim is not None else final
         if need_move:
             if self._mode:  # back to translation mode first
                 return self._switch_mode(t)
@@ -417,6 +458,48 @@ class SimulatedParticipant:
             self._busy_until = t + prof.decision_s
             self._pending = "grip"
         return self._hold()
+
+    def _perceive(self, pos: np.ndarray, final: np.ndarray) -> np.ndarray:
+        """The endpoint error (3,) [m] of a submovement from `pos` at the target `final`: per-axis
+        SD `perception` times the distance, stretched `depth_factor` times along the line of sight
+        from `EYE` (pointing and reaching errors form ellipsoids elongated along the viewing
+        direction; McIntyre et al. 1997)."""
+        dist = float(np.linalg.norm(final - pos))
+        e = self._trial_rng.normal(0.0, self.profile.perception * dist, size=3)
+        sight = final - EYE
+        sight = sight / max(float(np.linalg.norm(sight)), 1e-9)
+        return e + (self.profile.depth_factor - 1.0) * float(e @ sight) * sight
+
+    def _sub_goal(self, final: np.ndarray, pos: np.ndarray) -> np.ndarray:
+        """Where the current submovement aims (3,): the believed target, on the axes of the one
+        stick used for a correction (`_stick`; x-y on one stick, z on the other, paper §III-B)."""
+        assert self._aim is not None
+        believed = final + self._aim
+        if self._stick is None:
+            return believed
+        goal = pos.copy()
+        axes = slice(0, 2) if self._stick == "xy" else slice(2, 3)
+        goal[axes] = believed[axes]
+        return goal
+
+    def _follow_robot(self, pos: np.ndarray, last: StepRecord, final: np.ndarray) -> None:
+        """The robot drives on the final approach: if its heading passes within `FOLLOW_SIGMAS`
+        of the participant's own endpoint uncertainty of where it believes the target is, the
+        participant takes the robot's line as the better estimate and aims along it (a person
+        combines its own noisy estimate with another cue; Ernst & Banks 2002)."""
+        assert self._aim is not None
+        v = pos - np.asarray(last.ee_pos, dtype=float)
+        n = float(np.linalg.norm(v))
+        if n < STOPPED_SLACK:
+            return
+        u = v / n
+        believed = final + self._aim
+        ahead = max(0.0, float((believed - pos) @ u))
+        nearest = pos + ahead * u  # where the robot's line passes closest to the believed target
+        sigma = self.profile.perception * float(np.linalg.norm(believed - pos))
+        if np.linalg.norm(nearest - believed) <= FOLLOW_SIGMAS * sigma * np.sqrt(3.0):
+            self._aim = nearest - final
+            self._stick = None  # the robot composes the motion: push along it
 
     def _switch_mode(self, t: float) -> UserInput:
         self._busy_until = t + self.profile.mode_switch_s
@@ -472,11 +555,14 @@ class SimulatedParticipant:
         dist = float(np.linalg.norm(goal - pos))
         # eased off near the waypoint, except through a pause: pushing through means pushing firmly
         floor = prof.speed if paused else MIN_PUSH
+        # steering law (Accot & Zhai 1997): speed through a constrained path grows with its width,
+        # so the participant slows down near obstacles; the robot's own speed is the policy's
+        top = prof.speed * min(1.0, _clearance(pos, obstacles) / prof.steer_width)
         if nxy > tol / 2:
-            m = max(floor, prof.speed * min(1.0, nxy / prof.slow_radius))
+            m = max(floor, min(top, prof.speed * min(1.0, nxy / prof.slow_radius)))
             stick[:2] = m * dxy / nxy
         if abs(dz) > tol / 2:
-            m = max(floor, prof.speed * min(1.0, abs(dz) / prof.slow_radius))
+            m = max(floor, min(top, prof.speed * min(1.0, abs(dz) / prof.slow_radius)))
             stick[2] = m * np.sign(dz)
         if dist <= tol / 2 and not np.any(stick):
             return self._hold()
@@ -492,9 +578,14 @@ class SimulatedParticipant:
     def _away_from(self, pos: np.ndarray, names: tuple[str, ...], obstacles: list[Box]) -> np.ndarray:
         """Unit direction from the touched obstacles (nearest if unnamed) toward the tool (3,)."""
         touched = [o for o in obstacles if o.name in names]
-        if not touched and obstacles:
-            touched = [min(obstacles, key=lambda o: np.linalg.norm(_closest_on_box(o, pos) - pos))]
         v = np.zeros(3)
+        # the table top is touched from above: away from it is up (measured: taking the nearest box
+        # instead, a hand on the table backed away from the drawer along the table, again and again,
+        # until the 300 s time-out)
+        if TABLE in names:
+            v[2] += 1.0
+        if not touched and obstacles and not np.any(v):
+            touched = [min(obstacles, key=lambda o: np.linalg.norm(_closest_on_box(o, pos) - pos))]
         for o in touched:
             c = _closest_on_box(o, pos)
             d = pos - c
@@ -555,6 +646,13 @@ def _closest_on_segment(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> np.ndarr
         return a.copy()
     s = float(np.clip((p - a) @ d / L2, 0.0, 1.0))
     return a + s * d
+
+
+def _clearance(p: np.ndarray, obstacles: list[Box]) -> float:
+    """[m] distance from p (3,) to the nearest obstacle (inf without obstacles, 0 inside one)."""
+    if not obstacles:
+        return float("inf")
+    return min(float(np.linalg.norm(_closest_on_box(o, p) - p)) for o in obstacles)
 
 
 def _closest_on_box(box: Box, p: np.ndarray) -> np.ndarray:

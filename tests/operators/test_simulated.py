@@ -59,7 +59,8 @@ def _trial(condition: str, task_name: str = "cereal", seed: int = 0, profile: Pa
 
 def test_every_stick_value_the_participant_sends_is_zero_or_beyond_the_dead_zone():
     res = _trial("teleop", "pill")
-    vals = np.abs(np.array([r.executed_action for r in res.records]))
+    # the stick as sent (the arm executes translation at USER_SPEED times it), and the rotation stick
+    vals = np.abs(np.array([list(r.user_action) + list(r.executed_action[3:]) for r in res.records]))
     assert np.all((vals == 0) | (vals >= DEAD_ZONE))
 
 
@@ -169,3 +170,72 @@ def test_a_hand_pressed_against_an_obstacle_without_moving_pulls_back_against_th
     assert op2._backoff_until < 0
     op2.act(obs, StepEvents(), last)
     assert op2._backoff_until < 0
+
+
+def test_endpoint_errors_are_elongated_along_the_line_of_sight():
+    from ilsa.operators.simulated import EYE
+    prof = ParticipantProfile(perception=0.1, depth_factor=2.5)
+    op = SimulatedParticipant(prof, np.random.default_rng(0))
+    op._trial_rng = np.random.default_rng(4)
+    pos, final = np.array([0.3, 0.0, 0.3]), np.array([0.5, -0.1, 0.1])
+    errs = np.array([op._perceive(pos, final) for _ in range(4000)])
+    sight = (final - EYE) / np.linalg.norm(final - EYE)
+    along = errs @ sight
+    across = errs - np.outer(along, sight)
+    sd = 0.1 * np.linalg.norm(final - pos)
+    assert along.std() == pytest.approx(2.5 * sd, rel=0.06)
+    assert np.sqrt((across ** 2).sum(1).mean() / 2) == pytest.approx(sd, rel=0.06)  # per axis across
+
+
+def test_the_participant_slows_down_near_obstacles_steering_law():
+    from ilsa.operators.simulated import _clearance
+    from ilsa.geometry import Box
+    box = Box("shelf", (0.0, 0.0, 0.0), (0.1, 0.1, 0.1))
+    assert _clearance(np.array([0.0, 0.0, 0.25]), [box]) == pytest.approx(0.15)
+    assert _clearance(np.array([0.0, 0.0, 0.05]), [box]) == 0.0
+    assert _clearance(np.zeros(3), []) == float("inf")
+    # a whole teleoperated trial: within steer_width of an obstacle the stick never goes beyond
+    # speed * clearance / steer_width (or the smallest push that still moves), except backing off
+    from ilsa.operators.simulated import BACKOFF_S, MIN_PUSH
+    task = get_task("pill")  # the handle is on the drawer's front: the hand works close to it
+    layout = task.sample_layouts(21, 1)[0]
+    prof = ParticipantProfile(noise=0.0, reaction_s=0.0, steer_width=0.15)
+    res = run_trial(KinematicRobot(task), task, layout, "teleop", SimulatedParticipant(prof, np.random.default_rng(0)), seed=0)
+    obstacles = task.obstacles(layout, drawer_opening=0.0)  # phase 0 (reach the handle): the drawer is shut
+    touched = [r.t for r in res.records if r.contacts]
+    checked = 0
+    for r in res.records:
+        mag = float(np.max(np.abs(r.user_action)))
+        c = _clearance(np.asarray(r.ee_pos), obstacles)
+        if r.phase != 0 or mag == 0 or r.rotation_mode or c >= prof.steer_width or any(0 <= r.t - t <= BACKOFF_S + 0.1 for t in touched):
+            continue
+        checked += 1
+        assert mag <= max(MIN_PUSH, prof.speed * min(1.0, (c + 0.005) / prof.steer_width)) + 1e-9  # c + one step
+    assert checked > 10
+
+
+def test_corrections_use_one_stick_at_a_time():
+    prof = ParticipantProfile(noise=0.0, perception=0.12, depth_factor=3.0, align_tol=0.006)
+    res = _trial("teleop", profile=prof, seed=3)
+    moving = [np.asarray(r.user_action) for r in res.records if r.executed == Executed.USER and not r.rotation_mode]
+    xy_only = sum(1 for u in moving if np.any(u[:2] != 0) and u[2] == 0)
+    z_only = sum(1 for u in moving if u[2] != 0 and not np.any(u[:2] != 0))
+    assert xy_only > 0 and z_only > 0
+
+
+def test_on_the_final_approach_the_participant_goes_along_with_a_robot_heading_near_its_belief():
+    from ilsa.records import StepRecord
+    prof = ParticipantProfile(perception=0.1)
+    op = SimulatedParticipant(prof, np.random.default_rng(0))
+    final = np.array([0.5, 0.0, 0.1])
+    pos = np.array([0.3, 0.0, 0.1])
+    rec = StepRecord(t=0.0, state=[], user_action=[1, 0, 0], a_m=[0] * 6, a_f=[1, 0, 0, 0, 0, 0], cosine=1.0,
+                     executed=Executed.ROBOT, executed_action=[1, 0, 0, 0, 0, 0], gripper=0.0, rotation_mode=False,
+                     phase=0, ee_pos=list(pos - [0.005, 0, 0]), ee_rpy=[0, 0, 0])
+    op._aim, op._stick = np.array([0.0, 0.02, 0.0]), "xy"  # believes the target 2 cm to the side
+    op._follow_robot(pos, rec, final)  # the robot heads at the true target: within 2 SD (0.02 m * sqrt 3)
+    np.testing.assert_allclose(op._aim, [0.0, 0.0, 0.0], atol=1e-12)
+    assert op._stick is None
+    op._aim = np.array([0.0, 0.15, 0.0])  # far off the robot's line: it keeps its own aim
+    op._follow_robot(pos, rec, final)
+    np.testing.assert_allclose(op._aim, [0.0, 0.15, 0.0])
