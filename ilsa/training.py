@@ -4,7 +4,8 @@ The fast path used by both: every training sample's context window is built once
 (N, T, 23) (the window of step t holds states t-T+1..t of its trajectory; before the first step the
 first frame is repeated, as in the released code), batches are `index_select`s of a seeded
 permutation (no DataLoader), AdamW is the fused CPU kernel over the *trainable* parameters only, and
-torch uses all cores on an idle machine and one thread on a busy one (`TrainConfig.threads`, `auto_threads`).
+torch uses one thread by default, so the same seed gives the same model on any load (`TrainConfig.threads`;
+0 = `auto_threads`: all cores on an idle machine, one on a busy one).
 
 Epoch = one pass over all training samples of the update in batches of `batch_size` (for 50
 kinematic trajectories of ~210 steps and batch 100 that is ~107 steps, close to the released code's
@@ -53,7 +54,9 @@ class TrainConfig:
     finetune_lr: float = 1e-4  # incremental-update learning rate, constant (released code)
     finetune_epochs: int = 10  # incremental-update epochs (paper §III-C-3; released code 20)
     loss: LossWeights = field(default_factory=LossWeights)  # alpha, beta, gamma, delta (paper)
-    threads: int = 0  # torch threads while training; 0 = auto_threads() (cores, or 1 on a busy machine)
+    threads: int = 1  # torch threads while training; 0 = auto_threads() (cores, or 1 on a busy machine)
+    # 1 by default: results then do not depend on the machine's load (a different thread count sums
+    # in a different order; measured: the same seed gave different updates under different loads)
 
     def __post_init__(self) -> None:
         for name in ("pretrain_steps", "batch_size", "finetune_epochs"):
