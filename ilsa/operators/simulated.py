@@ -293,6 +293,7 @@ class SimulatedParticipant:
         self._subs = 0  # submovements started on this phase's final approach
         self._stick: str | None = None  # "xy" / "z": the one stick a correction uses; None: both
         self._target_obj: str | None = None
+        self._carry_goal: np.ndarray | None = None  # where the held object goes (3,) [m]
         self._arrived = False  # at the phase target (translation done)
         self._prev_obj: np.ndarray | None = None  # last seen position of the object to grasp
 
@@ -317,6 +318,10 @@ class SimulatedParticipant:
             if box.contains(target):  # release above it, the hand clear of its walls
                 target[2] = box.center[2] + box.half[2] + CLEARANCE
         self._route = [np.asarray(obs.ee_pos, float)] + [np.asarray(v, float) for v in vias] + [target]
+        # pulling a drawer by its handle: the target is where the handle goes (the drawer open), and
+        # the participant watches the handle, not the fingers; the hand can only go where it can
+        pulling = p.subtask == "open" and obs.grasped is not None and obs.grasped in obs.objects
+        self._carry_goal = target.copy() if pulling else None
         # a target at an object (cup, handle, bottle) follows the object if it gets pushed
         self._target_obj = next((k for k in self._layout.objects if k != obs.grasped
                                  and np.linalg.norm(self._layout.obj(k) - p.target_pos) < 1e-3), None)
@@ -397,6 +402,11 @@ class SimulatedParticipant:
                     self._busy_until = t + prof.reaction_s
                     self._pending = "grip"
                     return self._hold()
+        if self._carry_goal is not None and obs.grasped is not None and obs.grasped in obs.objects:
+            # the hand goes wherever brings the handle to its goal (it holds it off-centre by the
+            # grasp's offset; measured: aiming the fingers at a drawer-pull target off the handle's
+            # slide line, a participant pushed against the slide for 300 s and never let go)
+            self._route[-1] = self._carry_goal + (pos - np.asarray(obs.objects[obs.grasped], float))
         final = self._route[-1]
         while self._idx < len(self._route) - 1:
             if np.linalg.norm(self._route[self._idx] - pos) < VIA_TOL:

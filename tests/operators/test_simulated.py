@@ -239,3 +239,21 @@ def test_on_the_final_approach_the_participant_goes_along_with_a_robot_heading_n
     op._aim = np.array([0.0, 0.15, 0.0])  # far off the robot's line: it keeps its own aim
     op._follow_robot(pos, rec, final)
     np.testing.assert_allclose(op._aim, [0.0, 0.15, 0.0])
+
+
+def test_pulling_a_drawer_the_participant_aims_the_handle_not_the_fingers():
+    from ilsa.robot import Observation, StepEvents
+    task = get_task("pill")
+    layout = task.sample_layouts(3, 1)[0]
+    op = SimulatedParticipant(ParticipantProfile(reaction_s=0.0), np.random.default_rng(0))
+    op.reset(task, layout, "teleop", 0.05, rng=np.random.default_rng(0))
+    handle = np.asarray(layout.obj("handle"), float) - np.array([0.05, 0.0, 0.0])  # half pulled
+    hand = handle + np.array([0.0, 0.01, 0.02])  # held 1 cm to the side and 2 cm above its centre
+    objects = {k: np.asarray(v, float) for k, v in layout.objects.items()}
+    objects["handle"] = handle
+    obs = Observation(time_s=1.0, ee_pos=hand, ee_rpy=np.zeros(3), gripper=1.0, objects=objects, phase=1,
+                      grasped="handle", drawer_opening=0.05)
+    op.act(obs, StepEvents(), None)
+    goal = task.phases(layout)[1].target_pos  # where the handle goes
+    np.testing.assert_allclose(op._route[-1], goal + (hand - handle), atol=1e-12)
+    np.testing.assert_allclose(op._route[-1][1:], hand[1:], atol=1e-12)  # along the slide only
