@@ -2,7 +2,7 @@
 
 One control step of `run_trial`:
 1. the operator reads the latest observation and returns a `UserInput`;
-2. `teleop`: the sticks' translation (x full scale, `ilsa.state.POS_STEP` per step) is executed, or
+2. `teleop`: the sticks' translation (x `ilsa.state.USER_SPEED` x `ilsa.state.POS_STEP` per step) is executed, or
    in rotation mode the sticks' rotation (x `ilsa.state.ROT_STEP`);
    `ilsa`/`static`: the policy gives (a_m, a_f) from the raw state (`ilsa.state.build_state`) and
    a_u; the arbiter (`ilsa.arbitration`, paper §III-D) decides ROBOT / PAUSED / USER / IDLE for
