@@ -102,3 +102,16 @@ def test_ctrl_c_closes_the_partial_log_as_aborted_and_resume_completes(tmp_path)
                        cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     assert (tdir / f"trial{k}.aborted1.mcap").exists() and not read_trial(cut).aborted
+
+
+def test_an_interrupt_swallowed_by_library_code_still_stops_the_session():
+    from study import session as S
+    S._INTERRUPT.clear()
+    try:
+        S._raise_interrupt(signal.SIGINT, None)  # what the handler does on Ctrl-C ...
+    except KeyboardInterrupt:
+        pass  # ... and a library's cleanup that catches and drops it
+    with pytest.raises(KeyboardInterrupt):
+        S._INTERRUPT.check()  # the next control step (or the next trial) raises it again
+    S._INTERRUPT.clear()
+    S._INTERRUPT.check()  # cleared: nothing pending
