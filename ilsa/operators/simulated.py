@@ -425,7 +425,12 @@ class SimulatedParticipant:
                 self._follow_robot(pos, last, final)
             if self._aim is not None:
                 stopped = last is not None and _stopped(last, pos)
-                if np.linalg.norm(self._sub_goal(final, pos) - pos) <= tol:  # believes it has arrived: look again
+                # a one-stick correction is done within tol / sqrt(2) on its axes, so that two of
+                # them bring the hand within tol (measured: judged at tol, an error of 6.3 mm in x-y
+                # and 6.6 mm in z, each within an 8.3 mm tolerance but 9.1 mm together, had the
+                # participant "arrive" on either stick at once and look again forever)
+                sub_tol = tol / np.sqrt(2.0) if self._stick is not None else tol
+                if np.linalg.norm(self._sub_goal(final, pos) - pos) <= sub_tol:  # believes it has arrived: look again
                     self._aim = None
                     self._busy_until = t + prof.reaction_s
                     return self._hold()

@@ -257,3 +257,27 @@ def test_pulling_a_drawer_the_participant_aims_the_handle_not_the_fingers():
     goal = task.phases(layout)[1].target_pos  # where the handle goes
     np.testing.assert_allclose(op._route[-1], goal + (hand - handle), atol=1e-12)
     np.testing.assert_allclose(op._route[-1][1:], hand[1:], atol=1e-12)  # along the slide only
+
+
+def test_one_stick_corrections_converge_when_each_axis_group_alone_is_within_tolerance():
+    # measured dead-lock: 6.3 mm off in x-y and 6.6 mm in z, tolerance 8.3 mm, 9.1 mm in all: each
+    # one-stick correction "arrived" at once (its own axes within 8.3 mm) and nothing ever moved
+    from ilsa.robot import Observation, StepEvents
+    task = get_task("pill")
+    layout = task.sample_layouts(3, 1)[0]
+    op = SimulatedParticipant(ParticipantProfile(reaction_s=0.0, noise=0.0, perception=0.0, align_tol=0.0083),
+                              np.random.default_rng(0))
+    op.reset(task, layout, "teleop", 0.05, rng=np.random.default_rng(0))
+    bottle = np.asarray(layout.obj("bottle"), float)
+    objects = {k: np.asarray(v, float) for k, v in layout.objects.items()}
+    hand = bottle + np.array([0.0163, 0.0004, 0.0066])  # the grasp target is 1 cm past the centre
+
+    def obs(t):
+        return Observation(time_s=t, ee_pos=hand, ee_rpy=np.zeros(3), gripper=0.0, objects=objects, phase=2,
+                           drawer_opening=0.14)
+    op.act(obs(0.0), StepEvents(), None)
+    op._idx = len(op._route) - 1  # on the final approach
+    op._subs = 1  # the first submovement is over: corrections from here
+    pushes = [np.any(op.act(obs(0.05 * i), StepEvents(), None).translation != 0) for i in range(1, 40)]
+    runs = [len(r) for r in "".join("1" if p else "0" for p in pushes).split("0") if r]
+    assert runs and max(runs) >= 3  # a correction keeps pushing until the hand has moved
