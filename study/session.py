@@ -280,16 +280,17 @@ def run_session(root: str | Path, pid: str, opts: SessionOptions | None = None) 
     kinematic: dict[str, Any] = {}
     trials_run = 0
     # SIGTERM behaves like Ctrl-C: the partial log is closed cleanly and kept. Both are latched
-    # (`_INTERRUPT`), so an interrupt that some library code catches and drops still stops the
+    # (`_interrupted`), so an interrupt that some library code catches and drops still stops the
     # session at the next control step or between trials
-    _INTERRUPT.clear()
+    global _interrupted
+    _interrupted = False
     main = threading.current_thread() is threading.main_thread()
     old_term = signal.signal(signal.SIGTERM, _raise_interrupt) if main else None
     old_int = signal.signal(signal.SIGINT, _raise_interrupt) if main else None
     try:
         for bi, block in enumerate(state["blocks"]):
             for k in range(1, block["trials"] + 1):
-                _INTERRUPT.check()
+                _check_interrupt()
                 if k not in block["completed"]:
                     if opts.max_trials is not None and trials_run >= opts.max_trials:
                         raise SessionInterrupted(f"stopped after {trials_run} trials (--max-trials); "
@@ -306,7 +307,7 @@ def run_session(root: str | Path, pid: str, opts: SessionOptions | None = None) 
                 if (protocol.study.kind == "user_study" and k == protocol.questionnaire.after_trial
                         and not block["questionnaire_done"]):
                     _questionnaire(study, state, bi, operator, opts, con)
-        _INTERRUPT.check()
+        _check_interrupt()
         state["status"], state["completed_utc"] = "completed", utc_now()
         save_state(paths, state)
         audit.append(EventType.SESSION_END, {"participant": pid, "status": "completed"})
@@ -334,26 +335,21 @@ def run_session(root: str | Path, pid: str, opts: SessionOptions | None = None) 
             pass
 
 
-class _Latch:
-    """Remembers that an interrupt (Ctrl-C, SIGTERM) arrived, even if the KeyboardInterrupt raised
-    for it was caught and dropped by code the session does not own (a library's cleanup)."""
-
-    def __init__(self) -> None:
-        self.requested = False
-
-    def clear(self) -> None:
-        self.requested = False
-
-    def check(self) -> None:
-        if self.requested:
-            raise KeyboardInterrupt
+_interrupted = False
+"""True once an interrupt (Ctrl-C, SIGTERM) arrived, so it is remembered even if the KeyboardInterrupt
+raised for it was caught and dropped by code the session does not own (a library's cleanup). A plain
+flag, not a threading.Event: the signal handler must not take a lock the interrupted code may hold."""
 
 
-_INTERRUPT = _Latch()
+def _check_interrupt() -> None:
+    """Raise KeyboardInterrupt if an interrupt arrived since the session started."""
+    if _interrupted:
+        raise KeyboardInterrupt
 
 
 def _raise_interrupt(signum: int, frame: Any) -> None:
-    _INTERRUPT.requested = True
+    global _interrupted
+    _interrupted = True
     raise KeyboardInterrupt
 
 
@@ -482,7 +478,7 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
     wall0 = time.monotonic()
 
     def on_step(rec: StepRecord, obs: Any, events: Any) -> None:
-        _INTERRUPT.check()
+        _check_interrupt()
         logger.on_step(rec, obs, events)
         if recorder is not None:
             recorder.on_step(rec, obs, events)

@@ -106,12 +106,12 @@ def test_ctrl_c_closes_the_partial_log_as_aborted_and_resume_completes(tmp_path)
 
 def test_an_interrupt_swallowed_by_library_code_still_stops_the_session():
     from study import session as S
-    S._INTERRUPT.clear()
+    S._interrupted = False
     try:
         S._raise_interrupt(signal.SIGINT, None)  # what the handler does on Ctrl-C ...
     except KeyboardInterrupt:
         pass  # ... and a library's cleanup that catches and drops it
     with pytest.raises(KeyboardInterrupt):
-        S._INTERRUPT.check()  # the next control step (or the next trial) raises it again
-    S._INTERRUPT.clear()
-    S._INTERRUPT.check()  # cleared: nothing pending
+        S._check_interrupt()  # the next control step (or the next trial) raises it again
+    S._interrupted = False
+    S._check_interrupt()  # cleared: nothing pending
