@@ -281,3 +281,15 @@ def test_one_stick_corrections_converge_when_each_axis_group_alone_is_within_tol
     pushes = [np.any(op.act(obs(0.05 * i), StepEvents(), None).translation != 0) for i in range(1, 40)]
     runs = [len(r) for r in "".join("1" if p else "0" for p in pushes).split("0") if r]
     assert runs and max(runs) >= 3  # a correction keeps pushing until the hand has moved
+
+
+def test_a_hand_on_the_table_backs_away_upward_not_toward_the_nearest_box():
+    # measured dead-lock: taking the nearest box (the drawer) for the table, the hand backed off
+    # along the table top, touched it again, and so on until the time-out
+    from ilsa.geometry import Box
+    op = SimulatedParticipant(ParticipantProfile(), np.random.default_rng(0))
+    drawer = Box("drawer", (0.5, 0.0, 0.05), (0.05, 0.1, 0.05))
+    away = op._away_from(np.array([0.40, 0.0, 0.03]), ("table",), [drawer])
+    np.testing.assert_allclose(away, [0.0, 0.0, 1.0])
+    both = op._away_from(np.array([0.44, 0.0, 0.03]), ("table", "drawer"), [drawer])
+    assert both[2] > 0 and both[0] < 0  # up, and away from the drawer it also touches
