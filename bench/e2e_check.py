@@ -13,6 +13,7 @@ ILSA vs teleop over all four trials pooled (mean difference, Wilcoxon signed-ran
 pauses / overrides / contacts per trial. `--json OUT` writes every trial's numbers.
 
     python bench/e2e_check.py [--tasks cereal,pill] [--participants 4] [--cache DIR]
+        [--conditions teleop,static,ilsa] [--variant ilsa] [--model default] [--epochs N]
 """
 
 from __future__ import annotations
@@ -41,14 +42,15 @@ from ilsa.variants import get_variant
 CONDITIONS = ("teleop", "static", "ilsa")
 
 
-def pretrained(task_name: str, cache: Path):
-    """(model, normalizer) pretrained with the default recipe, seed 0; cached at cache/<task>.pt."""
-    path = cache / f"{task_name}.pt"
+def pretrained(task_name: str, cache: Path, model_name: str = "default"):
+    """(model, normalizer) pretrained with the default recipe, seed 0; cached at cache/<task>.pt
+    (cache/<task>-<model>.pt for another model config)."""
+    path = cache / (f"{task_name}.pt" if model_name == "default" else f"{task_name}-{model_name}.pt")
     if path.is_file():
         ck = load_checkpoint(path)
         return ck.model, ck.normalizer
     t0 = time.perf_counter()
-    cfg = get_model_config("default")
+    cfg = get_model_config(model_name)
     model, norm, stats = pretrain(task_name, cfg, seed=0)
     print(f"[{task_name}] pretrained in {time.perf_counter() - t0:.0f} s, loss {stats['loss_last']:.3f}", flush=True)
     cache.mkdir(parents=True, exist_ok=True)
@@ -56,16 +58,17 @@ def pretrained(task_name: str, cache: Path):
     return model, norm
 
 
-def run_task(task_name: str, participants: int, cache: Path, verbose: bool) -> list[dict]:
+def run_task(task_name: str, participants: int, cache: Path, verbose: bool, conditions=CONDITIONS,
+             variant: str = "ilsa", model_name: str = "default", epochs: int | None = None) -> list[dict]:
     task = get_task(task_name)
     kin = generate_kinematic(task, seed=0)
-    model, norm = pretrained(task_name, cache)
+    model, norm = pretrained(task_name, cache, model_name)
     robot = MujocoRobot(task, SimConfig())
     rows = []
     for p in range(participants):
         profile = ParticipantProfile.sample(np.random.default_rng(1000 + p))
         layouts = task.sample_layouts(500 + p, 4)
-        for cond in CONDITIONS:
+        for cond in conditions:
             m, new = model, []
             for k, layout in enumerate(layouts):
                 op = SimulatedParticipant(profile, np.random.default_rng(7 + k))
@@ -79,8 +82,8 @@ def run_task(task_name: str, participants: int, cache: Path, verbose: bool) -> l
                     print(f"  p{p} {cond} t{k + 1}: {s.completion_time_s:.1f} s, pauses {s.pauses}, "
                           f"overrides {s.overrides}, contacts {s.contacts}, success {s.success}", flush=True)
                 if cond == "ilsa" and k < 3:
-                    new.append(get_variant("ilsa").prepare(res.records, task, layout))
-                    m, _ = incremental_update(m, norm, kin, new, "ilsa", seed=k)
+                    new.append(get_variant(variant).prepare(res.records, task, layout))
+                    m, _ = incremental_update(m, norm, kin, new, variant, seed=k, epochs=epochs)
     return rows
 
 
@@ -91,7 +94,7 @@ def report(rows: list[dict]) -> None:
         print(f"\n{task_name}: mean completion time [s] per trial (n = "
               f"{len({r['participant'] for r in rows if r['task'] == task_name})} participants)")
         pooled = {}
-        for cond in CONDITIONS:
+        for cond in [c for c in CONDITIONS if any(r["condition"] == c for r in rows)]:
             sel = [r for r in rows if r["task"] == task_name and r["condition"] == cond]
             t = np.array([[r["time_s"] for r in sel if r["trial"] == k] for k in range(1, 5)])  # (4, P)
             mean = t.mean(axis=1)
@@ -101,6 +104,8 @@ def report(rows: list[dict]) -> None:
                   + f"   t1->t4 {100 * (mean[3] - mean[0]) / mean[0]:+6.1f}%   per trial: pauses {extra['pauses']:.1f}, "
                   f"overrides {extra['overrides']:.1f}, contacts {extra['contacts']:.1f}; failures {fails}")
             pooled[cond] = t.T.reshape(-1)  # participant-major, trial-minor
+        if not {"ilsa", "teleop"} <= set(pooled):
+            continue
         d = pooled["ilsa"] - pooled["teleop"]
         p = wilcoxon(pooled["ilsa"], pooled["teleop"]).pvalue if np.any(d != 0) else float("nan")
         print(f"  ILSA - teleop, 4 trials pooled: {d.mean():+.1f} s ({100 * d.mean() / pooled['teleop'].mean():+.1f}%), "
@@ -115,12 +120,17 @@ def main() -> None:
                     help="directory of the cached pretrained checkpoints")
     ap.add_argument("--json", default="", help="write every trial's numbers here")
     ap.add_argument("--quiet", action="store_true")
+    ap.add_argument("--conditions", default=",".join(CONDITIONS), help="subset of teleop,static,ilsa")
+    ap.add_argument("--variant", default="ilsa", help="the update variant of the 'ilsa' condition")
+    ap.add_argument("--model", default="default", help="model config name (ilsa.model.MODEL_CONFIGS)")
+    ap.add_argument("--epochs", type=int, default=None, help="update epochs (default: the train config's)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     t0 = time.perf_counter()
     rows = []
     for name in args.tasks.split(","):
-        rows += run_task(name, args.participants, Path(args.cache), not args.quiet)
+        rows += run_task(name, args.participants, Path(args.cache), not args.quiet,
+                         tuple(args.conditions.split(",")), args.variant, args.model, args.epochs)
     report(rows)
     print(f"\nwall {time.perf_counter() - t0:.0f} s, torch threads 1, load {os.getloadavg()[0]:.1f}")
     if args.json:
