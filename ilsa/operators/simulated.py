@@ -210,11 +210,13 @@ class Experience:
 
     condition: str
     completion_time_s: float  # mean completion time [s]
-    pauses: float = 0.0  # mean pause episodes per trial
-    overrides: float = 0.0  # mean override episodes per trial
+    pauses: float = 0.0  # mean pause episodes per trial (provenance; answers use paused_share)
+    overrides: float = 0.0  # mean override episodes per trial (provenance; answers use hand_share)
     contacts: float = 0.0  # mean obstacle-contact onsets per trial
     mode_switches: float = 0.0  # mean rotation-mode switches per trial
     success_rate: float = 1.0  # fraction of trials completed
+    paused_share: float = 0.0  # mean fraction of a trial's steps the robot stood paused against the user's push
+    hand_share: float = 0.0  # mean fraction of the moving steps the participant drove by hand (teleoperation: 1)
 
     @classmethod
     def from_results(cls, condition: str, results: list) -> Experience:
@@ -224,6 +226,12 @@ class Experience:
         s = [r.summary for r in results]
         switches = [sum(1 for a, b in zip(r.records, r.records[1:]) if a.rotation_mode != b.rotation_mode)
                     + (1 if r.records and r.records[0].rotation_mode else 0) for r in results]
+        paused, hand = [], []
+        for r in results:
+            modes = [rec.executed for rec in r.records]
+            n_user, n_robot = modes.count(Executed.USER), modes.count(Executed.ROBOT)
+            paused.append(modes.count(Executed.PAUSED) / max(1, len(modes)))
+            hand.append(n_user / max(1, n_user + n_robot))
         return cls(
             condition=condition,
             completion_time_s=float(np.mean([x.completion_time_s for x in s])),
@@ -232,25 +240,36 @@ class Experience:
             contacts=float(np.mean([x.contacts for x in s])),
             mode_switches=float(np.mean(switches)),
             success_rate=float(np.mean([x.success for x in s])),
+            paused_share=float(np.mean(paused)),
+            hand_share=float(np.mean(hand)),
         )
 
 
 LIKERT_REFERENCE_TIME_S = 60.0
 """[s] completion time that feels neither slow nor fast (the order of the paper's trial times)."""
 LIKERT_BASE = 5.0
-"""Answer (1-7) of a participant whose trials went without pauses, overrides, contacts or delay."""
+"""Answer (1-7) of a participant whose trials went without pauses, contacts, hand driving or delay."""
 LIKERT_WEIGHTS: dict[str, dict[str, float]] = {
-    # scale points per unit of: pauses, overrides, contacts, mode switches (per trial),
-    # extra time (per reference time beyond it, negative when faster), failed-trial fraction.
-    # Each item falls with the experiences a person would plausibly blame for it.
-    "feel_in_control": {"pauses": -0.25, "overrides": -0.20, "contacts": -0.20, "time": -0.3, "fail": -1.5},
-    "low_mental_effort": {"overrides": -0.15, "contacts": -0.10, "switches": -0.25, "time": -0.8, "fail": -1.0},
-    "intuitiveness": {"pauses": -0.20, "overrides": -0.15, "switches": -0.20, "time": -0.4, "fail": -1.0},
-    "ease_of_task_completion": {"pauses": -0.10, "contacts": -0.20, "switches": -0.10, "time": -1.0, "fail": -2.0},
-    "smooth_motions": {"pauses": -0.30, "overrides": -0.10, "contacts": -0.25, "switches": -0.15, "time": -0.3},
-    "precise_motions": {"contacts": -0.35, "overrides": -0.10, "time": -0.3, "fail": -1.0},
-    "no_errors": {"pauses": -0.20, "contacts": -0.45, "overrides": -0.15, "fail": -2.0},
+    # scale points per unit of: paused (share of the trial the robot stood still against the
+    # participant's push, 0..1), hand (share of the moving time driven by hand, 0..1; teleoperation
+    # 1), contacts and mode switches (per trial), extra time (per reference time beyond it,
+    # negative when faster), failed-trial fraction. Each item falls with the experiences a person
+    # would plausibly blame for it; driving by hand costs effort but is the feeling of control.
+    "feel_in_control": {"paused": -3.0, "hand": 0.5, "contacts": -0.20, "time": -0.3, "fail": -1.5},
+    "low_mental_effort": {"hand": -2.0, "paused": -1.0, "contacts": -0.10, "switches": -0.25, "time": -0.8,
+                          "fail": -1.0},
+    "intuitiveness": {"paused": -2.0, "hand": -0.5, "switches": -0.20, "time": -0.4, "fail": -1.0},
+    "ease_of_task_completion": {"hand": -1.0, "paused": -1.0, "contacts": -0.20, "switches": -0.10, "time": -1.0,
+                                "fail": -2.0},
+    "smooth_motions": {"paused": -4.0, "contacts": -0.25, "switches": -0.15, "time": -0.3},
+    "precise_motions": {"contacts": -0.35, "paused": -1.0, "time": -0.3, "fail": -1.0},
+    "no_errors": {"paused": -2.0, "contacts": -0.45, "fail": -2.0},
 }
+"""Why shares and not counts: the released override cycle (`ilsa.arbitration`, 0.3 s obeyed, 0.4 s
+stopped) cuts one continuous correction into many pause and override episodes, so their counts
+measure the cycle's parameters, not what the participant lived through (measured: 40-100 pause
+episodes per shared-autonomy trial; count weights saturated every answer at 1). The share of time
+stopped and the share driven by hand do not change when the same correction is cut finer."""
 
 
 class SimulatedParticipant:
@@ -622,8 +641,8 @@ class SimulatedParticipant:
         leniency plus `LIKERT_WEIGHTS` times the experience, plus noise, rounded and clipped."""
         g = rng if rng is not None else self.rng
         x = {
-            "pauses": experience.pauses,
-            "overrides": experience.overrides,
+            "paused": experience.paused_share,
+            "hand": experience.hand_share,
             "contacts": experience.contacts,
             "switches": experience.mode_switches,
             "time": experience.completion_time_s / LIKERT_REFERENCE_TIME_S - 1.0,

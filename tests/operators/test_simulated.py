@@ -129,9 +129,22 @@ def test_likert_answers_fall_with_pauses_contacts_and_slow_trials():
     p = SimulatedParticipant(ParticipantProfile(), np.random.default_rng(1))
     g = np.random.default_rng(0)
     smooth = np.mean([list(p.answer_likert(_exp(), g).values()) for _ in range(200)], axis=0)
-    rough = np.mean([list(p.answer_likert(_exp(pauses=6, overrides=4, contacts=3, completion_time_s=150), g).values())
+    rough = np.mean([list(p.answer_likert(_exp(paused_share=0.3, hand_share=0.5, contacts=3,
+                                                completion_time_s=150), g).values())
                      for _ in range(200)], axis=0)
     assert np.all(rough < smooth - 0.5)
+
+
+def test_likert_answers_depend_on_the_share_of_time_paused_not_on_how_finely_it_is_cut():
+    p = SimulatedParticipant(ParticipantProfile(), np.random.default_rng(1))
+    few = p.answer_likert(_exp(paused_share=0.2, pauses=3, overrides=2), np.random.default_rng(4))
+    many = p.answer_likert(_exp(paused_share=0.2, pauses=80, overrides=40), np.random.default_rng(4))
+    assert few == many
+    effort = LIKERT_ITEMS.index("low_mental_effort")
+    g = np.random.default_rng(0)
+    by_hand = np.mean([list(p.answer_likert(_exp(hand_share=1.0), g).values())[effort] for _ in range(200)])
+    assisted = np.mean([list(p.answer_likert(_exp(hand_share=0.1), g).values())[effort] for _ in range(200)])
+    assert by_hand < assisted - 1.0  # driving everything by hand takes more effort
 
 
 def test_experience_is_the_mean_over_trials_and_counts_mode_switches():
@@ -139,6 +152,7 @@ def test_experience_is_the_mean_over_trials_and_counts_mode_switches():
     e = Experience.from_results("teleop", [r1, r2])
     assert e.completion_time_s == pytest.approx((r1.summary.completion_time_s + r2.summary.completion_time_s) / 2)
     assert e.mode_switches >= 1 and e.success_rate == 1.0
+    assert e.hand_share == 1.0 and e.paused_share == 0.0  # teleoperation: everything by hand, never paused
 
 
 def test_a_hand_pressed_against_an_obstacle_without_moving_pulls_back_against_the_press():
