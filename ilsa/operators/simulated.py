@@ -287,6 +287,7 @@ class SimulatedParticipant:
         self._trial_rng = self.rng
         self._task: TaskSpec | None = None
         self._layout: Layout | None = None
+        self._pull_dir: np.ndarray | None = None
 
     # -- trial set-up -----------------------------------------------------------------------
     def reset(self, task: TaskSpec, layout: Layout, condition: str, control_dt: float,
@@ -313,6 +314,7 @@ class SimulatedParticipant:
         self._stick: str | None = None  # "xy" / "z": the one stick a correction uses; None: both
         self._target_obj: str | None = None
         self._carry_goal: np.ndarray | None = None  # where the held object goes (3,) [m]
+        self._pull_dir: np.ndarray | None = None  # the slide a held handle moves along (unit, 3,)
         self._arrived = False  # at the phase target (translation done)
         self._prev_obj: np.ndarray | None = None  # last seen position of the object to grasp
 
@@ -341,6 +343,10 @@ class SimulatedParticipant:
         # the participant watches the handle, not the fingers; the hand can only go where it can
         pulling = p.subtask == "open" and obs.grasped is not None and obs.grasped in obs.objects
         self._carry_goal = target.copy() if pulling else None
+        self._pull_dir = None
+        if pulling:
+            d = target - np.asarray(obs.objects[obs.grasped], float)
+            self._pull_dir = d / max(float(np.linalg.norm(d)), 1e-9)
         # a target at an object (cup, handle, bottle) follows the object if it gets pushed
         self._target_obj = next((k for k in self._layout.objects if k != obs.grasped
                                  and np.linalg.norm(self._layout.obj(k) - p.target_pos) < 1e-3), None)
@@ -502,7 +508,14 @@ class SimulatedParticipant:
         e = self._trial_rng.normal(0.0, self.profile.perception * dist, size=3)
         sight = final - EYE
         sight = sight / max(float(np.linalg.norm(sight)), 1e-9)
-        return e + (self.profile.depth_factor - 1.0) * float(e @ sight) * sight
+        e = e + (self.profile.depth_factor - 1.0) * float(e @ sight) * sight
+        if self._pull_dir is not None:
+            # pulling a handle on a slide, the hand can only go along it: a person judges how far
+            # to pull, not a point in space (measured: a 5 cm height error in the pull target had
+            # the participant push the handle down against its slide, and steer back and forth
+            # along it, until the 300 s time-out)
+            e = float(e @ self._pull_dir) * self._pull_dir
+        return e
 
     def _sub_goal(self, final: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Where the current submovement aims (3,): the believed target, on the axes of the one

@@ -186,6 +186,30 @@ def test_a_hand_pressed_against_an_obstacle_without_moving_pulls_back_against_th
     assert op2._backoff_until < 0
 
 
+def test_pulling_a_drawer_the_participant_misjudges_only_how_far_to_pull():
+    from ilsa.robot import Observation
+    from ilsa.tasks.base import HOME_RPY
+
+    task = get_task("pill")
+    layout = task.sample_layouts(21, 1)[0]
+    phases = task.phases(layout)
+    handle = np.asarray(phases[0].target_pos, float)
+    op = SimulatedParticipant(ParticipantProfile(perception=0.12, depth_factor=3.0), np.random.default_rng(0))
+    op.reset(task, layout, "static", 0.05, rng=np.random.default_rng(3))
+    objs = {k: np.asarray(layout.obj(k), float) for k in layout.objects}
+    objs["handle"] = handle
+    obs = Observation(time_s=5.0, ee_pos=handle.copy(), ee_rpy=np.asarray(HOME_RPY, float), gripper=1.0,
+                      objects=objs, phase=1, grasped="handle")
+    op._new_phase(obs)
+    slide = np.asarray(phases[1].target_pos, float) - handle
+    slide /= np.linalg.norm(slide)
+    errs = np.array([op._perceive(handle, np.asarray(phases[1].target_pos, float)) for _ in range(200)])
+    across = errs - np.outer(errs @ slide, slide)
+    assert np.abs(errs @ slide).max() > 0.005  # it does misjudge the pull ...
+    assert np.abs(across).max() < 1e-9  # ... but never aims off the slide (measured: a 5 cm height
+    # error had a participant push the held handle down against its slide until the 300 s time-out)
+
+
 def test_endpoint_errors_are_elongated_along_the_line_of_sight():
     from ilsa.operators.simulated import EYE
     prof = ParticipantProfile(perception=0.1, depth_factor=2.5)
