@@ -6,7 +6,9 @@ and three MLPs.
     e_u = user_encoder(a_u)                                (B, D)
     a_f = tanh(f_head([h, e_u]))                           final action F''(s, a_u)
 
-`h` is the transformer output at the last (newest) token; the attention is causal (robomimic). All
+`m_head` and `user_encoder` are the paper's two-hidden-layer MLPs by default; the released code
+has a single Linear for each (`ModelConfig.m_head_layers`, `user_layers` = 0; the `released`
+config). `h` is the transformer output at the last (newest) token; the attention is causal (robomimic). All
 transformer parameters (state embedding, positional embedding, blocks, final LayerNorm) live under
 the attribute `transformer`, so their state-dict keys start with ``transformer.``; the three MLPs
 (`m_head`, `user_encoder`, `f_head`) each have two hidden layers of `mlp_hidden` with ReLU (paper).
@@ -45,6 +47,8 @@ class ModelConfig:
     dropout: float = 0.1  # embedding/attention/block-output dropout (robomimic)
     mlp_hidden: int = 128  # width of the two hidden layers of each of the three MLPs
     block_mlp_ratio: int = 4  # transformer block MLP width = ratio * embed, GELU (robomimic)
+    m_head_layers: int = 2  # hidden layers of the a_m head: 2 (paper's MLP) or 0 (released code: linear decoder)
+    user_layers: int = 2  # hidden layers of the user encoder: 2 (paper's MLP) or 0 (released code: one Linear)
     state_dim: int = STATE_DIM  # input state size (ilsa.state)
     user_dim: int = USER_DIM  # user action size
     action_dim: int = ACTION_DIM  # output action size
@@ -54,6 +58,10 @@ class ModelConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
                 raise ConfigError(f"model config {name} must be a positive integer; got {v!r}")
+        for name in ("m_head_layers", "user_layers"):
+            if getattr(self, name) not in (0, 2):
+                raise ConfigError(f"model config {name} must be 0 (linear) or 2 (two hidden layers); "
+                                  f"got {getattr(self, name)!r}")
         if self.embed % self.heads:
             raise ConfigError(f"model config embed ({self.embed}) must be divisible by heads ({self.heads})")
         if not 0.0 <= self.dropout < 1.0:
@@ -77,8 +85,9 @@ MODEL_CONFIGS.register(
     ModelConfig(context=10, embed=512, layers=6, heads=8, dropout=0.1, mlp_hidden=1024),
 )
 MODEL_CONFIGS.register(
-    "released",  # the authors' released configs
-    ModelConfig(context=10, embed=256, layers=3, heads=4, dropout=0.1, mlp_hidden=512),
+    "released",  # the authors' released configs: linear a_m decoder and user encoder, one MLP for a_f
+    ModelConfig(context=10, embed=256, layers=3, heads=4, dropout=0.1, mlp_hidden=512, m_head_layers=0,
+                user_layers=0),
 )
 MODEL_CONFIGS.register(
     "default",  # chosen by measurement on the 2-core CPU sandbox (docs/bench/learning.md)
@@ -150,8 +159,11 @@ class Transformer(nn.Module):
         return self.ln_f(x[:, -1])  # (B, D)
 
 
-def _mlp(n_in: int, hidden: int, n_out: int) -> nn.Sequential:
-    """Two hidden layers of `hidden` units with ReLU, then a linear output (paper appendix A)."""
+def _mlp(n_in: int, hidden: int, n_out: int, layers: int = 2) -> nn.Sequential:
+    """`layers` (2 or 0) hidden layers of `hidden` units with ReLU, then a linear output (paper
+    appendix A: 2; 0 is a single Linear, the released code's a_m decoder and user encoder)."""
+    if layers == 0:
+        return nn.Sequential(nn.Linear(n_in, n_out))
     return nn.Sequential(
         nn.Linear(n_in, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, n_out)
     )
@@ -164,8 +176,8 @@ class ActionModel(nn.Module):
         super().__init__()
         self.config = cfg
         self.transformer = Transformer(cfg)
-        self.m_head = _mlp(cfg.embed, cfg.mlp_hidden, cfg.action_dim)
-        self.user_encoder = _mlp(cfg.user_dim, cfg.mlp_hidden, cfg.embed)
+        self.m_head = _mlp(cfg.embed, cfg.mlp_hidden, cfg.action_dim, cfg.m_head_layers)
+        self.user_encoder = _mlp(cfg.user_dim, cfg.mlp_hidden, cfg.embed, cfg.user_layers)
         self.f_head = _mlp(2 * cfg.embed, cfg.mlp_hidden, cfg.action_dim)
         self.apply(self._init)
         # GPT-2 style: residual output projections scaled by 1/sqrt(2 * layers)

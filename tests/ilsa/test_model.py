@@ -8,6 +8,7 @@ from ilsa.model import MODEL_CONFIGS, ActionModel, ModelConfig, get_model_config
 def test_named_configs_have_the_documented_sizes():
     r = get_model_config("released")
     assert (r.layers, r.embed, r.heads, r.mlp_hidden, r.dropout) == (3, 256, 4, 512, 0.1)
+    assert (r.m_head_layers, r.user_layers) == (0, 0)  # the released code's linear decoder / encoder
     p = get_model_config("paper")
     assert (p.layers, p.embed, p.heads, p.mlp_hidden, p.context) == (6, 512, 8, 1024, 10)
     assert set(MODEL_CONFIGS.names()) >= {"paper", "released", "default", "test"}
@@ -21,6 +22,19 @@ def test_unknown_config_name_lists_valid_names():
 def test_bad_config_values_are_rejected():
     with pytest.raises(ConfigError, match="divisible"):
         ModelConfig(embed=30, heads=4)
+    with pytest.raises(ConfigError, match="m_head_layers must be 0 .linear. or 2"):
+        ModelConfig(m_head_layers=1)
+
+
+def test_linear_heads_are_single_linear_layers_and_the_mlps_have_two_hidden_layers():
+    cfg = ModelConfig(embed=16, layers=1, heads=2, mlp_hidden=32, m_head_layers=0, user_layers=0)
+    lin = ActionModel(cfg)
+    assert [type(x).__name__ for x in lin.m_head] == ["Linear"] and lin.m_head[0].in_features == 16
+    assert [type(x).__name__ for x in lin.user_encoder] == ["Linear"] and lin.user_encoder[0].out_features == 16
+    mlp = ActionModel(ModelConfig(embed=16, layers=1, heads=2, mlp_hidden=32))
+    assert sum(type(x).__name__ == "Linear" for x in mlp.m_head) == 3
+    a_m, a_f = lin(torch.randn(4, 10, 23), torch.randn(4, 3))
+    assert a_m.shape == a_f.shape == (4, 6)
 
 
 def test_forward_shapes_and_range():
