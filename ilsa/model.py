@@ -15,7 +15,8 @@ the attribute `transformer`, so their state-dict keys start with ``transformer.`
 The released code's "subtask finished" head is left out: here the phase advances by the task's
 progress rule (`TaskSpec.update_progress`), not by the policy.
 
-Named configurations (`MODEL_CONFIGS`, `get_model_config`): `paper`, `released`, `default`, `test`;
+Named configurations (`MODEL_CONFIGS`, `get_model_config`): `paper`, `released`, `default`,
+`default-linear`, `test`;
 see `docs/bench/learning.md` for how `default` was chosen.
 """
 
@@ -92,6 +93,11 @@ MODEL_CONFIGS.register(
 MODEL_CONFIGS.register(
     "default",  # chosen by measurement on the 2-core CPU sandbox (docs/bench/learning.md)
     ModelConfig(context=10, embed=64, layers=1, heads=4, dropout=0.1, mlp_hidden=128),
+)
+MODEL_CONFIGS.register(
+    "default-linear",  # the default sizes with the released code's linear a_m decoder and user encoder
+    ModelConfig(context=10, embed=64, layers=1, heads=4, dropout=0.1, mlp_hidden=128, m_head_layers=0,
+                user_layers=0),
 )
 MODEL_CONFIGS.register(
     "test",  # tiny, for fast tests only

@@ -11,11 +11,13 @@ def test_named_configs_have_the_documented_sizes():
     assert (r.m_head_layers, r.user_layers) == (0, 0)  # the released code's linear decoder / encoder
     p = get_model_config("paper")
     assert (p.layers, p.embed, p.heads, p.mlp_hidden, p.context) == (6, 512, 8, 1024, 10)
-    assert set(MODEL_CONFIGS.names()) >= {"paper", "released", "default", "test"}
+    assert set(MODEL_CONFIGS.names()) >= {"paper", "released", "default", "default-linear", "test"}
+    d, dl = get_model_config("default"), get_model_config("default-linear")
+    assert (dl.embed, dl.layers, dl.mlp_hidden, dl.m_head_layers, dl.user_layers) == (d.embed, d.layers, d.mlp_hidden, 0, 0)
 
 
 def test_unknown_config_name_lists_valid_names():
-    with pytest.raises(UnknownNameError, match=r"unknown model config 'huge'; valid: paper, released, default, test"):
+    with pytest.raises(UnknownNameError, match=r"unknown model config 'huge'; valid: paper, released, default, default-linear, test"):
         get_model_config("huge")
 
 
