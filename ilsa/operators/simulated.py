@@ -116,7 +116,12 @@ tool centre point before closing: a person closes the hand with the object betwe
 not at the fingertips (the middle of the simulator's grasp window `ilsa.sim.env.GRASP_X_RANGE`,
 -0.03..0.006 m object-minus-TCP, is about 1.2 cm)."""
 PUSH_TOL = 0.002
-"""[m] per-step motion of the object to be grasped that shows the participant the hand is pushing it."""
+"""[m] motion of the object to be grasped within `PUSH_WINDOW_S` that shows the participant the hand
+is pushing it."""
+PUSH_WINDOW_S = 0.25
+"""[s] time over which the participant sees an object move (measured: judged per 50 ms step, a
+hand creeping at ~1.2 mm per step pushed a pill bottle 6 cm and off the housing unnoticed; the
+trial ran to the 300 s time-out while the bottle rolled away on the table)."""
 PUSH_NEAR = 0.06
 """[m] ... when the object is this close to the tool centre point."""
 TRACK_LIMIT = 0.15
@@ -316,7 +321,8 @@ class SimulatedParticipant:
         self._carry_goal: np.ndarray | None = None  # where the held object goes (3,) [m]
         self._pull_dir: np.ndarray | None = None  # the slide a held handle moves along (unit, 3,)
         self._arrived = False  # at the phase target (translation done)
-        self._prev_obj: np.ndarray | None = None  # last seen position of the object to grasp
+        # recent positions of the object to grasp, over PUSH_WINDOW_S
+        self._obj_seen: deque[np.ndarray] = deque(maxlen=max(1, int(round(PUSH_WINDOW_S / self._dt))) + 1)
 
     def close(self) -> None:
         pass
@@ -350,6 +356,7 @@ class SimulatedParticipant:
         # a target at an object (cup, handle, bottle) follows the object if it gets pushed
         self._target_obj = next((k for k in self._layout.objects if k != obs.grasped
                                  and np.linalg.norm(self._layout.obj(k) - p.target_pos) < 1e-3), None)
+        self._obj_seen.clear()  # a new object to watch (or none)
         self._idx = 1
         self._tol = self.profile.align_tol
         self._await_until = None
@@ -411,9 +418,9 @@ class SimulatedParticipant:
         # translation: follow the route to the phase target
         if self._target_obj is not None and self._target_obj in obs.objects:
             obj = np.asarray(obs.objects[self._target_obj], dtype=float)
-            pushed = (self._prev_obj is not None and np.linalg.norm(obj - self._prev_obj) > PUSH_TOL
+            self._obj_seen.append(obj)
+            pushed = (len(self._obj_seen) > 1 and np.linalg.norm(obj - self._obj_seen[0]) > PUSH_TOL
                       and np.linalg.norm(obj - pos) < PUSH_NEAR)
-            self._prev_obj = obj
             home = self._layout.obj(self._target_obj)
             off = obj - home  # a nudged object is followed a few cm, never chased across the table
             if np.linalg.norm(off) > TRACK_LIMIT:

@@ -210,6 +210,32 @@ def test_pulling_a_drawer_the_participant_misjudges_only_how_far_to_pull():
     # error had a participant push the held handle down against its slide until the 300 s time-out)
 
 
+def test_a_slowly_pushed_object_is_noticed_and_gripped():
+    from ilsa.robot import Observation, StepEvents
+    from ilsa.tasks.base import HOME_RPY
+
+    task = get_task("pill")
+    layout = task.sample_layouts(21, 1)[0]
+    bottle0 = np.asarray(layout.obj("bottle"), float)
+    op = SimulatedParticipant(ParticipantProfile(reaction_s=0.0, noise=0.0), np.random.default_rng(0))
+    op.reset(task, layout, "teleop", 0.05, rng=np.random.default_rng(0))
+    gripped_at = None
+    for i in range(12):  # the hand creeps 1 mm per 50 ms step and pushes the bottle along (+x)
+        bottle = bottle0 + np.array([0.001 * i, 0.0, 0.0])
+        objs = {k: np.asarray(layout.obj(k), float) for k in layout.objects}
+        objs["bottle"] = bottle
+        obs = Observation(time_s=20.0 + 0.05 * i, ee_pos=bottle - np.array([0.01, 0.0, 0.0]),
+                          ee_rpy=np.asarray(HOME_RPY, float), gripper=0.0, objects=objs, phase=2,
+                          drawer_opening=0.14)
+        op.act(obs, StepEvents(), None)
+        if op._pending == "grip":
+            gripped_at = i
+            break
+    # seen within about PUSH_WINDOW_S (measured: judged per step, such a push went unnoticed and the
+    # bottle was pushed off the housing; the trial timed out at 300 s)
+    assert gripped_at is not None and gripped_at <= 7
+
+
 def test_endpoint_errors_are_elongated_along_the_line_of_sight():
     from ilsa.operators.simulated import EYE
     prof = ParticipantProfile(perception=0.1, depth_factor=2.5)
