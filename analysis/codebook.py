@@ -70,6 +70,8 @@ TRIALS_CODEBOOK: dict[str, dict] = {
     "overrides": {"Description": "number of user-override episodes (runs of steps where the user's action was executed under shared autonomy)"},
     "pauses": {"Description": "number of pause episodes (disagreement: the robot paused to alert the user)"},
     "contacts": {"Description": "number of new obstacle contacts (contact onsets)"},
+    "pause_steps": {"Description": "control steps the robot stood paused on a disagreement (divide by steps for the share of the trial)"},
+    "override_steps": {"Description": "control steps the user's translation was executed under shared autonomy (0 under teleoperation)"},
     "timed_out": {"Description": "the trial ended at the time-out", "Levels": {"True": "timed out", "False": "ended by success"}},
     "study_kind": {"Description": "which study the trial belongs to", "Levels": STUDY_KIND_LEVELS},
     "variant": {"Description": "model variant: the ablation variant, or the update variant of the user study's ILSA/static condition (empty for teleoperation)", "Levels": VARIANT_LEVELS},

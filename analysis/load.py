@@ -39,6 +39,8 @@ TRIAL_COLUMNS: list[str] = [
     "overrides",
     "pauses",
     "contacts",
+    "pause_steps",
+    "override_steps",
     "timed_out",
     "study_kind",
     "variant",
@@ -159,6 +161,8 @@ def trial_row(log: Any, path: str) -> dict:
         "overrides": int(summary.get("overrides", 0) or 0),
         "pauses": int(summary.get("pauses", 0) or 0),
         "contacts": int(summary.get("contacts", 0) or 0),
+        "pause_steps": summary.get("pause_steps"),
+        "override_steps": summary.get("override_steps"),
         "timed_out": bool(summary.get("timed_out", False)),
         "study_kind": study_kind,
         "variant": None if variant is None else str(variant),
@@ -181,7 +185,7 @@ def trials_frame(rows: Iterable[dict]) -> pd.DataFrame:
     df = pd.DataFrame(list(rows), columns=TRIAL_COLUMNS)
     for col in ("trial", "overrides", "pauses", "contacts"):
         df[col] = df[col].astype("int64")
-    for col in ("experiment", "steps", "seed"):
+    for col in ("experiment", "steps", "seed", "pause_steps", "override_steps"):
         df[col] = pd.to_numeric(df[col], errors="coerce").astype("Int64")
     for col in ("success", "timed_out", "simulated", "recovered"):
         df[col] = df[col].astype(bool)

@@ -1,5 +1,6 @@
-"""Per condition x task x trial: completion time (mean, median), pauses, overrides, contacts and
-unsuccessful trials, from an analysis's trials.csv (the mechanism table of docs/results.md).
+"""Per condition x task x trial: completion time (mean, median), pauses, overrides, contacts, the
+share of steps paused and unsuccessful trials, from an analysis's trials.csv (the mechanism table
+of docs/results.md).
 
     python bench/results_tables.py data/full_study/analysis/trials.csv
 """
@@ -16,6 +17,9 @@ def mechanism_table(trials: pd.DataFrame, by: list[str]) -> pd.DataFrame:
     g = trials.groupby(by)
     out = g[["completion_time_s", "pauses", "overrides", "contacts"]].mean().round(1)
     out.columns = ["mean time [s]", "pauses", "overrides", "contacts"]
+    if "pause_steps" in trials and trials["pause_steps"].notna().all():
+        share = trials["pause_steps"] / trials["steps"]
+        out["paused [% of steps]"] = (100 * share.groupby([trials[c] for c in by]).mean()).round(1).values
     out["median time [s]"] = g["completion_time_s"].median().round(1)
     out["unsuccessful"] = g["success"].apply(lambda s: int((~s.astype(bool)).sum()))
     out["n"] = g.size()

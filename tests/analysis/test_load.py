@@ -46,6 +46,9 @@ def test_intact_study_loads_every_trial_with_values_equal_to_the_platform_reader
     assert row["completion_time_s"] == log.summary["completion_time_s"]
     assert row["overrides"] == log.summary["overrides"] and row["pauses"] == log.summary["pauses"]
     assert row["contacts"] == log.summary["contacts"] and row["steps"] == len(log.steps) == 60
+    paused = sum(1 for st in log.steps if (getattr(st, "executed", None) or st["executed"]) in ("paused", Executed.PAUSED))
+    assert row["pause_steps"] == log.summary["pause_steps"] == paused
+    assert row["override_steps"] == log.summary["override_steps"]
     assert (row["participant"], row["group"], row["condition"], row["task"], row["trial"]) == ("P000000", "G1", "ilsa", "cereal", 3)
     assert bool(row["simulated"]) and not bool(row["recovered"])
     assert len(loaded.likert) == len(read_questionnaires(study)) == 2 * 2 * 2 * 7
