@@ -40,6 +40,25 @@ from ilsa.trial import run_trial
 from ilsa.variants import get_variant
 
 CONDITIONS = ("teleop", "static", "ilsa")
+DEFAULT_CACHE = os.path.join(tempfile.gettempdir(), "ilsa-e2e")
+
+
+def participant_trials(task, p: int) -> tuple[ParticipantProfile, list]:
+    """Simulated participant p of the e2e benchmarks: its profile (seed 1000 + p) and its 4 layouts
+    (`task.sample_layouts(500 + p, 4)`); trial k's operator comes from `trial_operator`."""
+    return ParticipantProfile.sample(np.random.default_rng(1000 + p)), task.sample_layouts(500 + p, 4)
+
+
+def trial_operator(profile: ParticipantProfile, k: int) -> SimulatedParticipant:
+    """The participant for trial k (0-based) of the e2e benchmarks: operator noise from seed 7 + k."""
+    return SimulatedParticipant(profile, np.random.default_rng(7 + k))
+
+
+def add_common_args(ap: argparse.ArgumentParser, participants: int) -> None:
+    """--tasks, --participants and --cache, shared by the e2e benchmark scripts."""
+    ap.add_argument("--tasks", default="cereal,pill")
+    ap.add_argument("--participants", type=int, default=participants)
+    ap.add_argument("--cache", default=DEFAULT_CACHE, help="directory of the cached pretrained checkpoints")
 
 
 def pretrained(task_name: str, cache: Path, model_name: str = "default"):
@@ -66,12 +85,11 @@ def run_task(task_name: str, participants: int, cache: Path, verbose: bool, cond
     robot = MujocoRobot(task, SimConfig())
     rows = []
     for p in range(participants):
-        profile = ParticipantProfile.sample(np.random.default_rng(1000 + p))
-        layouts = task.sample_layouts(500 + p, 4)
+        profile, layouts = participant_trials(task, p)
         for cond in conditions:
             m, new = model, []
             for k, layout in enumerate(layouts):
-                op = SimulatedParticipant(profile, np.random.default_rng(7 + k))
+                op = trial_operator(profile, k)
                 pol = None if cond == "teleop" else Policy(m, norm)
                 res = run_trial(robot, task, layout, cond, op, policy=pol, seed=k)
                 s = res.summary
@@ -114,10 +132,7 @@ def report(rows: list[dict]) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--tasks", default="cereal,pill")
-    ap.add_argument("--participants", type=int, default=4)
-    ap.add_argument("--cache", default=os.path.join(tempfile.gettempdir(), "ilsa-e2e"),
-                    help="directory of the cached pretrained checkpoints")
+    add_common_args(ap, participants=4)
     ap.add_argument("--json", default="", help="write every trial's numbers here")
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--conditions", default=",".join(CONDITIONS), help="subset of teleop,static,ilsa")

@@ -14,15 +14,12 @@ from __future__ import annotations
 
 import argparse
 import collections
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from e2e_check import pretrained
-from ilsa.operators.simulated import ParticipantProfile, SimulatedParticipant
+from e2e_check import add_common_args, participant_trials, pretrained, trial_operator
 from ilsa.policy import Policy
 from ilsa.sim import MujocoRobot, SimConfig
 from ilsa.tasks import get_task
@@ -34,10 +31,10 @@ def breakdown(task_name: str, participants: int, cache: Path) -> None:
     model, norm = pretrained(task_name, cache)
     robot = MujocoRobot(task, SimConfig())
     for p in range(participants):
-        profile = ParticipantProfile.sample(np.random.default_rng(1000 + p))
-        layout = task.sample_layouts(500 + p, 4)[0]
+        profile, layouts = participant_trials(task, p)
+        layout = layouts[0]
         for cond in ("teleop", "static"):
-            op = SimulatedParticipant(profile, np.random.default_rng(7))
+            op = trial_operator(profile, 0)
             pol = None if cond == "teleop" else Policy(model, norm)
             res = run_trial(robot, task, layout, cond, op, policy=pol, seed=0)
             dt = robot.control_dt
@@ -54,10 +51,7 @@ def breakdown(task_name: str, participants: int, cache: Path) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--tasks", default="cereal,pill")
-    ap.add_argument("--participants", type=int, default=2)
-    ap.add_argument("--cache", default=os.path.join(tempfile.gettempdir(), "ilsa-e2e"),
-                    help="directory of the cached pretrained checkpoints (shared with e2e_check.py)")
+    add_common_args(ap, participants=2)
     args = ap.parse_args()
     torch.set_num_threads(1)
     for name in args.tasks.split(","):

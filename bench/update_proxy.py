@@ -28,17 +28,15 @@ from __future__ import annotations
 
 import argparse
 import os
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from e2e_check import pretrained
+from e2e_check import add_common_args, participant_trials, pretrained, trial_operator
 from ilsa.correction import correct_trajectory
 from ilsa.kinematic import generate_kinematic
-from ilsa.operators.simulated import ParticipantProfile, SimulatedParticipant
 from ilsa.policy import Policy
 from ilsa.sim import MujocoRobot, SimConfig
 from ilsa.tasks import get_task
@@ -65,20 +63,19 @@ def corrected_trials(task, model, normalizer, participants: int) -> list[list]:
     robot = MujocoRobot(task, SimConfig())
     out = []
     for p in range(participants):
-        profile = ParticipantProfile.sample(np.random.default_rng(1000 + p))
+        profile, layouts = participant_trials(task, p)
         row = []
-        for k, layout in enumerate(task.sample_layouts(500 + p, 4)):
-            op = SimulatedParticipant(profile, np.random.default_rng(7 + k))
-            res = run_trial(robot, task, layout, "static", op, policy=Policy(model, normalizer), seed=k)
+        for k, layout in enumerate(layouts):
+            res = run_trial(robot, task, layout, "static", trial_operator(profile, k),
+                            policy=Policy(model, normalizer), seed=k)
             row.append(correct_trajectory(res.records, task, layout))
         out.append(row)
     return out
 
 
-def score(task_name: str, variant: str, model_name: str, data: list[list], cache: Path) -> dict:
-    task = get_task(task_name)
-    kin = generate_kinematic(task, seed=0)
-    model, norm = pretrained(task_name, cache, model_name)
+def score(model, norm, kin, variant: str, data: list[list]) -> dict:
+    """The proxy's scores of `variant` updates of the pretrained (`model`, `norm`) on `data`
+    (`corrected_trials`), with the kinematic set `kin`; means over participants."""
     fixed, kept, mag, fit = [], [], [], []
     for row in data:
         test = row[3]
@@ -103,12 +100,9 @@ def score(task_name: str, variant: str, model_name: str, data: list[list], cache
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--tasks", default="cereal,pill")
-    ap.add_argument("--participants", type=int, default=5)
+    add_common_args(ap, participants=5)
     ap.add_argument("--variants", default="ilsa,C2")
     ap.add_argument("--models", default="default,default-linear")
-    ap.add_argument("--cache", default=os.path.join(tempfile.gettempdir(), "ilsa-e2e"),
-                    help="directory of the cached pretrained checkpoints")
     args = ap.parse_args()
     torch.set_num_threads(1)
     t0 = time.perf_counter()
@@ -117,11 +111,12 @@ def main() -> None:
     print("|---|---|---|---|---|---|---|---|")
     for task_name in args.tasks.split(","):
         task = get_task(task_name)
+        kin = generate_kinematic(task, seed=0)
         for model_name in args.models.split(","):
             model, norm = pretrained(task_name, cache, model_name)
             data = corrected_trials(task, model, norm, args.participants)  # each model's own static trials
             for variant in args.variants.split(","):
-                r = score(task_name, variant, model_name, data, cache)
+                r = score(model, norm, kin, variant, data)
                 print(f"| {task_name} | {model_name} | {variant} | {r['fixed']:.2f} | {r['kept']:.2f} | "
                       f"{r['mag']:.2f} | {r['fit']:.3f} | {r['n']} |", flush=True)
     print(f"\nwall {time.perf_counter() - t0:.0f} s, torch threads 1, load {os.getloadavg()[0]:.1f}")
