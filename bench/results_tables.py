@@ -18,8 +18,8 @@ def mechanism_table(trials: pd.DataFrame, by: list[str]) -> pd.DataFrame:
     out = g[["completion_time_s", "pauses", "overrides", "contacts"]].mean().round(1)
     out.columns = ["mean time [s]", "pauses", "overrides", "contacts"]
     if "pause_steps" in trials and trials["pause_steps"].notna().all():
-        share = trials["pause_steps"] / trials["steps"]
-        out["paused [% of steps]"] = (100 * share.groupby([trials[c] for c in by]).mean()).round(1).values
+        share = (100 * trials["pause_steps"] / trials["steps"]).rename("share")
+        out["paused [% of steps]"] = share.groupby([trials[c] for c in by]).mean().round(1)
     out["median time [s]"] = g["completion_time_s"].median().round(1)
     out["unsuccessful"] = g["success"].apply(lambda s: int((~s.astype(bool)).sum()))
     out["n"] = g.size()
