@@ -292,7 +292,7 @@ class SimulatedParticipant:
         self._trial_rng = self.rng
         self._task: TaskSpec | None = None
         self._layout: Layout | None = None
-        self._pull_dir: np.ndarray | None = None
+        self._pull_dir: np.ndarray | None = None  # the slide a held handle moves along (unit, 3,); set per phase
 
     # -- trial set-up -----------------------------------------------------------------------
     def reset(self, task: TaskSpec, layout: Layout, condition: str, control_dt: float,
@@ -319,7 +319,6 @@ class SimulatedParticipant:
         self._stick: str | None = None  # "xy" / "z": the one stick a correction uses; None: both
         self._target_obj: str | None = None
         self._carry_goal: np.ndarray | None = None  # where the held object goes (3,) [m]
-        self._pull_dir: np.ndarray | None = None  # the slide a held handle moves along (unit, 3,)
         self._arrived = False  # at the phase target (translation done)
         # recent positions of the object to grasp, over PUSH_WINDOW_S
         self._obj_seen: deque[np.ndarray] = deque(maxlen=max(1, int(round(PUSH_WINDOW_S / self._dt))) + 1)
