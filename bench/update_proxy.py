@@ -21,7 +21,7 @@ the released code's linear a_m decoder and user encoder). Pretrained checkpoints
 `e2e_check.py`.
 
     python bench/update_proxy.py [--tasks cereal,pill] [--participants 5] [--variants ilsa,C2]
-        [--models default,default-linear] [--cache DIR]
+        [--models default,default-linear] [--lr LR] [--epochs N] [--cache DIR]
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +41,7 @@ from ilsa.kinematic import generate_kinematic
 from ilsa.policy import Policy
 from ilsa.sim import MujocoRobot, SimConfig
 from ilsa.tasks import get_task
-from ilsa.training import build_windows, incremental_update
+from ilsa.training import TrainConfig, build_windows, get_train_config, incremental_update
 from ilsa.trial import run_trial
 
 def predict(model, normalizer, traj) -> np.ndarray:
@@ -73,9 +74,10 @@ def corrected_trials(task, model, normalizer, participants: int) -> list[list]:
     return out
 
 
-def score(model, norm, kin, variant: str, data: list[list]) -> dict:
+def score(model, norm, kin, variant: str, data: list[list], train_config: TrainConfig | None = None) -> dict:
     """The proxy's scores of `variant` updates of the pretrained (`model`, `norm`) on `data`
-    (`corrected_trials`), with the kinematic set `kin`; means over participants."""
+    (`corrected_trials`), with the kinematic set `kin` and the update recipe `train_config` (None:
+    the default); means over participants."""
     fixed, kept, mag, fit = [], [], [], []
     for row in data:
         test = row[3]
@@ -84,7 +86,7 @@ def score(model, norm, kin, variant: str, data: list[list]) -> dict:
         m, new = model, []
         for k in range(3):
             new.append(row[k])
-            m, _ = incremental_update(m, norm, kin, new, variant, seed=k)
+            m, _ = incremental_update(m, norm, kin, new, variant, seed=k, train_config=train_config)
         a_f = predict(m, norm, test)
         ok1 = drives(a_f, test.actions)
         hard, easy = moving & ~ok0, moving & ok0
@@ -103,7 +105,11 @@ def main() -> None:
     add_common_args(ap, participants=5)
     ap.add_argument("--variants", default="ilsa,C2")
     ap.add_argument("--models", default="default,default-linear")
+    ap.add_argument("--lr", type=float, default=None, help="fine-tuning learning rate (default: the train config's)")
+    ap.add_argument("--epochs", type=int, default=None, help="update epochs (default: the train config's)")
     args = ap.parse_args()
+    cfg = get_train_config("default")
+    cfg = replace(cfg, finetune_lr=args.lr or cfg.finetune_lr, finetune_epochs=args.epochs or cfg.finetune_epochs)
     torch.set_num_threads(1)
     t0 = time.perf_counter()
     cache = Path(args.cache)
@@ -116,10 +122,11 @@ def main() -> None:
             model, norm = pretrained(task_name, cache, model_name)
             data = corrected_trials(task, model, norm, args.participants)  # each model's own static trials
             for variant in args.variants.split(","):
-                r = score(model, norm, kin, variant, data)
+                r = score(model, norm, kin, variant, data, cfg)
                 print(f"| {task_name} | {model_name} | {variant} | {r['fixed']:.2f} | {r['kept']:.2f} | "
                       f"{r['mag']:.2f} | {r['fit']:.3f} | {r['n']} |", flush=True)
-    print(f"\nwall {time.perf_counter() - t0:.0f} s, torch threads 1, load {os.getloadavg()[0]:.1f}")
+    print(f"\nwall {time.perf_counter() - t0:.0f} s, torch threads 1, load {os.getloadavg()[0]:.1f}, "
+          f"fine-tuning lr {cfg.finetune_lr:g}, {cfg.finetune_epochs} epochs")
 
 
 if __name__ == "__main__":
