@@ -36,6 +36,7 @@ import numpy as np
 import torch
 
 from e2e_check import add_common_args, participant_trials, pretrained, trial_operator
+from ilsa.arbitration import COSINE_THRESHOLD, POLICY_STILL
 from ilsa.correction import correct_trajectory
 from ilsa.kinematic import generate_kinematic
 from ilsa.policy import Policy
@@ -43,6 +44,7 @@ from ilsa.sim import MujocoRobot, SimConfig
 from ilsa.tasks import get_task
 from ilsa.training import TrainConfig, build_windows, get_train_config, incremental_update
 from ilsa.trial import run_trial
+
 
 def predict(model, normalizer, traj) -> np.ndarray:
     """a_f (N, 6) of `model` on every state of `traj` with the trajectory's own user input."""
@@ -52,11 +54,12 @@ def predict(model, normalizer, traj) -> np.ndarray:
 
 
 def drives(a_f: np.ndarray, a_r: np.ndarray) -> np.ndarray:
-    """(N,) bool: a_f would be executed and moves the way a_r does (cos >= 0.5, |a_f| >= 0.25)."""
+    """(N,) bool: a_f would be executed and moves the way a_r does: the arbitration's agreement
+    (cos >= `COSINE_THRESHOLD`) and a translation of at least `POLICY_STILL` (0.5 and 0.25)."""
     f, r = a_f[:, :3], a_r[:, :3]
     nf = np.linalg.norm(f, axis=1)
     c = (f * r).sum(1) / np.maximum(nf * np.linalg.norm(r, axis=1), 1e-9)
-    return (c >= 0.5) & (nf >= 0.25)
+    return (c >= COSINE_THRESHOLD) & (nf >= POLICY_STILL)
 
 
 def corrected_trials(task, model, normalizer, participants: int) -> list[list]:
@@ -81,7 +84,7 @@ def score(model, norm, kin, variant: str, data: list[list], train_config: TrainC
     fixed, kept, mag, fit = [], [], [], []
     for row in data:
         test = row[3]
-        moving = np.linalg.norm(test.actions[:, :3], axis=1) > 0.25
+        moving = np.linalg.norm(test.actions[:, :3], axis=1) > POLICY_STILL
         ok0 = drives(predict(model, norm, test), test.actions)
         m, new = model, []
         for k in range(3):
