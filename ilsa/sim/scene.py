@@ -69,7 +69,12 @@ class SceneOptions:
 SCENES: Registry[Callable[[TaskSpec, Layout], tuple[str, dict[str, str], tuple[Graspable, ...], dict, dict, str | None]]] = Registry("scene")
 
 STATIC = 'contype="1" conaffinity="0"'
-FREE = 'contype="4" conaffinity="3"'
+FREE = 'contype="4" conaffinity="3" condim="6"'
+"""Free objects (cup, bottle): their contacts also resist spinning and rolling (condim 6, with the
+geoms' torsional 0.01 and rolling 0.001 friction). Measured with condim 3: a cup squeezed out of a
+failed grasp rocked on its rim at about 3 rad/s, untouched, for 63 s (its spin about the vertical
+never slowed), moving 2-4 mm every step beside the hand; the participant took each wobble for a
+push and the trial ran to the 300 s time-out. With condim 6 the same state is at rest within 2 s."""
 DRAWER = 'contype="8" conaffinity="6"'
 
 

@@ -111,3 +111,28 @@ def test_contact_names_are_task_obstacles_or_the_table():
         robot.reset(layout)
         allowed = {b.name for b in task.obstacles(layout)} | {"table"}
         assert set(robot._labels) == allowed
+
+
+def test_a_cup_left_rocking_on_its_rim_comes_to_rest():
+    """The cup's state 8 s after a failed grasp squeezed it out of the fingers (study layout; the hand
+    no longer touches it). With condim 3 contacts (no torsional or rolling friction) this rocking
+    kept up at about 3 rad/s for over 60 s; the participant took each 2-4 mm wobble for a push."""
+    import mujoco
+
+    task = get_task("cereal")
+    robot = MujocoRobot(task)
+    robot.reset(task.sample_layouts(502, 4)[2])
+    m, d = robot.model, robot.data
+    joint = m.joint("cup_free")
+    qa, va = joint.qposadr[0], joint.dofadr[0]
+    d.qpos[qa:qa + 7] = [0.660874, 0.022339, 0.053072, 0.203164, 0.036751, -0.048196, 0.977267]
+    d.qvel[va:va + 6] = [0.094483, 0.069765, -0.009453, 2.273709, -1.453646, 0.501449]
+    mujoco.mj_forward(m, d)
+    assert np.linalg.norm(d.qvel[va + 3:va + 6]) > 2.0  # it does start out rocking
+    for _ in range(round(2.0 / m.opt.timestep)):
+        mujoco.mj_step(m, d)
+    start = d.qpos[qa:qa + 3].copy()
+    for _ in range(round(0.5 / m.opt.timestep)):
+        mujoco.mj_step(m, d)
+    assert np.linalg.norm(d.qvel[va + 3:va + 6]) < 0.05
+    assert np.linalg.norm(d.qpos[qa:qa + 3] - start) < 1e-3
