@@ -40,7 +40,10 @@ the way the paper's users did, through the same 3-D stick input a person produce
   reached from above: the participant releases at the box's top plus `CLEARANCE`.
 - **Pushing.** The target of a grasp follows the object if it is nudged (up to `TRACK_LIMIT`), and
   is approached `GRASP_DEPTH` past its centre. If the object moves while the hand is near it, the
-  hand is pushing it: the participant stops and closes the gripper on it (then checks, as below).
+  hand is pushing it. With the object between the open fingers the participant stops and closes
+  the gripper on it (then checks, as below); pushed by the outside of a finger, the fingertips or
+  the underside of the hand, it pulls the hand back along the approach axis for `BACKOFF_S` and
+  approaches again.
 - **Gripper.** At a phase target it dwells `decision_s` (checking the alignment), then toggles the
   gripper if the phase ends with the other gripper state. If the phase does not advance within
   `GRASP_CHECK_S` it toggles back and retries with half the alignment tolerance.
@@ -122,14 +125,27 @@ PUSH_WINDOW_S = 0.25
 """[s] time over which the participant sees an object move (measured: judged per 50 ms step, a
 hand creeping at ~1.2 mm per step pushed a pill bottle 6 cm and off the housing unnoticed; the
 trial ran to the 300 s time-out while the bottle rolled away on the table)."""
-PUSH_NEAR = 0.06
-"""[m] ... when the object is this close to the tool centre point."""
+PUSH_NEAR = 0.10
+"""[m] ... when the object is this close to the tool centre point (measured: at 0.06 m a finger's
+outer side pushed a cup 11 cm with its centre 6.5 cm from the TCP, unnoticed, until it toppled
+and rolled 40 cm away; the participant re-tried the grasp at the tracking limit for 300 s)."""
 TRACK_LIMIT = 0.15
 """[m] how far from where it stood the participant follows an object it means to grasp (measured:
 at 0.05 m a cup pushed 6.7 cm ended 9 mm beyond the grasp window of a hand parked at the limit,
 and the participant re-tried the grasp there until the 300 s time-out)."""
 GRIP_ALIGN = 1.5
 """The participant toggles the gripper only with the tool within this many alignment tolerances."""
+HAND_DEPTH = 0.055
+"""[m] how far behind the tool centre point the palm face lies (`ilsa.sim.gen3.GRIPPER`: 6.5 cm
+fingers, tips 1 cm ahead of the TCP)."""
+HAND_REACH = 0.01
+"""[m] how far ahead of the tool centre point the fingertips reach."""
+HAND_HEIGHT = 0.04
+"""[m] an object's centre this far above or below the tool centre point still has the fingers at
+its height (the cup and the bottle stand 9-10 cm tall)."""
+HAND_SPAN = 0.0425
+"""[m] half the gap between the open fingers (Robotiq 2F-85: 85 mm): an object whose centre lies
+within it, across the fingers, is between them."""
 STOPPED_FRACTION = 0.25
 """The robot counts as stopped when it moved less than this fraction of the commanded translation
 (plus `STOPPED_SLACK`) in a step that executed a motion (the policy's or the user's)."""
@@ -428,11 +444,20 @@ class SimulatedParticipant:
             if phase.gripper_after > 0.5:  # to grasp it, close the hand with the object deep in it
                 self._route[-1] = obj + GRASP_DEPTH * rpy_to_matrix(obs.ee_rpy)[:, 0]
                 if pushed and self._grip < 0.5 and self._await_until is None:
-                    # the hand is pushing the object along: stop and close on it now
                     self._aim = None
-                    self._busy_until = t + prof.reaction_s
-                    self._pending = "grip"
-                    return self._hold()
+                    self._obj_seen.clear()  # judge the next push afresh
+                    if self._between_fingers(pos, obs.ee_rpy, obj):
+                        # the hand is pushing the object along between its fingers: stop and close
+                        self._busy_until = t + prof.reaction_s
+                        self._pending = "grip"
+                        return self._hold()
+                    # pushing it with the outside of the hand: pull back and approach again
+                    # (measured: stopping to close here, a hand resting on a cup's top called off
+                    # every grip while the robot pushed the cup 15 cm along the table into the
+                    # shelf's back panel; the trial took 112.9 s, 34.7 s with this)
+                    self._backoff_dir = -rpy_to_matrix(obs.ee_rpy)[:, 0]  # pull back the way it came
+                    self._backoff_until = t + BACKOFF_S
+                    self._replan(obs, pos)
         if self._carry_goal is not None and obs.grasped is not None and obs.grasped in obs.objects:
             # the hand goes wherever brings the handle to its goal (it holds it off-centre by the
             # grasp's offset; measured: aiming the fingers at a drawer-pull target off the handle's
@@ -627,6 +652,15 @@ class SimulatedParticipant:
             if np.linalg.norm(drift) > DRIFT_TOL:
                 stick = np.clip(stick - COUNTER_GAIN * drift, -1.0, 1.0)
         return UserInput(translation=self._noisy(stick))
+
+    def _between_fingers(self, pos: np.ndarray, rpy, obj: np.ndarray) -> bool:
+        """Whether the participant sees the object at `obj` (3,) between the open fingers of the
+        tool at `pos` / `rpy`: its centre within the fingers' length (palm face to fingertips, give
+        or take the participant's alignment tolerance), within their span across, and at their
+        height (`HAND_HEIGHT`)."""
+        r = rpy_to_matrix(rpy).T @ (np.asarray(obj, float) - np.asarray(pos, float))  # tool frame
+        slack = GRIP_ALIGN * self._tol
+        return bool(-HAND_DEPTH <= r[0] <= HAND_REACH + slack and abs(r[1]) <= HAND_SPAN and abs(r[2]) <= HAND_HEIGHT)
 
     def _away_from(self, pos: np.ndarray, names: tuple[str, ...], obstacles: list[Box]) -> np.ndarray:
         """Unit direction from the touched obstacles (nearest if unnamed) toward the tool (3,)."""

@@ -236,6 +236,36 @@ def test_a_slowly_pushed_object_is_noticed_and_gripped():
     assert gripped_at is not None and gripped_at <= 7
 
 
+def test_an_object_pushed_by_the_side_of_a_finger_makes_the_participant_pull_back_not_grip():
+    from ilsa.geometry import rpy_to_matrix
+    from ilsa.robot import Observation, StepEvents
+    from ilsa.tasks.base import HOME_RPY
+
+    task = get_task("cereal")
+    layout = task.sample_layouts(21, 1)[0]
+    cup0 = np.asarray(layout.obj("cup"), float)
+    rot = rpy_to_matrix(np.asarray(HOME_RPY, float))
+    # the cup's centre in the tool frame: 4.4 cm ahead, 4.5 cm across (outside the open fingers'
+    # 4.25 cm half-span), 1.5 cm below: a finger's outer side pushes it, 6.5 cm from the TCP (the
+    # geometry of a measured teleoperation time-out: the push went unnoticed at that distance, the
+    # cup toppled and rolled away, and the participant re-tried the grasp for 300 s)
+    offset = rot @ np.array([0.044, 0.045, -0.015])
+    op = SimulatedParticipant(ParticipantProfile(reaction_s=0.0, noise=0.0), np.random.default_rng(0))
+    op.reset(task, layout, "teleop", 0.05, rng=np.random.default_rng(0))
+    sticks = []
+    for i in range(16):  # the hand moves along the approach axis and the cup goes with it
+        cup = cup0 + 0.002 * i * rot[:, 0]
+        objs = {k: np.asarray(layout.obj(k), float) for k in layout.objects}
+        objs["cup"] = cup
+        obs = Observation(time_s=20.0 + 0.05 * i, ee_pos=cup - offset, ee_rpy=np.asarray(HOME_RPY, float),
+                          gripper=0.0, objects=objs, phase=0)
+        u = op.act(obs, StepEvents(), None)
+        assert op._pending != "grip" and not u.gripper_toggle  # it cannot close on it from there
+        sticks.append(np.asarray(u.translation, float))
+    # it notices the push and pulls the hand back along the approach axis
+    assert any(s @ rot[:, 0] < -0.3 for s in sticks)
+
+
 def test_endpoint_errors_are_elongated_along_the_line_of_sight():
     from ilsa.operators.simulated import EYE
     prof = ParticipantProfile(perception=0.1, depth_factor=2.5)
