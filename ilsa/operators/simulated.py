@@ -486,7 +486,11 @@ class SimulatedParticipant:
                 # and 6.6 mm in z, each within an 8.3 mm tolerance but 9.1 mm together, had the
                 # participant "arrive" on either stick at once and look again forever)
                 sub_tol = tol / np.sqrt(2.0) if self._stick is not None else tol
-                if np.linalg.norm(self._sub_goal(final, pos) - pos) <= sub_tol:  # believes it has arrived: look again
+                # it lets go where the hand will be when the release reaches the device: its inputs
+                # arrive `reaction_s` late, and a person predicts a moving hand that far ahead
+                lead = pos if last is None else pos + (pos - np.asarray(last.ee_pos, float)) * (prof.reaction_s / self._dt)
+                sub = self._sub_goal(final, pos)
+                if min(np.linalg.norm(sub - pos), np.linalg.norm(sub - lead)) <= sub_tol:  # believes it has arrived: look again
                     self._aim = None
                     self._busy_until = t + prof.reaction_s
                     return self._hold()
