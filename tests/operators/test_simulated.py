@@ -387,3 +387,33 @@ def test_a_hand_on_the_table_backs_away_upward_not_toward_the_nearest_box():
     np.testing.assert_allclose(away, [0.0, 0.0, 1.0])
     both = op._away_from(np.array([0.44, 0.0, 0.03]), ("table", "drawer"), [drawer])
     assert both[2] > 0 and both[0] < 0  # up, and away from the drawer it also touches
+
+
+def test_the_participant_lets_go_a_reaction_time_before_a_moving_hand_reaches_the_target():
+    # measured: letting go only once the hand had arrived, the inputs still queued for the reaction
+    # time carried it about 1 cm past a grasp point or a drawer handle, the correction overshot the
+    # other way, and trials took 81-117 s instead of 44-48 s
+    from ilsa.records import StepRecord
+    from ilsa.robot import Observation, StepEvents
+    task = get_task("pill")
+    layout = task.sample_layouts(3, 1)[0]
+    op = SimulatedParticipant(ParticipantProfile(reaction_s=0.25, noise=0.0, perception=0.0, align_tol=0.0083),
+                              np.random.default_rng(0))
+    op.reset(task, layout, "teleop", 0.05, rng=np.random.default_rng(0))
+    objects = {k: np.asarray(v, float) for k, v in layout.objects.items()}
+
+    def obs(t, hand):
+        return Observation(time_s=t, ee_pos=hand, ee_rpy=np.zeros(3), gripper=0.0, objects=objects, phase=2,
+                           drawer_opening=0.14)
+    far = np.asarray(layout.obj("bottle"), float) + np.array([-0.2, 0.0, 0.0])
+    op.act(obs(0.0, far), StepEvents(), None)
+    target = op._route[-1].copy()
+    op._idx = len(op._route) - 1  # on the final approach, aiming at the true target
+    op._aim, op._stick = np.zeros(3), None
+    hand = target - np.array([0.015, 0.0, 0.0])  # 1.5 cm short, moving 4 mm per step toward it
+    last = StepRecord(t=0.95, state=[], user_action=[1, 0, 0], a_m=[0] * 6, a_f=[0] * 6, cosine=float("nan"),
+                      executed=Executed.USER, executed_action=[1, 0, 0, 0, 0, 0], gripper=0.0, rotation_mode=False,
+                      phase=2, ee_pos=list(hand - [0.004, 0.0, 0.0]), ee_rpy=[0, 0, 0])
+    op.act(obs(1.0, hand), StepEvents(), last)
+    # five more steps of queued input will carry the hand 2 cm: it lets go now and looks again
+    assert op._aim is None and op._busy_until > 1.0
