@@ -35,7 +35,10 @@ the way the paper's users did, through the same 3-D stick input a person produce
   its width, Accot & Zhai 1997). This slows the participant's own driving (teleoperation,
   overrides) but not the robot's: in shared autonomy the robot moves at the policy's speed.
 - **Reaction delay.** Every input reaches the device `reaction_s` late (a FIFO of control steps);
-  human simple visual reaction time is about 0.2-0.3 s (Welford 1980; Jensen 2006).
+  human simple visual reaction time is about 0.2-0.3 s (Welford 1980; Jensen 2006). On the final
+  approach it makes up for the delay: it lets go where it predicts the moving hand will be
+  `reaction_s` ahead (people predict the delayed consequences of their commands with internal
+  forward models; Miall & Wolpert 1996).
 - **Containers.** A phase target inside an obstacle box (the bottle's place in the drawer) is
   reached from above: the participant releases at the box's top plus `CLEARANCE`.
 - **Pushing.** The target of a grasp follows the object if it is nudged (up to `TRACK_LIMIT`), and
