@@ -445,11 +445,12 @@ class SimulatedParticipant:
                 obj = home + off * (TRACK_LIMIT / np.linalg.norm(off))
             self._route[-1] = obj
             if phase.gripper_after > 0.5:  # to grasp it, close the hand with the object deep in it
-                self._route[-1] = obj + GRASP_DEPTH * rpy_to_matrix(obs.ee_rpy)[:, 0]
+                rot = rpy_to_matrix(obs.ee_rpy)  # tool frame: x along the fingers
+                self._route[-1] = obj + GRASP_DEPTH * rot[:, 0]
                 if pushed and self._grip < 0.5 and self._await_until is None:
                     self._aim = None
                     self._obj_seen.clear()  # judge the next push afresh
-                    if self._between_fingers(pos, obs.ee_rpy, obj):
+                    if self._between_fingers(pos, rot, obj):
                         # the hand is pushing the object along between its fingers: stop and close
                         self._busy_until = t + prof.reaction_s
                         self._pending = "grip"
@@ -458,7 +459,7 @@ class SimulatedParticipant:
                     # (measured: stopping to close here, a hand resting on a cup's top called off
                     # every grip while the robot pushed the cup 15 cm along the table into the
                     # shelf's back panel; the trial took 112.9 s, 34.7 s with this)
-                    self._backoff_dir = -rpy_to_matrix(obs.ee_rpy)[:, 0]  # pull back the way it came
+                    self._backoff_dir = -rot[:, 0]  # pull back the way it came
                     self._backoff_until = t + BACKOFF_S
                     self._replan(obs, pos)
         if self._carry_goal is not None and obs.grasped is not None and obs.grasped in obs.objects:
@@ -660,12 +661,12 @@ class SimulatedParticipant:
                 stick = np.clip(stick - COUNTER_GAIN * drift, -1.0, 1.0)
         return UserInput(translation=self._noisy(stick))
 
-    def _between_fingers(self, pos: np.ndarray, rpy, obj: np.ndarray) -> bool:
+    def _between_fingers(self, pos: np.ndarray, rot: np.ndarray, obj: np.ndarray) -> bool:
         """Whether the participant sees the object at `obj` (3,) between the open fingers of the
-        tool at `pos` / `rpy`: its centre within the fingers' length (palm face to fingertips, give
+        tool at `pos` with orientation `rot` (3, 3): its centre within the fingers' length (palm face to fingertips, give
         or take the participant's alignment tolerance), within their span across, and at their
         height (`HAND_HEIGHT`)."""
-        r = rpy_to_matrix(rpy).T @ (np.asarray(obj, float) - np.asarray(pos, float))  # tool frame
+        r = rot.T @ (np.asarray(obj, float) - np.asarray(pos, float))  # tool frame
         slack = GRIP_ALIGN * self._tol
         return bool(-HAND_DEPTH <= r[0] <= HAND_REACH + slack and abs(r[1]) <= HAND_SPAN and abs(r[2]) <= HAND_HEIGHT)
 

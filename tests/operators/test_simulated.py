@@ -353,17 +353,23 @@ def test_pulling_a_drawer_the_participant_aims_the_handle_not_the_fingers():
     np.testing.assert_allclose(op._route[-1][1:], hand[1:], atol=1e-12)  # along the slide only
 
 
+def _exact_pill_participant(reaction_s: float):
+    """A noiseless participant with perfect perception (align_tol 8.3 mm), reset on pill layout 3:
+    (participant, layout, the layout's object positions)."""
+    task = get_task("pill")
+    layout = task.sample_layouts(3, 1)[0]
+    op = SimulatedParticipant(ParticipantProfile(reaction_s=reaction_s, noise=0.0, perception=0.0, align_tol=0.0083),
+                              np.random.default_rng(0))
+    op.reset(task, layout, "teleop", 0.05, rng=np.random.default_rng(0))
+    return op, layout, {k: np.asarray(v, float) for k, v in layout.objects.items()}
+
+
 def test_one_stick_corrections_converge_when_each_axis_group_alone_is_within_tolerance():
     # measured dead-lock: 6.3 mm off in x-y and 6.6 mm in z, tolerance 8.3 mm, 9.1 mm in all: each
     # one-stick correction "arrived" at once (its own axes within 8.3 mm) and nothing ever moved
     from ilsa.robot import Observation, StepEvents
-    task = get_task("pill")
-    layout = task.sample_layouts(3, 1)[0]
-    op = SimulatedParticipant(ParticipantProfile(reaction_s=0.0, noise=0.0, perception=0.0, align_tol=0.0083),
-                              np.random.default_rng(0))
-    op.reset(task, layout, "teleop", 0.05, rng=np.random.default_rng(0))
+    op, layout, objects = _exact_pill_participant(reaction_s=0.0)
     bottle = np.asarray(layout.obj("bottle"), float)
-    objects = {k: np.asarray(v, float) for k, v in layout.objects.items()}
     hand = bottle + np.array([0.0163, 0.0004, 0.0066])  # the grasp target is 1 cm past the centre
 
     def obs(t):
@@ -395,12 +401,7 @@ def test_the_participant_lets_go_a_reaction_time_before_a_moving_hand_reaches_th
     # other way, and trials took 81-117 s instead of 44-48 s
     from ilsa.records import StepRecord
     from ilsa.robot import Observation, StepEvents
-    task = get_task("pill")
-    layout = task.sample_layouts(3, 1)[0]
-    op = SimulatedParticipant(ParticipantProfile(reaction_s=0.25, noise=0.0, perception=0.0, align_tol=0.0083),
-                              np.random.default_rng(0))
-    op.reset(task, layout, "teleop", 0.05, rng=np.random.default_rng(0))
-    objects = {k: np.asarray(v, float) for k, v in layout.objects.items()}
+    op, layout, objects = _exact_pill_participant(reaction_s=0.25)
 
     def obs(t, hand):
         return Observation(time_s=t, ee_pos=hand, ee_rpy=np.zeros(3), gripper=0.0, objects=objects, phase=2,
@@ -417,3 +418,13 @@ def test_the_participant_lets_go_a_reaction_time_before_a_moving_hand_reaches_th
     op.act(obs(1.0, hand), StepEvents(), last)
     # five more steps of queued input will carry the hand 2 cm: it lets go now and looks again
     assert op._aim is None and op._busy_until > 1.0
+
+
+def test_the_participants_picture_of_the_hand_matches_the_simulated_gripper():
+    # the participant keeps its own numbers (the operators do not import the simulator); they must
+    # describe the gripper it sees
+    from ilsa.operators import simulated as sim_op
+    from ilsa.sim.gen3 import GRIPPER
+    assert sim_op.HAND_DEPTH == pytest.approx(GRIPPER.finger_len - GRIPPER.tip_beyond_tcp)
+    assert sim_op.HAND_REACH == pytest.approx(GRIPPER.tip_beyond_tcp)
+    assert sim_op.HAND_SPAN == pytest.approx(GRIPPER.open_gap / 2)
