@@ -302,7 +302,7 @@ def run_session(root: str | Path, pid: str, opts: SessionOptions | None = None) 
                 # an ablation's model after its last trial is never used again (no later trial
                 # or session starts from it), so that update is skipped
                 last_of_ablation = protocol.study.kind == "ablation" and k == block["trials"]
-                if _updates(block) and block["updates_done"] < k and not last_of_ablation:
+                if updates_model(block) and block["updates_done"] < k and not last_of_ablation:
                     _update_model(study, state, bi, k, kinematic, con)
                 if (protocol.study.kind == "user_study" and k == protocol.questionnaire.after_trial
                         and not block["questionnaire_done"]):
@@ -394,7 +394,8 @@ def _input_prompt(text: str) -> str:
         raise SessionInterrupted("no terminal input; resume with --resume") from None
 
 
-def _updates(block: dict) -> bool:
+def updates_model(block: dict) -> bool:
+    """Whether a block's model is updated after its trials (ILSA and the updating ablation variants)."""
     if block["condition"] == "teleop" or block["variant"] in (None, "static"):
         return False
     from ilsa.variants import get_variant
@@ -441,6 +442,22 @@ def _policy_for(study: Any, block: dict) -> tuple[Any, str | None]:
         path = study.paths.base_model(block["task"])
     sha = sha256_file(path)
     return Policy.from_checkpoint(path), sha
+
+
+def trial_seed_of(state: dict, bi: int, k: int) -> int:
+    """The seed of trial k of block bi of a participant's `state` (the operator's noise, the trial's rng)."""
+    block = state["blocks"][bi]
+    if block["experiment"] is not None:
+        # ablation: common random numbers. Trial k of an experiment gives the simulated researcher the
+        # same noise under every variant (the layouts are shared too), so variants differ only by
+        # their models; trial 1, before any update, is then the same trial for all of them.
+        return _seed(block["layout_seed"], 23, k)
+    return _seed(state["seed"], 23, bi, k)
+
+
+def model_dir_name(block: dict) -> str:
+    """The name of the directory holding a block's updated checkpoints (`StudyPaths.update_checkpoint`)."""
+    return block["dir_name"] if block["experiment"] is None else f"exp{block['experiment']}-{block['dir_name']}"
 
 
 def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robots: dict, use_rerun: bool,
@@ -491,13 +508,7 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
                                          "layout_seed": layout.seed, "model_hash": model_hash,
                                          "path": paths.rel(path)})
     con.print(f"{pid} [bold]{block['key']}[/] trial {k}/{block['trials']} ...")
-    if block["experiment"] is not None:
-        # ablation: common random numbers. Trial k of an experiment gives the simulated researcher the
-        # same noise under every variant (the layouts are shared too), so variants differ only by
-        # their models; trial 1, before any update, is then the same trial for all of them.
-        trial_seed = _seed(block["layout_seed"], 23, k)
-    else:
-        trial_seed = _seed(state["seed"], 23, bi, k)
+    trial_seed = trial_seed_of(state, bi, k)
     arbiter = None
     if policy is not None:
         from ilsa.arbitration import Arbiter
@@ -594,8 +605,7 @@ def _update_model(study: Any, state: dict, bi: int, k: int, kinematic: dict, con
         model, stats = incremental_update(ck.model, ck.normalizer, kinematic[block["task"]], new, variant,
                                           seed=useed, epochs=protocol.finetune.epochs, progress=progress,
                                           train_config=_train_config(protocol))
-    out = paths.update_checkpoint(pid, block["dir_name"] if block["experiment"] is None
-                                  else f"exp{block['experiment']}-{block['dir_name']}", block["task"], k)
+    out = paths.update_checkpoint(pid, model_dir_name(block), block["task"], k)
     out.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out, model, ck.config, ck.normalizer, {**ck.meta, "update": _jsonable(stats), "after_trial": k,
                                                            "block": block["key"]})

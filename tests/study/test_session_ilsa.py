@@ -168,3 +168,25 @@ def test_the_ablation_plan_shares_layouts_within_an_experiment_and_shuffles_vari
     orders = [tuple(b["variant"] for b in blocks if b["experiment"] == e) for e in range(1, 6)]
     assert len(set(orders)) > 1  # randomized, interleaved
     assert all(b["condition"] == ("static" if b["variant"] == "static" else "ilsa") for b in blocks)
+
+
+@pytest.mark.slow
+def test_a_study_replayed_with_its_stored_models_gives_the_logged_times(tmp_path, base_dir):
+    # bench/replay_study.py measures a participant or arbitration change on a study's own models;
+    # that only means something if the unchanged code gives back exactly what the study logged
+    import importlib.util
+
+    path = Path(__file__).parents[2] / "bench" / "replay_study.py"
+    spec = importlib.util.spec_from_file_location("replay_study", path)
+    replay_study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(replay_study)
+    d = ilsa_study(tmp_path, base_dir, trials=3, timeout=8.0)
+    pid = _invoke("enroll", d).output.strip().splitlines()[-1]
+    _invoke("session", d, "--participant", pid, "--operator", "sim")
+    keys = ("completion_time_s",) + replay_study.COUNTS
+    logs = {lg.metadata["trial"]: lg for lg in map(read_trial, iter_trial_logs(d))}
+    rows = replay_study.replay(str(d), {"cereal"}, {"ilsa"})
+    assert [r["trial"] for r in rows] == [1, 2, 3]
+    assert [r["model_hash"] for r in rows] == [logs[k].metadata["model_hash"] for k in (1, 2, 3)]
+    logged = {k: [lg.summary[x] for x in keys] for k, lg in logs.items()}
+    assert {r["trial"]: [r[x] for x in keys] for r in rows} == logged
