@@ -13,7 +13,7 @@ ILSA vs teleop over all four trials pooled (mean difference, Wilcoxon signed-ran
 pauses / overrides / contacts per trial. `--json OUT` writes every trial's numbers.
 
     python bench/e2e_check.py [--tasks cereal,pill] [--participants 4] [--cache DIR]
-        [--conditions teleop,static,ilsa] [--variant ilsa] [--model default] [--epochs N]
+        [--conditions teleop,static,ilsa] [--variant ilsa] [--model default[:field=value...]] [--epochs N]
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import torch
 
 from ilsa.checkpoint import load_checkpoint, save_checkpoint
 from ilsa.kinematic import generate_kinematic
-from ilsa.model import get_model_config
+from ilsa.model import model_config_from_spec
 from ilsa.operators.simulated import ParticipantProfile, SimulatedParticipant
 from ilsa.policy import Policy
 from ilsa.sim import MujocoRobot, SimConfig
@@ -64,12 +64,13 @@ def add_common_args(ap: argparse.ArgumentParser, participants: int) -> None:
 def pretrained(task_name: str, cache: Path, model_name: str = "default"):
     """(model, normalizer) pretrained with the default recipe, seed 0; cached at cache/<task>.pt
     (cache/<task>-<model>.pt for another model config)."""
-    path = cache / (f"{task_name}.pt" if model_name == "default" else f"{task_name}-{model_name}.pt")
+    tag = model_name.replace(":", "-").replace("=", "")
+    path = cache / (f"{task_name}.pt" if model_name == "default" else f"{task_name}-{tag}.pt")
     if path.is_file():
         ck = load_checkpoint(path)
         return ck.model, ck.normalizer
     t0 = time.perf_counter()
-    cfg = get_model_config(model_name)
+    cfg = model_config_from_spec(model_name)
     model, norm, stats = pretrain(task_name, cfg, seed=0)
     print(f"[{task_name}] pretrained in {time.perf_counter() - t0:.0f} s, loss {stats['loss_last']:.3f}", flush=True)
     cache.mkdir(parents=True, exist_ok=True)
@@ -137,7 +138,9 @@ def main() -> None:
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--conditions", default=",".join(CONDITIONS), help="subset of teleop,static,ilsa")
     ap.add_argument("--variant", default="ilsa", help="the update variant of the 'ilsa' condition")
-    ap.add_argument("--model", default="default", help="model config name (ilsa.model.MODEL_CONFIGS)")
+    ap.add_argument("--model", default="default",
+                    help="model config name (ilsa.model.MODEL_CONFIGS), or NAME:field=value:... "
+                         "(ilsa.model.model_config_from_spec), e.g. default:embed=128")
     ap.add_argument("--epochs", type=int, default=None, help="update epochs (default: the train config's)")
     args = ap.parse_args()
     torch.set_num_threads(1)

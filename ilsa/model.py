@@ -110,6 +110,25 @@ def get_model_config(name: str) -> ModelConfig:
     return MODEL_CONFIGS.get(name)
 
 
+def model_config_from_spec(spec: str) -> ModelConfig:
+    """`NAME` or `NAME:field=value:...`: a named configuration with some integer fields changed, e.g.
+    ``default:embed=128:m_head_layers=0`` (for comparing model shapes in the benchmarks). A bad field
+    or value raises `ConfigError` naming it."""
+    name, *changes = spec.split(":")
+    base = get_model_config(name)
+    d = base.to_dict()
+    for c in changes:
+        key, sep, value = c.partition("=")
+        if not sep or key not in d or key in ("dropout",):
+            raise ConfigError(f"model spec {spec!r}: {c!r} is not field=integer; integer fields: "
+                              f"{', '.join(k for k, v in d.items() if isinstance(v, int))}")
+        try:
+            d[key] = int(value)
+        except ValueError:
+            raise ConfigError(f"model spec {spec!r}: {key} must be an integer; got {value!r}") from None
+    return ModelConfig.from_dict(d)
+
+
 class Block(nn.Module):
     """Pre-LN GPT block: x + Attn(LN(x)), then x + MLP(LN(x)); causal self-attention."""
 

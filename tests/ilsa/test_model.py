@@ -84,3 +84,17 @@ def test_causal_attention_last_token_only_matches_full_sequence():
     for blk in tf.blocks:
         h1, h2 = blk(h1), blk(h2)
     torch.testing.assert_close(h1[:, :-1], h2[:, :-1])
+
+
+def test_a_model_spec_changes_named_integer_fields_and_rejects_anything_else():
+    from ilsa.exceptions import ConfigError
+    from ilsa.model import get_model_config, model_config_from_spec
+
+    assert model_config_from_spec("default") == get_model_config("default")
+    c = model_config_from_spec("default:embed=128:m_head_layers=0")
+    assert (c.embed, c.m_head_layers, c.layers) == (128, 0, get_model_config("default").layers)
+    for bad, named in (("default:embed", "'embed'"), ("default:width=3", "'width=3'"),
+                       ("default:embed=1.5", "embed must be an integer"), ("default:dropout=0", "'dropout=0'"),
+                       ("default:m_head_layers=1", "m_head_layers must be 0")):
+        with pytest.raises(ConfigError, match=named):
+            model_config_from_spec(bad)
