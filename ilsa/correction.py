@@ -23,6 +23,13 @@ Definitions used by `correct_trajectory`:
 - Outside the stretches, ROBOT steps are kept as recorded: state, the real user input, a_r = the
   executed action. PAUSED and IDLE steps outside the stretches are dropped (nothing moved, and a
   zero action there would teach the robot to stand still).
+- Slow kept steps are sped up (the released code's `adjust_slow`): a kept ROBOT step whose
+  translation is a motion (at least `POLICY_STILL`) but slower than `SLOW_FLOOR` gets its
+  translation scaled up to `SLOW_FLOOR`, direction kept. Those steps are the policy's own a_f,
+  which blends its path with a disagreeing user's push and so runs at about 0.6 of full speed;
+  learned as they are, each update would teach the robot to drive slower where it was used
+  (measured: docs/bench/e2e.md, round 6). Steps that only rotate (the pour) are left as they are;
+  the straight lines are at `POS_STEP` per step already (shorter only on their last step).
 
 Consecutive overrides with a short robot run between them ("back-to-back") chain: the second
 stretch starts where the first ended (its t0 is the first's t2), so the result is a connected path.
@@ -38,11 +45,28 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ilsa.arbitration import POLICY_STILL
 from ilsa.exceptions import DataError
 from ilsa.kinematic import Trajectory, interpolate_segment, synthetic_user_action
 from ilsa.records import Executed, StepRecord
 from ilsa.state import ACTION_DIM, SLICES, STATE_DIM, USER_DIM, build_state, delta_to_action
 from ilsa.tasks.base import Layout, TaskSpec
+
+
+SLOW_FLOOR = 0.8
+"""Translation speed (normalised, 1 = `POS_STEP` per step) below which a moving step of a corrected
+trajectory is sped up to it: the released code raises corrected actions slower than 0.004 m per step
+(`slow_speed`; its kinematic step is 0.005 m) to 0.004 m."""
+
+
+def sped_up(a: np.ndarray) -> np.ndarray:
+    """Action (6,) with a slow translation (`POLICY_STILL` <= |a[:3]| < `SLOW_FLOOR`) scaled up to
+    `SLOW_FLOOR`, direction and rotation kept; any other action unchanged."""
+    a = np.array(a, np.float32)
+    n = float(np.linalg.norm(a[:3]))
+    if POLICY_STILL <= n < SLOW_FLOOR:
+        a[:3] *= SLOW_FLOOR / n
+    return a
 
 
 def _executed(r: StepRecord) -> Executed:
@@ -132,7 +156,7 @@ def correct_trajectory(records: Sequence[StepRecord], task: TaskSpec, layout: La
         if not replaced[i] and _executed(r) == Executed.ROBOT:
             states.append(np.asarray(r.state, np.float32))
             users.append(np.asarray(r.user_action, np.float32))
-            actions.append(np.asarray(r.executed_action, np.float32))
+            actions.append(sped_up(r.executed_action))
             phase.append(int(r.phase))
         i += 1
     if not states:

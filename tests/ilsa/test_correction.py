@@ -111,3 +111,17 @@ def test_correction_is_deterministic_and_empty_input_gives_empty_trajectory():
     np.testing.assert_array_equal(a.user, b.user)
     assert len(correct_trajectory([], TASK, LAYOUT)) == 0
     assert len(raw_trajectory(records([(x(0.0), I, 0)]))) == 0
+
+
+def test_slow_robot_steps_are_sped_up_to_the_released_codes_floor_and_rotations_kept():
+    from ilsa.correction import SLOW_FLOOR, sped_up
+
+    steps = [(x(0.0), R, 0), (x(0.002), R, 0), (x(0.007), R, 0), (x(0.0075), R, 0), (x(0.0075), P, 0)]
+    recs = records(steps)  # kept robot steps of 0.4, 1.0 and 0.1 of full speed
+    tr = correct_trajectory(recs, TASK, LAYOUT)
+    np.testing.assert_allclose(tr.actions[:3, 0], [SLOW_FLOOR, 1.0, 0.1], atol=1e-6)  # 0.1: no motion
+    np.testing.assert_allclose(tr.states[:, 0], [0.0, 0.002, 0.007, 0.0075], atol=1e-7)  # states as recorded
+    a = sped_up(np.array([0.3, -0.3, 0.0, 0.5, 0.0, -0.2]))
+    np.testing.assert_allclose(a[:3], np.array([1, -1, 0]) * SLOW_FLOOR / np.sqrt(2), atol=1e-6)
+    np.testing.assert_allclose(a[3:], [0.5, 0.0, -0.2])  # the rotation as it was
+    np.testing.assert_allclose(sped_up(np.array([0.05, 0, 0, 1.0, 0, 0])), [0.05, 0, 0, 1.0, 0, 0])  # pouring
