@@ -30,7 +30,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 from ilsa.kinematic import Trajectory, generate_kinematic
 from ilsa.losses import ilsa_loss
-from ilsa.model import ActionModel, get_model_config
+from ilsa.model import ActionModel, model_config_from_spec
 from ilsa.normalization import Normalizer
 from ilsa.tasks import get_task
 from ilsa.training import auto_threads, get_train_config, incremental_update, set_trainable, update_data
@@ -106,7 +106,7 @@ def matmul_flops(n=512, reps=30):
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--config", default="default")
+    ap.add_argument("--config", default="default", help="model config name or NAME:field=value:... spec")
     ap.add_argument("--epochs", type=int, default=10)
     ap.add_argument("--threads", type=int, default=0, help="0 = ilsa.training.auto_threads()")
     ap.add_argument("--skip-plain", action="store_true")
@@ -123,7 +123,7 @@ def main():
     new = [Trajectory(nt.states, nt.user, nt.actions, nt.phase, "corrected")]
     norm = Normalizer.fit(np.concatenate([t.states for t in kin]))
     torch.manual_seed(0)
-    model = ActionModel(get_model_config(args.config)).eval()
+    model = ActionModel(model_config_from_spec(args.config)).eval()
     load0 = __import__("os").getloadavg()[0]
 
     t0 = time.perf_counter()

@@ -10,7 +10,8 @@ are used in every condition, so static and ILSA trial 1 are the same trial.
 
 Prints per task and condition the mean completion time per trial, the % change trial 1 -> 4, and
 ILSA vs teleop over all four trials pooled (mean difference, Wilcoxon signed-rank), plus mean
-pauses / overrides / contacts per trial. `--json OUT` writes every trial's numbers.
+pauses / overrides / contacts per trial and, per trial, how fast the robot drove where it followed the
+policy (`driven_speeds`). `--json OUT` writes every trial's numbers.
 
     python bench/e2e_check.py [--tasks cereal,pill] [--participants 4] [--cache DIR]
         [--conditions teleop,static,ilsa] [--variant ilsa] [--model default[:field=value...]] [--epochs N]
@@ -28,12 +29,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ilsa.arbitration import POLICY_STILL
 from ilsa.checkpoint import load_checkpoint, save_checkpoint
 from ilsa.kinematic import generate_kinematic
 from ilsa.model import model_config_from_spec
 from ilsa.operators.simulated import ParticipantProfile, SimulatedParticipant
 from ilsa.policy import Policy
+from ilsa.records import Executed
 from ilsa.sim import MujocoRobot, SimConfig
+from ilsa.state import POS_STEP
 from ilsa.tasks import get_task
 from ilsa.training import incremental_update, pretrain
 from ilsa.trial import run_trial
@@ -96,7 +100,7 @@ def run_task(task_name: str, participants: int, cache: Path, verbose: bool, cond
                 s = res.summary
                 rows.append({"task": task_name, "participant": p, "condition": cond, "trial": k + 1,
                              "time_s": s.completion_time_s, "success": s.success, "pauses": s.pauses,
-                             "overrides": s.overrides, "contacts": s.contacts})
+                             "overrides": s.overrides, "contacts": s.contacts, **driven_speeds(res.records)})
                 if verbose:
                     print(f"  p{p} {cond} t{k + 1}: {s.completion_time_s:.1f} s, pauses {s.pauses}, "
                           f"overrides {s.overrides}, contacts {s.contacts}, success {s.success}", flush=True)
@@ -104,6 +108,21 @@ def run_task(task_name: str, participants: int, cache: Path, verbose: bool, cond
                     new.append(get_variant(variant).prepare(res.records, task, layout))
                     m, _ = incremental_update(m, norm, kin, new, variant, seed=k, epochs=epochs)
     return rows
+
+
+def driven_speeds(records) -> dict:
+    """Means over the steps the robot drove (ROBOT, a translation of at least `POLICY_STILL`) of
+    |a_f[:3]|, |a_m[:3]| and the hand's speed, in full-scale units (1 = `POS_STEP` per step); nan
+    without such steps (teleoperation)."""
+    idx = [i for i, r in enumerate(records[:-1])
+           if r.executed is Executed.ROBOT and np.linalg.norm(r.a_f[:3]) >= POLICY_STILL]
+    if not idx:
+        return {"drive_af": float("nan"), "drive_am": float("nan"), "drive_speed": float("nan")}
+    pos = np.array([r.ee_pos for r in records])
+    step = np.linalg.norm(pos[1:] - pos[:-1], axis=1) / POS_STEP
+    return {"drive_af": float(np.mean([np.linalg.norm(records[i].a_f[:3]) for i in idx])),
+            "drive_am": float(np.mean([np.linalg.norm(records[i].a_m[:3]) for i in idx])),
+            "drive_speed": float(step[idx].mean())}
 
 
 def report(rows: list[dict]) -> None:
@@ -122,6 +141,12 @@ def report(rows: list[dict]) -> None:
             print(f"  {cond:7s} " + " ".join(f"{v:6.1f}" for v in mean)
                   + f"   t1->t4 {100 * (mean[3] - mean[0]) / mean[0]:+6.1f}%   per trial: pauses {extra['pauses']:.1f}, "
                   f"overrides {extra['overrides']:.1f}, contacts {extra['contacts']:.1f}; failures {fails}")
+            if cond != "teleop":
+                drive = [[np.nanmean([r[key] for r in sel if r["trial"] == k]) for k in range(1, 5)]
+                         for key in ("drive_af", "drive_am", "drive_speed")]
+                print("          driven steps, trial 1..4: |a_f| " + " ".join(f"{v:.2f}" for v in drive[0])
+                      + ", |a_m| " + " ".join(f"{v:.2f}" for v in drive[1])
+                      + ", hand speed " + " ".join(f"{v:.2f}" for v in drive[2]))
             pooled[cond] = t.T.reshape(-1)  # participant-major, trial-minor
         if not {"ilsa", "teleop"} <= set(pooled):
             continue
