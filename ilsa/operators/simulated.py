@@ -44,7 +44,8 @@ the way the paper's users did, through the same 3-D stick input a person produce
 - **Pushing.** The target of a grasp follows the object if it is nudged (up to `TRACK_LIMIT`), and
   is approached `GRASP_DEPTH` past its centre. If the object moves while the hand is near it, the
   hand is pushing it. With the object between the open fingers the participant stops and closes
-  the gripper on it (then checks, as below); pushed by the outside of a finger, the fingertips or
+  the gripper on it (then checks, as below); if the object is between the pads (`PADS`), that grip
+  stands even though the hand is not at its aimed grasp point; pushed by the outside of a finger, the fingertips or
   the underside of the hand, it pulls the hand back along the approach axis for `BACKOFF_S` and
   approaches again.
 - **Gripper.** At a phase target it dwells `decision_s` (checking the alignment), then toggles the
@@ -121,6 +122,12 @@ GRASP_DEPTH = 0.01
 tool centre point before closing: a person closes the hand with the object between the fingers,
 not at the fingertips (the middle of the simulator's grasp window `ilsa.sim.env.GRASP_X_RANGE`,
 -0.03..0.006 m object-minus-TCP, is about 1.2 cm)."""
+PADS = (-0.03, 0.006)
+"""[m] where along the fingers (TCP frame, object minus TCP) the pads close on an object: from 3 cm
+behind the TCP to just short of the fingertips (the simulated gripper's `ilsa.sim.env.GRASP_X_RANGE`)."""
+PADS_CENTRED = 0.015
+"""[m] how far off the fingers' midline (across, `GRASP_Y_TOL`, and in height) an object may sit for
+a grip decided on a push to stand."""
 PUSH_TOL = 0.002
 """[m] motion of the object to be grasped within `PUSH_WINDOW_S` that shows the participant the hand
 is pushing it."""
@@ -328,6 +335,7 @@ class SimulatedParticipant:
         self._grip = 0.0  # gripper state as the participant has commanded it
         self._busy_until = -1.0  # no input until then (mode switch, hesitation, dwell)
         self._pending: str | None = None  # action to take when the busy time ends
+        self._grip_on_push = False  # the pending grip was decided on a push with the object in the grip
         self._backoff_until = -1.0
         self._backoff_dir = np.zeros(3)
         self._await_until: float | None = None  # waiting for the phase to advance after a toggle
@@ -375,6 +383,7 @@ class SimulatedParticipant:
         self._target_obj = next((k for k in self._layout.objects if k != obs.grasped
                                  and np.linalg.norm(self._layout.obj(k) - p.target_pos) < 1e-3), None)
         self._obj_seen.clear()  # a new object to watch (or none)
+        self._grip_on_push = False
         self._idx = 1
         self._tol = self.profile.align_tol
         self._await_until = None
@@ -417,7 +426,16 @@ class SimulatedParticipant:
                 self._mode = not self._mode
                 return UserInput(rotation_mode=self._mode)
             if action == "grip":
-                if np.linalg.norm(self._route[-1] - pos) > GRIP_ALIGN * self._tol:
+                # a grip decided because the hand pushes the object along in its grip stands while
+                # the object is still between the pads; any other grip is called off if the hand
+                # drifted off its target during the dwell
+                obj = obs.objects.get(self._target_obj) if self._grip_on_push else None
+                if obj is not None:
+                    off = not self._in_grip(pos, rpy_to_matrix(obs.ee_rpy), np.asarray(obj, float))
+                else:
+                    off = np.linalg.norm(self._route[-1] - pos) > GRIP_ALIGN * self._tol
+                self._grip_on_push = False
+                if off:
                     self._arrived = False  # drifted off the target during the dwell: re-align first
                     return self._hold()
                 self._grip = 1.0 - self._grip
@@ -454,6 +472,7 @@ class SimulatedParticipant:
                         # the hand is pushing the object along between its fingers: stop and close
                         self._busy_until = t + prof.reaction_s
                         self._pending = "grip"
+                        self._grip_on_push = self._in_grip(pos, rot, obj)
                         return self._hold()
                     # pushing it with the outside of the hand: pull back and approach again
                     # (measured: stopping to close here, a hand resting on a cup's top called off
@@ -535,7 +554,7 @@ class SimulatedParticipant:
                 self._arrived = False
                 return self._hold()
             self._busy_until = t + prof.decision_s
-            self._pending = "grip"
+            self._pending, self._grip_on_push = "grip", False
         return self._hold()
 
     def _perceive(self, pos: np.ndarray, final: np.ndarray) -> np.ndarray:
@@ -660,6 +679,16 @@ class SimulatedParticipant:
             if np.linalg.norm(drift) > DRIFT_TOL:
                 stick = np.clip(stick - COUNTER_GAIN * drift, -1.0, 1.0)
         return UserInput(translation=self._noisy(stick))
+
+    @staticmethod
+    def _in_grip(pos: np.ndarray, rot: np.ndarray, obj: np.ndarray) -> bool:
+        """Whether the object's centre `obj` (3,) is between the finger pads of the tool at `pos`
+        with orientation `rot` (3, 3): along the fingers within `PADS`, centred across them and in
+        height within `PADS_CENTRED` (measured: allowed the hand's 4 cm height, a grip closed 3.9 cm
+        below a cup's centre held it, but the pour then never counted; a teleoperation trial ran
+        to the 300 s time-out)."""
+        r = rot.T @ (np.asarray(obj, float) - np.asarray(pos, float))
+        return bool(PADS[0] <= r[0] <= PADS[1] and abs(r[1]) <= PADS_CENTRED and abs(r[2]) <= PADS_CENTRED)
 
     def _between_fingers(self, pos: np.ndarray, rot: np.ndarray, obj: np.ndarray) -> bool:
         """Whether the participant sees the object at `obj` (3,) between the open fingers of the

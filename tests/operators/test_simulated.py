@@ -428,3 +428,33 @@ def test_the_participants_picture_of_the_hand_matches_the_simulated_gripper():
     assert sim_op.HAND_DEPTH == pytest.approx(GRIPPER.finger_len - GRIPPER.tip_beyond_tcp)
     assert sim_op.HAND_REACH == pytest.approx(GRIPPER.tip_beyond_tcp)
     assert sim_op.HAND_SPAN == pytest.approx(GRIPPER.open_gap / 2)
+    from ilsa.sim.env import GRASP_X_RANGE, GRASP_Y_TOL
+    assert sim_op.PADS == pytest.approx(GRASP_X_RANGE) and sim_op.PADS_CENTRED == pytest.approx(GRASP_Y_TOL)
+
+
+def test_a_grip_decided_on_a_push_stands_while_the_object_is_between_the_pads():
+    # measured: a grip the participant decided because the hand pushed the cup along in its grip
+    # was called off whenever the hand was not also at its aimed grasp point; the robot carried
+    # the hand forward, the participant pulled it back, and the cycle took 120 s of a 144 s trial
+    from ilsa.robot import Observation, StepEvents
+    op, layout, objects = _exact_pill_participant(reaction_s=0.0)
+    bottle = np.asarray(layout.obj("bottle"), float)
+
+    def obs(t, hand):
+        return Observation(time_s=t, ee_pos=hand, ee_rpy=np.zeros(3), gripper=0.0, objects=objects, phase=2,
+                           drawer_opening=0.14)
+    op.act(obs(0.0, bottle + np.array([-0.2, 0.0, 0.0])), StepEvents(), None)
+    hand = bottle + np.array([0.028, 0.0, 0.0])  # the bottle 2.8 cm behind the TCP: in the pads,
+    # 1.8 cm past the aimed grasp point (1 cm past the centre), beyond 1.5 alignment tolerances
+
+    def grips(on_push: bool) -> bool:
+        op._pending, op._grip_on_push, op._busy_until, op._await_until = "grip", on_push, -1.0, None
+        return op.act(obs(1.0, hand), StepEvents(), None).gripper_toggle
+
+    assert grips(True)  # decided on the push: the bottle is still between the pads
+    assert not grips(False)  # decided at the target: the hand drifted off it, re-align first
+    op._grip = 0.0
+    hand = bottle + np.array([0.045, 0.0, 0.0])  # 4.5 cm: between the fingers, not the pads
+    assert not grips(True)
+    hand = bottle + np.array([0.028, 0.0, 0.039])  # in the pads' reach but 3.9 cm above the centre
+    assert not grips(True)  # (measured: such a grip held the cup, and the pour never counted)
