@@ -45,8 +45,8 @@ the way the paper's users did, through the same 3-D stick input a person produce
   is approached `GRASP_DEPTH` past its centre. If the object moves while the hand is near it, the
   hand is pushing it. With the object between the open fingers the participant stops and closes
   the gripper on it (then checks, as below); if the object is between the pads (`PADS`), that grip
-  stands even though the hand is not at its aimed grasp point; pushed by the outside of a finger, the fingertips or
-  the underside of the hand, it pulls the hand back along the approach axis for `BACKOFF_S` and
+  stands even though the hand is not at its aimed grasp point. Pushed by the outside of a finger,
+  the fingertips or the underside of the hand, it pulls the hand back along the approach axis for `BACKOFF_S` and
   approaches again.
 - **Gripper.** At a phase target it dwells `decision_s` (checking the alignment), then toggles the
   gripper if the phase ends with the other gripper state. If the phase does not advance within
@@ -687,7 +687,7 @@ class SimulatedParticipant:
         height within `PADS_CENTRED` (measured: allowed the hand's 4 cm height, a grip closed 3.9 cm
         below a cup's centre held it, but the pour then never counted; a teleoperation trial ran
         to the 300 s time-out)."""
-        r = rot.T @ (np.asarray(obj, float) - np.asarray(pos, float))
+        r = _tool_frame(pos, rot, obj)
         return bool(PADS[0] <= r[0] <= PADS[1] and abs(r[1]) <= PADS_CENTRED and abs(r[2]) <= PADS_CENTRED)
 
     def _between_fingers(self, pos: np.ndarray, rot: np.ndarray, obj: np.ndarray) -> bool:
@@ -695,7 +695,7 @@ class SimulatedParticipant:
         tool at `pos` with orientation `rot` (3, 3): its centre within the fingers' length (palm face to fingertips, give
         or take the participant's alignment tolerance), within their span across, and at their
         height (`HAND_HEIGHT`)."""
-        r = rot.T @ (np.asarray(obj, float) - np.asarray(pos, float))  # tool frame
+        r = _tool_frame(pos, rot, obj)
         slack = GRIP_ALIGN * self._tol
         return bool(-HAND_DEPTH <= r[0] <= HAND_REACH + slack and abs(r[1]) <= HAND_SPAN and abs(r[2]) <= HAND_HEIGHT)
 
@@ -770,6 +770,11 @@ def _closest_on_segment(a: np.ndarray, b: np.ndarray, p: np.ndarray) -> np.ndarr
         return a.copy()
     s = float(np.clip((p - a) @ d / L2, 0.0, 1.0))
     return a + s * d
+
+
+def _tool_frame(pos: np.ndarray, rot: np.ndarray, obj: np.ndarray) -> np.ndarray:
+    """The point `obj` (3,) in the frame of the tool at `pos` (3,) with orientation `rot` (3, 3)."""
+    return rot.T @ (np.asarray(obj, float) - np.asarray(pos, float))
 
 
 def _clearance(p: np.ndarray, obstacles: list[Box]) -> float:
