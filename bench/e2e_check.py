@@ -14,7 +14,7 @@ pauses / overrides / contacts per trial and, per trial, how fast the robot drove
 policy (`driven_speeds`). `--json OUT` writes every trial's numbers.
 
     python bench/e2e_check.py [--tasks cereal,pill] [--participants 4] [--cache DIR]
-        [--conditions teleop,static,ilsa] [--variant ilsa] [--model default[:field=value...]] [--epochs N]
+        [--conditions teleop,static,ilsa] [--variant ilsa] [--model default[:field=value...]] [--epochs N] [--finetune-lr LR]
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from ilsa.records import Executed
 from ilsa.sim import MujocoRobot, SimConfig
 from ilsa.state import POS_STEP
 from ilsa.tasks import get_task
-from ilsa.training import incremental_update, pretrain
+from ilsa.training import clone_config, get_train_config, incremental_update, pretrain
 from ilsa.trial import run_trial
 from ilsa.variants import get_variant
 
@@ -83,9 +83,13 @@ def pretrained(task_name: str, cache: Path, model_name: str = "default"):
 
 
 def run_task(task_name: str, participants: int, cache: Path, verbose: bool, conditions=CONDITIONS,
-             variant: str = "ilsa", model_name: str = "default", epochs: int | None = None) -> list[dict]:
+             variant: str = "ilsa", model_name: str = "default", epochs: int | None = None,
+             finetune_lr: float | None = None) -> list[dict]:
     task = get_task(task_name)
     kin = generate_kinematic(task, seed=0)
+    tcfg = get_train_config("default")
+    if finetune_lr is not None:
+        tcfg = clone_config(tcfg, finetune_lr=finetune_lr)
     model, norm = pretrained(task_name, cache, model_name)
     robot = MujocoRobot(task, SimConfig())
     rows = []
@@ -106,7 +110,7 @@ def run_task(task_name: str, participants: int, cache: Path, verbose: bool, cond
                           f"overrides {s.overrides}, contacts {s.contacts}, success {s.success}", flush=True)
                 if cond == "ilsa" and k < 3:
                     new.append(get_variant(variant).prepare(res.records, task, layout))
-                    m, _ = incremental_update(m, norm, kin, new, variant, seed=k, epochs=epochs)
+                    m, _ = incremental_update(m, norm, kin, new, variant, seed=k, epochs=epochs, train_config=tcfg)
     return rows
 
 
@@ -167,13 +171,16 @@ def main() -> None:
                     help="model config name (ilsa.model.MODEL_CONFIGS), or NAME:field=value:... "
                          "(ilsa.model.model_config_from_spec), e.g. default:embed=128")
     ap.add_argument("--epochs", type=int, default=None, help="update epochs (default: the train config's)")
+    ap.add_argument("--finetune-lr", type=float, default=None,
+                    help="update learning rate (default: the train config's, 1e-4)")
     args = ap.parse_args()
     torch.set_num_threads(1)
     t0 = time.perf_counter()
     rows = []
     for name in args.tasks.split(","):
         rows += run_task(name, args.participants, Path(args.cache), not args.quiet,
-                         tuple(args.conditions.split(",")), args.variant, args.model, args.epochs)
+                         tuple(args.conditions.split(",")), args.variant, args.model, args.epochs,
+                         args.finetune_lr)
     report(rows)
     print(f"\nwall {time.perf_counter() - t0:.0f} s, torch threads 1, load {os.getloadavg()[0]:.1f}")
     if args.json:

@@ -50,7 +50,10 @@ the way the paper's users did, through the same 3-D stick input a person produce
   approaches again.
 - **Gripper.** At a phase target it dwells `decision_s` (checking the alignment), then toggles the
   gripper if the phase ends with the other gripper state. If the phase does not advance within
-  `GRASP_CHECK_S` it toggles back and retries with half the alignment tolerance.
+  `GRASP_CHECK_S` it toggles back and retries with half the alignment tolerance. If the hand lets go
+  of the object a phase holds (the handle, the cup, the bottle) before the phase is done, e.g. a
+  retry decided a reaction time before the grasp registered, it goes back to the object and grasps
+  it again, then carries on with the phase.
 - **Rotation.** Orientation is corrected in rotation mode when the error to the phase's target
   orientation exceeds `rot_tol` at the target (the pour is a roll to the pour angle); entering or
   leaving rotation mode costs `mode_switch_s` of no input (mode switching takes a large share of
@@ -90,7 +93,7 @@ from ilsa.questionnaire import LIKERT_ITEMS, LIKERT_MAX, LIKERT_MIN
 from ilsa.records import Executed, StepRecord
 from ilsa.robot import Observation, StepEvents
 from ilsa.state import POS_STEP
-from ilsa.tasks.base import Layout, TaskSpec
+from ilsa.tasks.base import Layout, Phase, TaskSpec
 
 OPERATOR_KIND = "simulated"
 MIN_PUSH = DEAD_ZONE + 0.05
@@ -346,6 +349,9 @@ class SimulatedParticipant:
         self._stick: str | None = None  # "xy" / "z": the one stick a correction uses; None: both
         self._target_obj: str | None = None
         self._carry_goal: np.ndarray | None = None  # where the held object goes (3,) [m]
+        self._held: str | None = None  # the object this phase began holding (handle, cup, bottle)
+        self._regrasp: Phase | None = None  # grasping the held object again after the hand let go of it
+        self._track_home: np.ndarray | None = None  # where the object to grasp stood when tracking began
         self._arrived = False  # at the phase target (translation done)
         # recent positions of the object to grasp, over PUSH_WINDOW_S
         self._obj_seen: deque[np.ndarray] = deque(maxlen=max(1, int(round(PUSH_WINDOW_S / self._dt))) + 1)
@@ -383,6 +389,9 @@ class SimulatedParticipant:
         self._target_obj = next((k for k in self._layout.objects if k != obs.grasped
                                  and np.linalg.norm(self._layout.obj(k) - p.target_pos) < 1e-3), None)
         self._obj_seen.clear()  # a new object to watch (or none)
+        self._held = obs.grasped if obs.grasped in obs.objects else None
+        self._regrasp = None
+        self._track_home = None
         self._grip_on_push = False
         self._idx = 1
         self._tol = self.profile.align_tol
@@ -393,11 +402,28 @@ class SimulatedParticipant:
         self._aim = None
         self._arrived = False
 
+    def _start_regrasp(self, obs: Observation, pos: np.ndarray) -> None:
+        """The hand let go of the object this phase holds, with the phase not done (measured: a retry
+        of the handle's grasp, decided a reaction time before the grasp registered, opened the hand
+        as the pull began; the participant, at the pull target with the gripper open as the phase
+        ends, waited there for 300 s): a person sees the object left behind, goes back to it at
+        `pos` (3,) [m] and grasps it again, then carries on with the phase."""
+        assert self._held is not None
+        p = self._phases[min(obs.phase, len(self._phases) - 1)]
+        obj = np.asarray(obs.objects[self._held], dtype=float)
+        self._regrasp = Phase(f"regrasp_{self._held}", p.subtask, obj.copy(), np.asarray(p.target_rpy, float), 1.0)
+        self._route = [pos.copy(), obj.copy()]
+        self._target_obj, self._track_home = self._held, obj.copy()
+        self._carry_goal, self._pull_dir = None, None
+        self._obj_seen.clear()
+        self._idx, self._tol, self._subs, self._stick, self._aim = 1, self.profile.align_tol, 0, None, None
+        self._arrived = False
+
     def _replan(self, obs: Observation, pos: np.ndarray) -> None:
         """Take the task's collision-free via points again, from the current position `pos` (3,) [m]
         to the current phase target (a person who finds the way blocked looks for another)."""
         assert self._task is not None and self._layout is not None
-        vias = self._task.safe_route(self._layout, obs.phase, pos)
+        vias = [] if self._regrasp is not None else self._task.safe_route(self._layout, obs.phase, pos)
         self._route = [pos.copy()] + [np.asarray(v, float) for v in vias] + [self._route[-1]]
         self._idx = 1
 
@@ -416,7 +442,12 @@ class SimulatedParticipant:
         pos = np.asarray(obs.ee_pos, dtype=float)
         if obs.phase != self._phase:
             self._new_phase(obs)
-        phase = self._phases[min(obs.phase, len(self._phases) - 1)]
+        if self._regrasp is not None and obs.grasped == self._held:
+            self._new_phase(obs)  # holding it again: on with the phase from here
+        elif (self._regrasp is None and self._held is not None and obs.grasped is None and self._grip < 0.5
+              and self._pending is None and self._await_until is None and self._held in obs.objects):
+            self._start_regrasp(obs, pos)
+        phase = self._regrasp or self._phases[min(obs.phase, len(self._phases) - 1)]
 
         if t < self._busy_until:
             return self._hold()
@@ -457,7 +488,7 @@ class SimulatedParticipant:
             self._obj_seen.append(obj)
             pushed = (len(self._obj_seen) > 1 and np.linalg.norm(obj - self._obj_seen[0]) > PUSH_TOL
                       and np.linalg.norm(obj - pos) < PUSH_NEAR)
-            home = self._layout.obj(self._target_obj)
+            home = self._layout.obj(self._target_obj) if self._track_home is None else self._track_home
             off = obj - home  # a nudged object is followed a few cm, never chased across the table
             if np.linalg.norm(off) > TRACK_LIMIT:
                 obj = home + off * (TRACK_LIMIT / np.linalg.norm(off))

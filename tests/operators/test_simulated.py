@@ -6,6 +6,7 @@ import pytest
 from ilsa.exceptions import ConfigError
 from ilsa.operators import DEAD_ZONE, OPERATORS, Experience, ParticipantProfile, SimulatedParticipant, make_operator
 from ilsa.operators.base import UserInput, apply_dead_zone
+from ilsa.operators.simulated import GRASP_DEPTH
 from ilsa.questionnaire import LIKERT_ITEMS
 from ilsa.records import Executed
 from ilsa.tasks import get_task
@@ -458,3 +459,36 @@ def test_a_grip_decided_on_a_push_stands_while_the_object_is_between_the_pads():
     assert not grips(True)
     hand = bottle + np.array([0.028, 0.0, 0.039])  # in the pads' reach but 3.9 cm above the centre
     assert not grips(True)  # (measured: such a grip held the cup, and the pour never counted)
+
+
+def test_a_participant_whose_hand_let_go_of_the_handle_mid_phase_goes_back_and_grasps_it_again():
+    # measured: a retry of the handle's grasp, decided a reaction time before the grasp registered,
+    # opened the hand as the pull began; at the pull target with the gripper open (the phase's end
+    # state) the participant waited there until the 300 s time-out
+    from ilsa.robot import Observation, StepEvents
+    op, layout, objects = _exact_pill_participant(reaction_s=0.0)
+    handle = np.asarray(layout.obj("handle"), float)
+    pull_target = np.asarray(get_task("pill").phases(layout)[1].target_pos, float)
+
+    def obs(t, hand, grasped, gripper):
+        return Observation(time_s=t, ee_pos=hand, ee_rpy=np.zeros(3), gripper=gripper, objects=objects,
+                           phase=1, grasped=grasped, drawer_opening=0.0)
+    op._grip = 1.0
+    op.act(obs(0.0, handle.copy(), "handle", 1.0), StepEvents(), None)  # the pull begins, handle in hand
+    np.testing.assert_allclose(op._route[-1], pull_target, atol=1e-9)
+    op._grip = 0.0  # the late retry opened the hand: the handle stays on the closed drawer
+    away = pull_target.copy()  # and the hand went on to where the handle should have gone
+    u = op.act(obs(5.0, away, None, 0.0), StepEvents(), None)
+    assert op._regrasp is not None and op._regrasp.gripper_after == 1.0
+    assert op._route[-1][0] > away[0] + 0.05  # back toward the handle, not waiting at the target
+    assert u.translation[0] > 0
+    toggled = False  # at the handle's grasp point it closes the hand again
+    grasp_point = handle + np.array([GRASP_DEPTH, 0.0, 0.0])
+    for i in range(200):
+        if op.act(obs(6.0 + 0.05 * i, grasp_point, None, 0.0), StepEvents(), None).gripper_toggle:
+            toggled = True
+            break
+    assert toggled and op._grip == 1.0
+    op.act(obs(20.0, grasp_point, "handle", 1.0), StepEvents(), None)  # held again: on with the pull
+    assert op._regrasp is None
+    np.testing.assert_allclose(op._route[-1], pull_target + (grasp_point - handle), atol=1e-9)
