@@ -115,8 +115,12 @@ REALIGN_FACTOR = 3.0
 """Once at a phase target, the participant moves again only if the tool is this many alignment
 tolerances away (hysteresis: it does not chase the last millimetre while rotating or gripping)."""
 DRIFT_TOL = 0.3
-"""Sideways robot motion (in full-scale steps, `POS_STEP`) the participant notices while the robot
-drives; beyond it the participant counter-steers."""
+"""Sideways robot motion (in full-scale steps, `POS_STEP`, the mean over the last `PUSH_WINDOW_S`)
+the participant notices while the robot drives; beyond it the participant counter-steers (measured:
+judged on the last step alone, a participant correcting the hand's height at the pill bottle
+counter-steered against each single 3 mm step the robot took along x, the robot followed the
+counter-steer the other way a reaction time later, and every such step ended the pause that would
+have handed the participant the override: a 60 s cycle in a 103.2 s trial)."""
 COUNTER_GAIN = 1.0
 """Counter-steering: the participant pushes against the noticed sideways drift this strongly (a
 person corrects a drifting vehicle by steering against the drift; 1 = cancels it)."""
@@ -355,6 +359,8 @@ class SimulatedParticipant:
         self._arrived = False  # at the phase target (translation done)
         # recent positions of the object to grasp, over PUSH_WINDOW_S
         self._obj_seen: deque[np.ndarray] = deque(maxlen=max(1, int(round(PUSH_WINDOW_S / self._dt))) + 1)
+        # recent positions of the hand, over the same window (the drift it counter-steers against)
+        self._hand_seen: deque[np.ndarray] = deque(maxlen=max(1, int(round(PUSH_WINDOW_S / self._dt))) + 1)
 
     def close(self) -> None:
         pass
@@ -440,6 +446,7 @@ class SimulatedParticipant:
     def _decide(self, obs: Observation, events: StepEvents, last: StepRecord | None) -> UserInput:
         prof, t = self.profile, float(obs.time_s)
         pos = np.asarray(obs.ee_pos, dtype=float)
+        self._hand_seen.append(pos)
         if obs.phase != self._phase:
             self._new_phase(obs)
         if self._regrasp is not None and obs.grasped == self._held:
@@ -704,7 +711,8 @@ class SimulatedParticipant:
             return self._hold()
         if last is not None and last.executed == Executed.ROBOT and np.any(stick):
             # the robot drives: counter-steer against its sideways drift off the intended direction
-            v = (pos - np.asarray(last.ee_pos)) / POS_STEP  # observed motion, full-scale units
+            seen = self._hand_seen  # observed motion per step over the window, full-scale units
+            v = (pos - seen[0]) / (POS_STEP * max(1, len(seen) - 1))
             u = stick / np.linalg.norm(stick)
             drift = v - (v @ u) * u
             if np.linalg.norm(drift) > DRIFT_TOL:

@@ -492,3 +492,39 @@ def test_a_participant_whose_hand_let_go_of_the_handle_mid_phase_goes_back_and_g
     op.act(obs(20.0, grasp_point, "handle", 1.0), StepEvents(), None)  # held again: on with the pull
     assert op._regrasp is None
     np.testing.assert_allclose(op._route[-1], pull_target + (grasp_point - handle), atol=1e-9)
+
+
+def test_the_participant_counter_steers_against_sustained_drift_not_against_a_single_robot_step():
+    # measured: judged on the last step alone, a participant correcting the hand's height at the
+    # pill bottle counter-steered against every single 3 mm step the robot took along x; the robot
+    # followed the counter-steer a reaction time later, each such step ended the pause that would
+    # have handed over the override, and the cycle took 60 s of a 103.2 s trial
+    from ilsa.records import StepRecord
+    from ilsa.robot import Observation, StepEvents
+    op, layout, objects = _exact_pill_participant(reaction_s=0.0)
+    start = np.asarray(layout.obj("bottle"), float) + np.array([-0.25, 0.0, 0.0])  # well below the safe height
+
+    def step(t, pos, prev, executed):
+        last = StepRecord(t=t - 0.05, state=[], user_action=[0, 0, 1], a_m=[0] * 6, a_f=[1, 0, 0, 0, 0, 0],
+                          cosine=0.0, executed=executed, executed_action=[1, 0, 0, 0, 0, 0], gripper=0.0,
+                          rotation_mode=False, phase=2, ee_pos=list(prev), ee_rpy=[0, 0, 0])
+        obs = Observation(time_s=t, ee_pos=pos, ee_rpy=np.zeros(3), gripper=0.0, objects=objects, phase=2,
+                          drawer_opening=0.14)
+        return op.act(obs, StepEvents(), last).translation
+
+    pos, t = start.copy(), 0.0
+    u0 = step(t, pos, pos, Executed.PAUSED)  # its push along its route
+    assert np.linalg.norm(u0) > 0.5
+    for _ in range(5):  # the robot stands paused against it ...
+        t += 0.05
+        step(t, pos, pos, Executed.PAUSED)
+    t += 0.05  # ... then takes one 3 mm step along +x
+    u = step(t, pos + [0.003, 0, 0], pos, Executed.ROBOT)
+    # one step is no drift: it keeps pushing its own way (only eased off near the housing)
+    assert u @ u0 / (np.linalg.norm(u) * np.linalg.norm(u0)) > 0.9999
+    pos = pos + [0.003, 0, 0]
+    for _ in range(5):  # the robot keeps driving along +x
+        t += 0.05
+        u = step(t, pos + [0.003, 0, 0], pos, Executed.ROBOT)
+        pos = pos + [0.003, 0, 0]
+    assert u[0] - u[2] * u0[0] / u0[2] < -0.3  # sustained drift: it counter-steers along -x
