@@ -42,9 +42,6 @@ from study.logs.mcap_log import read_trial
 from study.protocol import load_protocol
 from study.session import _train_config, kinematic_data, records_from_dicts
 
-TRIALS = 4
-
-
 def agreement(model, normalizer, steps: list[dict]) -> float:
     """Share of the logged steps with user input on which `model` would drive (module docstring)."""
     pol = Policy(model, normalizer)
@@ -67,6 +64,51 @@ def layout_of(meta: dict) -> Layout:
                   objects={k: tuple(v) for k, v in d["objects"].items()}, params=d["params"])
 
 
+def agreement_curves(study: str | Path, task_name: str = "cereal", model_spec: str = "study", variant: str = "ilsa",
+                     participants: int = 0, finetune_lr: float | None = None, epochs: int | None = None,
+                     log=print) -> tuple[np.ndarray, list[float]]:
+    """(agreement per participant x trial (P, K), update wall times [s]) for a study's ILSA blocks
+    of `task_name` (module docstring)."""
+    root = Path(study)
+    proto = load_protocol(root / "protocol.toml")
+    task = get_task(task_name)
+    kin = kinematic_data(proto, task_name)
+    tcfg = _train_config(proto)
+    if finetune_lr is not None:
+        tcfg = clone_config(tcfg, finetune_lr=finetune_lr)
+    n_ep = proto.finetune.epochs if epochs is None else epochs
+    if model_spec == "study":
+        ck = load_checkpoint(root / "models" / "base" / f"{task_name}.pt")
+        model, norm = ck.model, ck.normalizer
+    else:
+        t0 = time.perf_counter()
+        model, norm, _ = pretrain(task_name, model_config_from_spec(model_spec), seed=proto.pretrain.seed, data=kin,
+                                  train_config=_train_config(proto, pretrain_steps=proto.pretrain.steps))
+        log(f"pretrained {model_spec} in {time.perf_counter() - t0:.0f} s")
+    v = get_variant(variant)
+    blocks = sorted(root.glob(f"participants/*/trials/ilsa/{task_name}"))[:participants or None]
+    if not blocks:
+        raise SystemExit(f"error: no ILSA trials of task {task_name!r} under {root}")
+    rows, walls = [], []
+    for block in blocks:
+        logs, k = [], 1
+        while (block / f"trial{k}.mcap").is_file():  # the completed trials, in order
+            logs.append(read_trial(block / f"trial{k}.mcap"))
+            k += 1
+        m, new, row = model, [], []
+        for k, lg in enumerate(logs):
+            row.append(agreement(m, norm, lg.steps))
+            if k == len(logs) - 1:
+                break
+            new.append(v.prepare(records_from_dicts(lg.steps), task, layout_of(lg.metadata)))
+            t0 = time.perf_counter()
+            m, _ = incremental_update(m, norm, kin, new, v, seed=1000 + k, epochs=n_ep, train_config=tcfg)
+            walls.append(time.perf_counter() - t0)
+        log(f"  {block.parts[-4]}  " + "  ".join(f"t{k + 1} {a:.2f}" for k, a in enumerate(row)))
+        rows.append(row)
+    return np.array(rows), walls
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("study")
@@ -78,43 +120,12 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=None)
     args = ap.parse_args()
     torch.set_num_threads(1)
-    root = Path(args.study)
-    proto = load_protocol(root / "protocol.toml")
-    task = get_task(args.task)
-    kin = kinematic_data(proto, args.task)
-    tcfg = _train_config(proto)
-    if args.finetune_lr is not None:
-        tcfg = clone_config(tcfg, finetune_lr=args.finetune_lr)
-    epochs = proto.finetune.epochs if args.epochs is None else args.epochs
-    if args.model == "study":
-        ck = load_checkpoint(root / "models" / "base" / f"{args.task}.pt")
-        model, norm = ck.model, ck.normalizer
-    else:
-        t0 = time.perf_counter()
-        model, norm, _ = pretrain(args.task, model_config_from_spec(args.model), seed=proto.pretrain.seed, data=kin,
-                                  train_config=_train_config(proto, pretrain_steps=proto.pretrain.steps))
-        print(f"pretrained {args.model} in {time.perf_counter() - t0:.0f} s", flush=True)
-    variant = get_variant(args.variant)
-    blocks = sorted(root.glob(f"participants/*/trials/ilsa/{args.task}"))
-    if args.participants:
-        blocks = blocks[:args.participants]
-    if not blocks:
-        raise SystemExit(f"error: no ILSA trials of task {args.task!r} under {root}")
-    scores, walls = np.zeros((len(blocks), TRIALS)), []
-    for i, block in enumerate(blocks):
-        logs = [read_trial(block / f"trial{k}.mcap") for k in range(1, TRIALS + 1)]
-        m, new = model, []
-        for k, log in enumerate(logs):
-            scores[i, k] = agreement(m, norm, log.steps)
-            if k == TRIALS - 1:
-                break
-            new.append(variant.prepare(records_from_dicts(log.steps), task, layout_of(log.metadata)))
-            t0 = time.perf_counter()
-            m, _ = incremental_update(m, norm, kin, new, variant, seed=1000 + k, epochs=epochs, train_config=tcfg)
-            walls.append(time.perf_counter() - t0)
-        print(f"  {block.parts[-4]}  " + "  ".join(f"t{k + 1} {scores[i, k]:.2f}" for k in range(TRIALS)), flush=True)
-    print(f"{args.task} model {args.model} variant {args.variant} lr {tcfg.finetune_lr:g} epochs {epochs}, "
-          f"{len(blocks)} participants: agreement " + "  ".join(f"t{k + 1} {scores[:, k].mean():.3f}" for k in range(TRIALS))
+    scores, walls = agreement_curves(args.study, args.task, args.model, args.variant, args.participants,
+                                     args.finetune_lr, args.epochs, log=lambda s: print(s, flush=True))
+    lr = "default" if args.finetune_lr is None else f"{args.finetune_lr:g}"
+    ep = "default" if args.epochs is None else args.epochs
+    print(f"{args.task} model {args.model} variant {args.variant} lr {lr} epochs {ep}, {len(scores)} participants: "
+          "agreement " + "  ".join(f"t{k + 1} {a:.3f}" for k, a in enumerate(scores.mean(axis=0)))
           + f"  | update {np.mean(walls):.1f} s")
 
 

@@ -190,3 +190,39 @@ def test_a_study_replayed_with_its_stored_models_gives_the_logged_times(tmp_path
     assert [r["model_hash"] for r in rows] == [logs[k].metadata["model_hash"] for k in (1, 2, 3)]
     logged = {k: [lg.summary[x] for x in keys] for k, lg in logs.items()}
     assert {r["trial"]: [r[x] for x in keys] for r in rows} == logged
+
+
+def _bench_module(name: str):
+    import importlib.util
+
+    path = Path(__file__).parents[2] / "bench" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.slow
+def test_the_study_probes_count_every_logged_step_once_and_score_the_base_model_as_it_ran(tmp_path, base_dir):
+    # bench/study_time_budget.py splits each trial's time over phase, region and mode;
+    # bench/study_agreement.py scores trial 1 with the base model the study ran
+    import numpy as np
+
+    budget_mod, agree_mod = _bench_module("study_time_budget"), _bench_module("study_agreement")
+    d = ilsa_study(tmp_path, base_dir, trials=3, timeout=8.0)
+    pid = _invoke("enroll", d).output.strip().splitlines()[-1]
+    _invoke("session", d, "--participant", pid, "--operator", "sim")
+    logs = {lg.metadata["trial"]: lg for lg in map(read_trial, iter_trial_logs(d))}
+    secs, n = budget_mod.budget(d, ["cereal"], ["ilsa"], [1, 2, 3])
+    assert dict(n) == {("cereal", "ilsa", k): 1 for k in (1, 2, 3)}
+    for k, lg in logs.items():
+        total = sum(v for key, v in secs.items() if key[:3] == ("cereal", "ilsa", k))
+        assert abs(total - (lg.steps[-1]["t"] - lg.steps[0]["t"])) < 1e-9
+        assert {key[5] for key in secs if key[2] == k} <= set(budget_mod.MODES)
+    scores, walls = agree_mod.agreement_curves(d, "cereal", log=lambda s: None)
+    assert scores.shape == (1, 3) and len(walls) == 2 and np.all((0 <= scores) & (scores <= 1))
+    moving = [s for s in logs[1].steps if np.linalg.norm(s["user_action"]) >= 1e-3]
+    drive = [s for s in moving if np.linalg.norm(s["a_f"][:3]) >= 0.25
+             and np.dot(s["user_action"], s["a_f"][:3]) / (np.linalg.norm(s["user_action"]) * np.linalg.norm(s["a_f"][:3]))
+             >= 0.5]
+    assert scores[0, 0] == pytest.approx(len(drive) / len(moving))  # from the a_f the study logged

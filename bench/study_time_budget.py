@@ -1,0 +1,90 @@
+"""Where a study's trial time goes: seconds per phase, region and executed mode, from the logs (docs/bench/e2e.md).
+
+For each task, condition and trial number, the mean over participants of the seconds spent in each
+phase with the robot executing the policy (robot), standing paused (paused), executing the user's
+override (user) or without input (idle), split by where the tool centre point was:
+
+- `under`: below an obstacle box and within its x-y footprint (cereal: under the shelf's board);
+- `target`: within `--near` of the phase target (the final approach: grasps, the pour);
+- `transit`: anywhere else.
+
+Reads only the MCAP trial logs (`study.logs.mcap_log`), so it works on any finished study.
+
+    python bench/study_time_budget.py STUDY [--tasks cereal,pill] [--conditions static,ilsa]
+        [--trials 1,4] [--near 0.06]
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+from pathlib import Path
+
+import numpy as np
+
+from ilsa.tasks import get_task
+from ilsa.tasks.base import Layout
+from study.logs.mcap_log import iter_trial_logs, read_trial
+
+MODES = ("robot", "paused", "user", "idle")
+REGIONS = ("under", "target", "transit")
+
+
+def region(pos: np.ndarray, target: np.ndarray, boxes: list, near: float) -> str:
+    for b in boxes:
+        c, h = np.asarray(b.center, float), np.asarray(b.half, float)
+        if pos[2] < c[2] - h[2] and np.all(np.abs(pos[:2] - c[:2]) <= h[:2]):
+            return "under"
+    return "target" if float(np.linalg.norm(pos - target)) < near else "transit"
+
+
+def budget(study: str | Path, tasks: list[str], conditions: list[str], trials: list[int],
+           near: float = 0.06) -> tuple[dict, collections.Counter]:
+    """(seconds summed over trials per (task, condition, trial, phase, region, mode), number of
+    trials per (task, condition, trial)) over the study's user-study trial logs."""
+    secs: dict = collections.defaultdict(float)
+    n: collections.Counter = collections.Counter()
+    for path in iter_trial_logs(Path(study)):
+        log = read_trial(path)
+        m = log.metadata
+        if (m["task"] not in tasks or m["condition"] not in conditions or m["trial"] not in trials
+                or m.get("study_kind") == "ablation"):
+            continue
+        task = get_task(m["task"])
+        boxes = task.obstacles(Layout.from_dict(m["layout"]))
+        key = (m["task"], m["condition"], m["trial"])
+        n[key] += 1
+        steps = log.steps
+        for prev, s in zip(steps, steps[1:]):
+            r = region(np.asarray(s["ee_pos"], float), np.asarray(s["state"][7:10], float), boxes, near)
+            secs[key + (s["phase"], r, s["executed"])] += s["t"] - prev["t"]
+    return secs, n
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("study")
+    ap.add_argument("--tasks", default="cereal,pill")
+    ap.add_argument("--conditions", default="static,ilsa")
+    ap.add_argument("--trials", default="1,4")
+    ap.add_argument("--near", type=float, default=0.06, help="[m] distance to the phase target counted as 'target'")
+    args = ap.parse_args()
+    secs, n = budget(args.study, args.tasks.split(","), args.conditions.split(","),
+                     [int(k) for k in args.trials.split(",")], args.near)
+    if not n:
+        raise SystemExit(f"error: no trials of tasks {args.tasks} under conditions {args.conditions} in {args.study}")
+    print("mean seconds per trial; columns: " + ", ".join(f"{r}: " + "/".join(MODES) for r in REGIONS))
+    for key in sorted(n):
+        k = n[key]
+        phases = sorted({p[3] for p in secs if p[:3] == key})
+        total = sum(v for p, v in secs.items() if p[:3] == key) / k
+        print(f"\n{key[0]} {key[1]} trial {key[2]} (n = {k}, {total:.1f} s)")
+        print("| phase | " + " | ".join(f"{r} {m}" for r in REGIONS for m in MODES) + " |")
+        print("|---" * (1 + len(REGIONS) * len(MODES)) + "|")
+        for ph in phases:
+            cells = [f"{secs[key + (ph, r, m)] / k:.1f}" for r in REGIONS for m in MODES]
+            print(f"| {ph} | " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
