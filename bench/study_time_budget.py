@@ -11,7 +11,10 @@ override (user) or without input (idle), split by where the tool centre point wa
 Reads only the MCAP trial logs (`study.logs.mcap_log`), so it works on any finished study.
 
     python bench/study_time_budget.py STUDY [--tasks cereal,pill] [--conditions static,ilsa]
-        [--trials 1,4] [--near 0.06]
+        [--trials 1,4] [--near 0.06] [--summary]
+
+`--summary` prints one row per task, condition and trial instead: the mean time and the seconds
+per mode, with the paused seconds split by region.
 """
 
 from __future__ import annotations
@@ -68,11 +71,26 @@ def main() -> None:
     ap.add_argument("--conditions", default="static,ilsa")
     ap.add_argument("--trials", default="1,4")
     ap.add_argument("--near", type=float, default=0.06, help="[m] distance to the phase target counted as 'target'")
+    ap.add_argument("--summary", action="store_true", help="one row per task, condition and trial")
     args = ap.parse_args()
     secs, n = budget(args.study, args.tasks.split(","), args.conditions.split(","),
                      [int(k) for k in args.trials.split(",")], args.near)
     if not n:
         raise SystemExit(f"error: no trials of tasks {args.tasks} under conditions {args.conditions} in {args.study}")
+    if args.summary:
+        print("| task | condition | trial | n | time | " + " | ".join(MODES) + " | "
+              + " | ".join(f"paused {r}" for r in REGIONS) + " |")
+        print("|---" * (5 + len(MODES) + len(REGIONS)) + "|")
+        for key in sorted(n):
+            k = n[key]
+
+            def tot(mode=None, reg=None):
+                return sum(v for p, v in secs.items() if p[:3] == key and (mode is None or p[5] == mode)
+                           and (reg is None or p[4] == reg)) / k
+            print(f"| {key[0]} | {key[1]} | {key[2]} | {k} | {tot():.1f} | "
+                  + " | ".join(f"{tot(m):.1f}" for m in MODES) + " | "
+                  + " | ".join(f"{tot('paused', r):.1f}" for r in REGIONS) + " |")
+        return
     print("mean seconds per trial; columns: " + ", ".join(f"{r}: " + "/".join(MODES) for r in REGIONS))
     for key in sorted(n):
         k = n[key]
