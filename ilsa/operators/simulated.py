@@ -41,7 +41,8 @@ the way the paper's users did, through the same 3-D stick input a person produce
   forward models; Miall & Wolpert 1996).
 - **Containers.** A phase target inside an obstacle box (the bottle's place in the drawer) is
   reached from above: the participant releases at the box's top plus `CLEARANCE`.
-- **Pushing.** The target of a grasp follows the object if it is nudged (up to `TRACK_LIMIT`), and
+- **Pushing.** The target of a grasp follows the object if it is nudged (wherever it stands; a fallen
+  object only up to `TRACK_LIMIT`), and
   is approached `GRASP_DEPTH` past its centre. If the object moves while the hand is near it, the
   hand is pushing it. With the object between the open fingers the participant stops and closes
   the gripper on it (then checks, as below); if the object is between the pads (`PADS`), that grip
@@ -147,9 +148,16 @@ PUSH_NEAR = 0.10
 outer side pushed a cup 11 cm with its centre 6.5 cm from the TCP, unnoticed, until it toppled
 and rolled 40 cm away; the participant re-tried the grasp at the tracking limit for 300 s)."""
 TRACK_LIMIT = 0.15
-"""[m] how far from where it stood the participant follows an object it means to grasp (measured:
-at 0.05 m a cup pushed 6.7 cm ended 9 mm beyond the grasp window of a hand parked at the limit,
-and the participant re-tried the grasp there until the 300 s time-out)."""
+"""[m] how far from where it stood the participant follows an object it means to grasp once the
+object has fallen (its height off by more than `STANDING_TOL`: a cup rolling on its side is not
+chased across the table); one still standing is followed wherever it stands (measured: at 0.05 m
+a cup pushed 6.7 cm ended 9 mm beyond the grasp window of a hand parked at the limit, and the
+participant re-tried the grasp there until the 300 s time-out; at 0.15 m for a standing cup too, a
+cup pushed 24 cm along the shelf's back panel in the ablation had the participant toggle the
+gripper 8 cm from it for 250 s; following it, the participant reaches the cup, but that trial
+still times out: the cup is pinned under the board against the back panel)."""
+STANDING_TOL = 0.01
+"""[m] an object whose centre is within this of the height it stood at is still standing."""
 GRIP_ALIGN = 1.5
 """The participant toggles the gripper only with the tool within this many alignment tolerances."""
 HAND_DEPTH = 0.055
@@ -496,8 +504,8 @@ class SimulatedParticipant:
             pushed = (len(self._obj_seen) > 1 and np.linalg.norm(obj - self._obj_seen[0]) > PUSH_TOL
                       and np.linalg.norm(obj - pos) < PUSH_NEAR)
             home = self._layout.obj(self._target_obj) if self._track_home is None else self._track_home
-            off = obj - home  # a nudged object is followed a few cm, never chased across the table
-            if np.linalg.norm(off) > TRACK_LIMIT:
+            off = obj - home  # an object still standing is followed where it stands; a fallen one
+            if np.linalg.norm(off) > TRACK_LIMIT and abs(off[2]) > STANDING_TOL:  # is not chased
                 obj = home + off * (TRACK_LIMIT / np.linalg.norm(off))
             self._route[-1] = obj
             if phase.gripper_after > 0.5:  # to grasp it, close the hand with the object deep in it

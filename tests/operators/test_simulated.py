@@ -528,3 +528,28 @@ def test_the_participant_counter_steers_against_sustained_drift_not_against_a_si
         u = step(t, pos + [0.003, 0, 0], pos, Executed.ROBOT)
         pos = pos + [0.003, 0, 0]
     assert u[0] - u[2] * u0[0] / u0[2] < -0.3  # sustained drift: it counter-steers along -x
+
+
+def test_a_pushed_object_is_followed_wherever_it_stands_but_a_fallen_one_only_a_little_way():
+    # measured: with every object followed at most TRACK_LIMIT, a cup pushed 24 cm along the shelf's
+    # back panel had the participant toggle the gripper 8 cm from it for 250 s (ablation, C2)
+    from ilsa.operators.simulated import STANDING_TOL, TRACK_LIMIT
+    from ilsa.robot import Observation, StepEvents
+    task = get_task("cereal")
+    layout = task.sample_layouts(5, 1)[0]
+    home = np.asarray(layout.obj("cup"), float)
+    op = SimulatedParticipant(ParticipantProfile(reaction_s=0.0, noise=0.0), np.random.default_rng(0))
+    op.reset(task, layout, "teleop", 0.05, rng=np.random.default_rng(0))
+
+    def target(cup):
+        objs = {k: np.asarray(v, float) for k, v in layout.objects.items()}
+        objs["cup"] = cup
+        obs = Observation(time_s=1.0, ee_pos=home + np.array([-0.3, 0.0, 0.1]), ee_rpy=np.zeros(3), gripper=0.0,
+                          objects=objs, phase=0)
+        op.act(obs, StepEvents(), None)
+        return op._route[-1] - np.array([GRASP_DEPTH, 0.0, 0.0])  # the aimed point less the grasp depth
+
+    standing = home + np.array([0.14, -0.19, 0.0])  # pushed 24 cm, still upright
+    np.testing.assert_allclose(target(standing), standing, atol=1e-9)
+    fallen = home + np.array([0.14, -0.19, -2 * STANDING_TOL])  # the same, lying on its side
+    assert np.linalg.norm(target(fallen) - home) == pytest.approx(TRACK_LIMIT)
