@@ -69,9 +69,11 @@ def fig4_completion_times(desc: pd.DataFrame, path: str | Path) -> Path:
         ax.set_xticks(np.arange(len(trials)), [f"trial {t}" for t in trials])
         ax.set_ylabel("completion time [s]")
         ax.set_title(f"{task} task")
-        ax.legend(fontsize=8)
     if not tasks:
         axes[0].text(0.5, 0.5, "no user-study trials", ha="center", va="center", transform=axes[0].transAxes)
+    else:  # one legend for both tasks, below the bars (inside an axes it covered the tallest bars)
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="outside lower center", ncol=max(1, len(labels)), fontsize=8)
     fig.suptitle("Completion time per trial (mean ± SD)")
     return _save(fig, Path(path))
 
