@@ -211,15 +211,22 @@ def test_pulling_a_drawer_the_participant_misjudges_only_how_far_to_pull():
     # error had a participant push the held handle down against its slide until the 300 s time-out)
 
 
+def _steady_participant(task_name: str, layout_seed: int):
+    """A participant without reaction delay or stick noise, reset for teleoperation on the first
+    layout of `layout_seed`: (participant, task, layout)."""
+    task = get_task(task_name)
+    layout = task.sample_layouts(layout_seed, 1)[0]
+    op = SimulatedParticipant(ParticipantProfile(reaction_s=0.0, noise=0.0), np.random.default_rng(0))
+    op.reset(task, layout, "teleop", 0.05, rng=np.random.default_rng(0))
+    return op, task, layout
+
+
 def test_a_slowly_pushed_object_is_noticed_and_gripped():
     from ilsa.robot import Observation, StepEvents
     from ilsa.tasks.base import HOME_RPY
 
-    task = get_task("pill")
-    layout = task.sample_layouts(21, 1)[0]
+    op, task, layout = _steady_participant("pill", 21)
     bottle0 = np.asarray(layout.obj("bottle"), float)
-    op = SimulatedParticipant(ParticipantProfile(reaction_s=0.0, noise=0.0), np.random.default_rng(0))
-    op.reset(task, layout, "teleop", 0.05, rng=np.random.default_rng(0))
     gripped_at = None
     for i in range(12):  # the hand creeps 1 mm per 50 ms step and pushes the bottle along (+x)
         bottle = bottle0 + np.array([0.001 * i, 0.0, 0.0])
@@ -535,11 +542,8 @@ def test_a_pushed_object_is_followed_wherever_it_stands_but_a_fallen_one_only_a_
     # back panel had the participant toggle the gripper 8 cm from it for 250 s (ablation, C2)
     from ilsa.operators.simulated import STANDING_TOL, TRACK_LIMIT
     from ilsa.robot import Observation, StepEvents
-    task = get_task("cereal")
-    layout = task.sample_layouts(5, 1)[0]
+    op, task, layout = _steady_participant("cereal", 5)
     home = np.asarray(layout.obj("cup"), float)
-    op = SimulatedParticipant(ParticipantProfile(reaction_s=0.0, noise=0.0), np.random.default_rng(0))
-    op.reset(task, layout, "teleop", 0.05, rng=np.random.default_rng(0))
 
     def target(cup):
         objs = {k: np.asarray(v, float) for k, v in layout.objects.items()}
