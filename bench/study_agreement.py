@@ -58,12 +58,6 @@ def agreement(model, normalizer, steps: list[dict]) -> float:
     return ok / max(n, 1)
 
 
-def layout_of(meta: dict) -> Layout:
-    d = meta["layout"]
-    return Layout(task=d["task"], seed=d["seed"], start_pos=tuple(d["start_pos"]),
-                  objects={k: tuple(v) for k, v in d["objects"].items()}, params=d["params"])
-
-
 def agreement_curves(study: str | Path, task_name: str = "cereal", model_spec: str = "study", variant: str = "ilsa",
                      participants: int = 0, finetune_lr: float | None = None, epochs: int | None = None,
                      log=print) -> tuple[np.ndarray, list[float]]:
@@ -100,7 +94,7 @@ def agreement_curves(study: str | Path, task_name: str = "cereal", model_spec: s
             row.append(agreement(m, norm, lg.steps))
             if k == len(logs) - 1:
                 break
-            new.append(v.prepare(records_from_dicts(lg.steps), task, layout_of(lg.metadata)))
+            new.append(v.prepare(records_from_dicts(lg.steps), task, Layout.from_dict(lg.metadata["layout"])))
             t0 = time.perf_counter()
             m, _ = incremental_update(m, norm, kin, new, v, seed=1000 + k, epochs=n_ep, train_config=tcfg)
             walls.append(time.perf_counter() - t0)

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ilsa.tasks import get_task
+from ilsa.state import SLICES
 from ilsa.tasks.base import Layout
 from study.logs.mcap_log import iter_trial_logs, read_trial
 
@@ -59,7 +60,7 @@ def budget(study: str | Path, tasks: list[str], conditions: list[str], trials: l
         n[key] += 1
         steps = log.steps
         for prev, s in zip(steps, steps[1:]):
-            r = region(np.asarray(s["ee_pos"], float), np.asarray(s["state"][7:10], float), boxes, near)
+            r = region(np.asarray(s["ee_pos"], float), np.asarray(s["state"][SLICES["target_pos"]], float), boxes, near)
             secs[key + (s["phase"], r, s["executed"])] += s["t"] - prev["t"]
     return secs, n
 

@@ -365,10 +365,11 @@ class SimulatedParticipant:
         self._regrasp: Phase | None = None  # grasping the held object again after the hand let go of it
         self._track_home: np.ndarray | None = None  # where the object to grasp stood when tracking began
         self._arrived = False  # at the phase target (translation done)
-        # recent positions of the object to grasp, over PUSH_WINDOW_S
-        self._obj_seen: deque[np.ndarray] = deque(maxlen=max(1, int(round(PUSH_WINDOW_S / self._dt))) + 1)
-        # recent positions of the hand, over the same window (the drift it counter-steers against)
-        self._hand_seen: deque[np.ndarray] = deque(maxlen=max(1, int(round(PUSH_WINDOW_S / self._dt))) + 1)
+        # recent positions of the object to grasp and of the hand (the drift it counter-steers
+        # against), over PUSH_WINDOW_S
+        window = max(1, int(round(PUSH_WINDOW_S / self._dt))) + 1
+        self._obj_seen: deque[np.ndarray] = deque(maxlen=window)
+        self._hand_seen: deque[np.ndarray] = deque(maxlen=window)
 
     def close(self) -> None:
         pass
@@ -402,18 +403,19 @@ class SimulatedParticipant:
         # a target at an object (cup, handle, bottle) follows the object if it gets pushed
         self._target_obj = next((k for k in self._layout.objects if k != obs.grasped
                                  and np.linalg.norm(self._layout.obj(k) - p.target_pos) < 1e-3), None)
-        self._obj_seen.clear()  # a new object to watch (or none)
         self._held = obs.grasped if obs.grasped in obs.objects else None
         self._regrasp = None
         self._track_home = None
         self._grip_on_push = False
-        self._idx = 1
-        self._tol = self.profile.align_tol
         self._await_until = None
         self._hesitated = False
-        self._subs = 0
-        self._stick = None
-        self._aim = None
+        self._start_approach()
+
+    def _start_approach(self) -> None:
+        """A new route to a new target: the first leg, the profile's tolerance, no submovement yet,
+        and a new object to watch (or none)."""
+        self._obj_seen.clear()
+        self._idx, self._tol, self._subs, self._stick, self._aim = 1, self.profile.align_tol, 0, None, None
         self._arrived = False
 
     def _start_regrasp(self, obs: Observation, pos: np.ndarray) -> None:
@@ -429,9 +431,7 @@ class SimulatedParticipant:
         self._route = [pos.copy(), obj.copy()]
         self._target_obj, self._track_home = self._held, obj.copy()
         self._carry_goal, self._pull_dir = None, None
-        self._obj_seen.clear()
-        self._idx, self._tol, self._subs, self._stick, self._aim = 1, self.profile.align_tol, 0, None, None
-        self._arrived = False
+        self._start_approach()
 
     def _replan(self, obs: Observation, pos: np.ndarray) -> None:
         """Take the task's collision-free via points again, from the current position `pos` (3,) [m]
