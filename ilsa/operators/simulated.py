@@ -61,7 +61,10 @@ the way the paper's users did, through the same 3-D stick input a person produce
   assistive-arm teleoperation time, Herlant et al. 2016).
 - **Persistence.** In shared autonomy the participant keeps pushing its own direction. If the robot
   pauses it pushes through the pause (so the arbitration turns the disagreement into an override),
-  except that with probability 1 - `persistence` it first hesitates `hesitation_s` (once per route
+  harder but the same way: the push is scaled up until its larger stick reaches `speed` (measured:
+  pushing each stick to `speed` instead turned a pull out from under the shelf, 2 cm too high, into a
+  push 45 degrees down into the table, which an update that had learnt to pull the cup out did not
+  agree with), except that with probability 1 - `persistence` it first hesitates `hesitation_s` (once per route
   segment). When the robot has drifted more than `deviation_tol` off the route and the straight line
   back to the waypoint is not clear, it steers back to the route; after a contact it backs away from
   the obstacle for `BACKOFF_S` of motion (paused steps do not count: it pushes through the pause,
@@ -704,19 +707,19 @@ class SimulatedParticipant:
         dxy, dz = d[:2], d[2]
         nxy = float(np.linalg.norm(dxy))
         dist = float(np.linalg.norm(goal - pos))
-        # eased off near the waypoint, except through a pause: pushing through means pushing firmly
-        floor = prof.speed if paused else MIN_PUSH
         # steering law (Accot & Zhai 1997): speed through a constrained path grows with its width,
         # so the participant slows down near obstacles; the robot's own speed is the policy's
         top = prof.speed * min(1.0, _clearance(pos, obstacles) / prof.steer_width)
         if nxy > tol / 2:
-            m = max(floor, min(top, prof.speed * min(1.0, nxy / prof.slow_radius)))
+            m = max(MIN_PUSH, min(top, prof.speed * min(1.0, nxy / prof.slow_radius)))
             stick[:2] = m * dxy / nxy
         if abs(dz) > tol / 2:
-            m = max(floor, min(top, prof.speed * min(1.0, abs(dz) / prof.slow_radius)))
+            m = max(MIN_PUSH, min(top, prof.speed * min(1.0, abs(dz) / prof.slow_radius)))
             stick[2] = m * np.sign(dz)
         if dist <= tol / 2 and not np.any(stick):
             return self._hold()
+        if paused:  # pushing through a pause means pushing firmly, the way it meant to go
+            stick *= max(1.0, prof.speed / max(float(np.linalg.norm(stick[:2])), abs(float(stick[2]))))
         if last is not None and last.executed == Executed.ROBOT and np.any(stick):
             # the robot drives: counter-steer against its sideways drift off the intended direction
             seen = self._hand_seen  # observed motion per step over the window, full-scale units

@@ -100,15 +100,20 @@ def _pause_endings(res) -> list[Executed]:
 
 
 def test_a_persistent_participant_pushes_through_pauses_and_a_hesitant_one_lets_go_first():
-    def idle_after_pause(persistence: float) -> tuple[int, int]:
-        ends = [e for seed in range(3)
-                for e in _pause_endings(_trial("static", seed=seed, profile=ParticipantProfile(persistence=persistence)))]
-        return ends.count(Executed.IDLE), ends.count(Executed.USER)
+    # judged step by step: counted over whole trials the difference drowned in the trials' chaotic
+    # course (one hesitant trial of 81 s made the margin; with a later participant change it took 29 s)
+    def after_pauses(persistence: float) -> list[float]:
+        step, pos, t = _pill_participant_on_route(persistence=persistence, hesitation_s=0.3)
+        pushes = []
+        for k in range(12):  # the robot pauses, drives one step, pauses again, ...
+            ex = Executed.PAUSED if k % 6 < 5 else Executed.ROBOT
+            pushes.append(float(np.linalg.norm(step(t + 0.05 * (k + 1), pos, ex))))
+        return pushes
 
-    stubborn_idle, stubborn_user = idle_after_pause(1.0)
-    hesitant_idle, _ = idle_after_pause(0.0)
-    assert stubborn_user >= 9  # overrides follow pauses
-    assert hesitant_idle >= stubborn_idle + 5  # the hesitant one lets go after (the first) pauses
+    stubborn, hesitant = after_pauses(1.0), after_pauses(0.0)
+    assert min(stubborn) > 0.5  # it pushes through every pause
+    assert hesitant[:6] == [0.0] * 6  # the first pause on a segment: it lets go for hesitation_s ...
+    assert min(hesitant[6:]) > 0.5  # ... once: through the next pause it pushes
 
 
 def _exp(**kw) -> Experience:
@@ -557,3 +562,46 @@ def test_a_pushed_object_is_followed_wherever_it_stands_but_a_fallen_one_only_a_
     np.testing.assert_allclose(target(standing), standing, atol=1e-9)
     fallen = home + np.array([0.14, -0.19, -2 * STANDING_TOL])  # the same, lying on its side
     assert np.linalg.norm(target(fallen) - home) == pytest.approx(TRACK_LIMIT)
+
+
+def _pill_participant_on_route(**profile):
+    """A noiseless participant without reaction delay on pill layout 3, its route planned from 25 cm
+    in front of the bottle, its hand held still 10 cm short of the route's first waypoint and 2 cm
+    below it: (step(t, pos, executed_before) -> stick, that position, the time)."""
+    from ilsa.records import StepRecord
+    from ilsa.robot import Observation, StepEvents
+    task = get_task("pill")
+    layout = task.sample_layouts(3, 1)[0]
+    op = SimulatedParticipant(ParticipantProfile(reaction_s=0.0, noise=0.0, perception=0.0, align_tol=0.0083, **profile),
+                              np.random.default_rng(0))
+    op.reset(task, layout, "static", 0.05, rng=np.random.default_rng(0))
+    objects = {k: np.asarray(v, float) for k, v in layout.objects.items()}
+
+    def step(t, pos, executed):
+        last = StepRecord(t=t - 0.05, state=[], user_action=[0, 0, 1], a_m=[0] * 6, a_f=[1, 0, 0, 0, 0, 0],
+                          cosine=0.0, executed=executed, executed_action=[0] * 6, gripper=0.0, rotation_mode=False,
+                          phase=2, ee_pos=list(pos), ee_rpy=[0, 0, 0])
+        obs = Observation(time_s=t, ee_pos=pos, ee_rpy=np.zeros(3), gripper=0.0, objects=objects, phase=2,
+                          drawer_opening=0.14)
+        return op.act(obs, StepEvents(), last).translation
+
+    step(0.0, np.asarray(layout.obj("bottle"), float) + np.array([-0.25, 0.0, 0.0]), Executed.IDLE)
+    pos = op._route[op._idx] - np.array([0.10, 0.0, 0.02])
+    for k in range(6):  # the hand stands still there: no drift to counter-steer against
+        step(0.05 * (k + 1), pos, Executed.IDLE)
+    return step, pos, 0.3
+
+
+def test_pushing_through_a_pause_pushes_harder_the_way_it_meant_to_go():
+    # measured: pushing each stick to full deflection through a pause turned a participant who
+    # pulled a cup out from under the shelf, 2 cm too high, into one pushing 45 degrees down into the
+    # table; the policy, updated to pull the cup out, did not agree with that and the robot paused again
+    from ilsa.operators.simulated import MIN_PUSH
+    speed = ParticipantProfile().speed
+    step, pos, t = _pill_participant_on_route()
+    driving = step(t + 0.05, pos, Executed.ROBOT)
+    assert driving[2] == pytest.approx(MIN_PUSH) and driving[0] > 2 * driving[2]  # mostly along x
+    step, pos, t = _pill_participant_on_route(persistence=1.0)
+    paused = step(t + 0.05, pos, Executed.PAUSED)
+    assert paused @ driving / (np.linalg.norm(paused) * np.linalg.norm(driving)) > 0.9999  # the same way
+    assert max(np.linalg.norm(paused[:2]), abs(paused[2])) == pytest.approx(speed)  # ... and firmly
