@@ -159,6 +159,9 @@ participant re-tried the grasp there until the 300 s time-out; at 0.15 m for a s
 cup pushed 24 cm along the shelf's back panel in the ablation had the participant toggle the
 gripper 8 cm from it for 250 s; following it, the participant reaches the cup, but that trial
 still times out: the cup is pinned under the board against the back panel)."""
+HELD_GOAL_MARGIN = 0.8
+"""A participant who sees the held object outside where the phase needs it (the cup beside the
+bowl, `TaskSpec.held_object_goal`) moves it to within this fraction of the tolerance."""
 STANDING_TOL = 0.01
 """[m] an object whose centre is within this of the height it stood at is still standing."""
 GRIP_ALIGN = 1.5
@@ -595,6 +598,9 @@ class SimulatedParticipant:
             rot = self._noisy(np.sign(err) * mag)
             return UserInput(rotation=rot, rotation_mode=True)
 
+        if self._aim_held_object(obs):  # the cereal falls beside the bowl: move the hand first
+            return self._hold()
+
         # gripper at the target: it grips only when aligned within GRIP_ALIGN tolerances
         if abs(phase.gripper_after - self._grip) > 0.5:
             if np.linalg.norm(final - pos) > GRIP_ALIGN * self._tol:
@@ -605,6 +611,27 @@ class SimulatedParticipant:
             self._busy_until = t + prof.decision_s
             self._pending, self._grip_on_push = "grip", False
         return self._hold()
+
+    def _aim_held_object(self, obs: Observation) -> bool:
+        """At the target, with the orientation done, in a phase that needs the held object somewhere
+        (`TaskSpec.held_object_goal`: the cup over the bowl): if the object is outside the phase's
+        horizontal tolerance, the participant moves its target so that the object comes within
+        `HELD_GOAL_MARGIN` of it, and returns True (measured: a cup gripped 2.7 cm off its centre
+        was rolled at the pour position 14.1 cm from the bowl, 1 mm outside the pour's 14 cm; the
+        participant, at its target with the roll done, waited there until the 300 s time-out)."""
+        assert self._task is not None and self._layout is not None
+        goal = self._task.held_object_goal(self._layout, obs.phase)
+        if goal is None or obs.grasped is None or obs.grasped not in obs.objects:
+            return False
+        point, tol = goal
+        miss = (np.asarray(point, float) - np.asarray(obs.objects[obs.grasped], float))[:2]
+        d = float(np.linalg.norm(miss))
+        if d <= tol:
+            return False
+        self._route[-1] = self._route[-1].copy()
+        self._route[-1][:2] += miss * (1.0 - HELD_GOAL_MARGIN * tol / d)
+        self._aim, self._arrived = None, False
+        return True
 
     def _perceive(self, pos: np.ndarray, final: np.ndarray) -> np.ndarray:
         """The endpoint error (3,) [m] of a submovement from `pos` at the target `final`: per-axis

@@ -122,6 +122,12 @@ class TaskSpec(abc.ABC):
     def update_progress(self, layout: Layout, progress: Progress, world: WorldState) -> Progress:
         """Advance `progress` (a new object is returned) from one control step's `world`."""
 
+    def held_object_goal(self, layout: Layout, phase: int) -> tuple[np.ndarray, float] | None:
+        """Where the object held in `phase` must be for the phase to count, as (point (3,) [m],
+        horizontal tolerance [m]), or None when only the hand's pose counts. A person sees this
+        (the cereal falling beside the bowl); the progress rule applies the same bound."""
+        return None
+
     def sample_layouts(self, seed: int, n: int) -> list[Layout]:
         """`n` layouts from one seed; layout k uses the child seed `SeedSequence(seed).spawn(n)[k]`."""
         children = np.random.SeedSequence(seed).spawn(n)

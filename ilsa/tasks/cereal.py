@@ -83,6 +83,10 @@ class CerealTask(TaskSpec):
             Phase("pour", "pour", pour_pos, np.array([POUR_ROLL, 0.0, 0.0]), 1.0),
         ]
 
+    def held_object_goal(self, layout: Layout, phase: int) -> tuple[np.ndarray, float] | None:
+        """Pouring counts with the cup's centre within `POUR_XY_TOL` of the bowl's, horizontally."""
+        return (layout.obj("bowl"), POUR_XY_TOL) if phase == 2 else None
+
     def obstacles(self, layout: Layout, drawer_opening: float | None = None) -> list[Box]:
         sx, sy, sz = layout.objects["shelf"]
         top = layout.params["shelf_top"]
@@ -119,7 +123,8 @@ class CerealTask(TaskSpec):
                 return replace(progress, phase=2)
         if progress.phase == 2:
             cup = world.objects.get("cup", world.ee_pos)
-            near = np.linalg.norm((cup - layout.obj("bowl"))[:2]) <= POUR_XY_TOL
+            bowl, tol = self.held_object_goal(layout, 2)
+            near = np.linalg.norm((cup - bowl)[:2]) <= tol
             if world.grasped == "cup" and near and world.ee_rpy[0] <= POUR_ROLL_THRESHOLD:
                 hold = progress.hold_s + world.dt
                 return replace(progress, hold_s=hold, success=hold >= POUR_HOLD_S - 1e-9)

@@ -605,3 +605,35 @@ def test_pushing_through_a_pause_pushes_harder_the_way_it_meant_to_go():
     paused = step(t + 0.05, pos, Executed.PAUSED)
     assert paused @ driving / (np.linalg.norm(paused) * np.linalg.norm(driving)) > 0.9999  # the same way
     assert max(np.linalg.norm(paused[:2]), abs(paused[2])) == pytest.approx(speed)  # ... and firmly
+
+
+def test_a_participant_who_sees_the_cereal_miss_the_bowl_moves_the_cup_over_it():
+    # measured: a cup gripped 2.7 cm off its centre was rolled at the pour position 14.1 cm from the
+    # bowl, 1 mm outside the pour's 14 cm; the participant, at its target with the roll done, waited
+    # there until the 300 s time-out
+    from ilsa.operators.simulated import HELD_GOAL_MARGIN
+    from ilsa.robot import Observation, StepEvents
+    from ilsa.tasks.cereal import POUR_ROLL, POUR_XY_TOL
+    task = get_task("cereal")
+    layout = task.sample_layouts(0, 1)[0]
+    bowl = layout.obj("bowl")
+    hand = task.pour_pos(layout)
+    rpy = np.array([POUR_ROLL, 0.0, 0.0])
+
+    def at_the_pour(cup_off_y: float) -> tuple[SimulatedParticipant, list]:
+        op = SimulatedParticipant(ParticipantProfile(reaction_s=0.0, noise=0.0, perception=0.0), np.random.default_rng(0))
+        op.reset(task, layout, "teleop", 0.05, rng=np.random.default_rng(0))
+        cup = bowl + np.array([0.0, cup_off_y, 0.1])
+        objects = {"cup": cup, "bowl": bowl, "shelf": layout.obj("shelf")}
+        inputs = [op.act(Observation(time_s=0.05 * k, ee_pos=hand, ee_rpy=rpy, gripper=1.0, objects=objects,
+                                     phase=2, grasped="cup"), StepEvents(), None) for k in range(60)]
+        return op, inputs
+
+    op, inputs = at_the_pour(-(POUR_XY_TOL - 0.005))  # the cereal lands inside: it holds the pour
+    assert not any(np.any(u.translation != 0) for u in inputs)
+    assert np.allclose(op._route[-1], hand)
+    op, inputs = at_the_pour(-(POUR_XY_TOL + 0.001))  # 1 mm outside: it moves the hand toward the bowl
+    shift = op._route[-1] - hand
+    assert shift[1] == pytest.approx(POUR_XY_TOL + 0.001 - HELD_GOAL_MARGIN * POUR_XY_TOL)
+    assert shift[0] == pytest.approx(0.0) and shift[2] == pytest.approx(0.0)
+    assert any(u.translation[1] > 0 for u in inputs)  # out of rotation mode, and on its way (+y)
