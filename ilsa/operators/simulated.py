@@ -58,7 +58,9 @@ the way the paper's users did, through the same 3-D stick input a person produce
 - **Rotation.** Orientation is corrected in rotation mode when the error to the phase's target
   orientation exceeds `rot_tol` at the target (the pour is a roll to the pour angle); entering or
   leaving rotation mode costs `mode_switch_s` of no input (mode switching takes a large share of
-  assistive-arm teleoperation time, Herlant et al. 2016).
+  assistive-arm teleoperation time, Herlant et al. 2016). With the orientation done, in a phase that needs the
+  held object somewhere (`TaskSpec.held_object_goal`: the cup over the bowl), a participant who
+  sees it outside (the cereal falling beside the bowl) moves the hand until it is over it.
 - **Persistence.** In shared autonomy the participant keeps pushing its own direction. If the robot
   pauses it pushes through the pause (so the arbitration turns the disagreement into an override),
   harder but the same way: the push is scaled up until its larger stick reaches `speed` (measured:
