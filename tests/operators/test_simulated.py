@@ -366,15 +366,34 @@ def test_pulling_a_drawer_the_participant_aims_the_handle_not_the_fingers():
     np.testing.assert_allclose(op._route[-1][1:], hand[1:], atol=1e-12)  # along the slide only
 
 
-def _exact_pill_participant(reaction_s: float):
-    """A noiseless participant with perfect perception (align_tol 8.3 mm), reset on pill layout 3:
-    (participant, layout, the layout's object positions)."""
+def _exact_pill_participant(reaction_s: float, condition: str = "teleop", **profile):
+    """A noiseless participant with perfect perception (align_tol 8.3 mm; other profile fields from
+    `profile`), reset for `condition` on pill layout 3: (participant, layout, the layout's object
+    positions)."""
     task = get_task("pill")
     layout = task.sample_layouts(3, 1)[0]
-    op = SimulatedParticipant(ParticipantProfile(reaction_s=reaction_s, noise=0.0, perception=0.0, align_tol=0.0083),
-                              np.random.default_rng(0))
-    op.reset(task, layout, "teleop", 0.05, rng=np.random.default_rng(0))
+    op = SimulatedParticipant(ParticipantProfile(reaction_s=reaction_s, noise=0.0, perception=0.0, align_tol=0.0083,
+                                                 **profile), np.random.default_rng(0))
+    op.reset(task, layout, condition, 0.05, rng=np.random.default_rng(0))
     return op, layout, {k: np.asarray(v, float) for k, v in layout.objects.items()}
+
+
+def _pill_stepper(op, objects, moved=(0.0,) * 6):
+    """step(t, pos, executed, prev=pos) -> the stick `op` sends with the hand at `pos` in the pill
+    task's phase 2 (drawer open), the previous step having executed `executed` (the action `moved`)
+    with the hand at `prev`."""
+    from ilsa.records import StepRecord
+    from ilsa.robot import Observation, StepEvents
+
+    def step(t, pos, executed, prev=None):
+        last = StepRecord(t=t - 0.05, state=[], user_action=[0, 0, 1], a_m=[0] * 6, a_f=[1, 0, 0, 0, 0, 0],
+                          cosine=0.0, executed=executed, executed_action=list(moved), gripper=0.0,
+                          rotation_mode=False, phase=2, ee_pos=list(pos if prev is None else prev), ee_rpy=[0, 0, 0])
+        obs = Observation(time_s=t, ee_pos=pos, ee_rpy=np.zeros(3), gripper=0.0, objects=objects, phase=2,
+                          drawer_opening=0.14)
+        return op.act(obs, StepEvents(), last).translation
+
+    return step
 
 
 def test_one_stick_corrections_converge_when_each_axis_group_alone_is_within_tolerance():
@@ -511,33 +530,24 @@ def test_the_participant_counter_steers_against_sustained_drift_not_against_a_si
     # pill bottle counter-steered against every single 3 mm step the robot took along x; the robot
     # followed the counter-steer a reaction time later, each such step ended the pause that would
     # have handed over the override, and the cycle took 60 s of a 103.2 s trial
-    from ilsa.records import StepRecord
-    from ilsa.robot import Observation, StepEvents
     op, layout, objects = _exact_pill_participant(reaction_s=0.0)
+    step = _pill_stepper(op, objects, moved=(1.0, 0, 0, 0, 0, 0))
     start = np.asarray(layout.obj("bottle"), float) + np.array([-0.25, 0.0, 0.0])  # well below the safe height
 
-    def step(t, pos, prev, executed):
-        last = StepRecord(t=t - 0.05, state=[], user_action=[0, 0, 1], a_m=[0] * 6, a_f=[1, 0, 0, 0, 0, 0],
-                          cosine=0.0, executed=executed, executed_action=[1, 0, 0, 0, 0, 0], gripper=0.0,
-                          rotation_mode=False, phase=2, ee_pos=list(prev), ee_rpy=[0, 0, 0])
-        obs = Observation(time_s=t, ee_pos=pos, ee_rpy=np.zeros(3), gripper=0.0, objects=objects, phase=2,
-                          drawer_opening=0.14)
-        return op.act(obs, StepEvents(), last).translation
-
     pos, t = start.copy(), 0.0
-    u0 = step(t, pos, pos, Executed.PAUSED)  # its push along its route
+    u0 = step(t, pos, Executed.PAUSED)  # its push along its route
     assert np.linalg.norm(u0) > 0.5
     for _ in range(5):  # the robot stands paused against it ...
         t += 0.05
-        step(t, pos, pos, Executed.PAUSED)
+        step(t, pos, Executed.PAUSED)
     t += 0.05  # ... then takes one 3 mm step along +x
-    u = step(t, pos + [0.003, 0, 0], pos, Executed.ROBOT)
+    u = step(t, pos + [0.003, 0, 0], Executed.ROBOT, prev=pos)
     # one step is no drift: it keeps pushing its own way (only eased off near the housing)
     assert u @ u0 / (np.linalg.norm(u) * np.linalg.norm(u0)) > 0.9999
     pos = pos + [0.003, 0, 0]
     for _ in range(5):  # the robot keeps driving along +x
         t += 0.05
-        u = step(t, pos + [0.003, 0, 0], pos, Executed.ROBOT)
+        u = step(t, pos + [0.003, 0, 0], Executed.ROBOT, prev=pos)
         pos = pos + [0.003, 0, 0]
     assert u[0] - u[2] * u0[0] / u0[2] < -0.3  # sustained drift: it counter-steers along -x
 
@@ -568,23 +578,8 @@ def _pill_participant_on_route(**profile):
     """A noiseless participant without reaction delay on pill layout 3, its route planned from 25 cm
     in front of the bottle, its hand held still 10 cm short of the route's first waypoint and 2 cm
     below it: (step(t, pos, executed_before) -> stick, that position, the time)."""
-    from ilsa.records import StepRecord
-    from ilsa.robot import Observation, StepEvents
-    task = get_task("pill")
-    layout = task.sample_layouts(3, 1)[0]
-    op = SimulatedParticipant(ParticipantProfile(reaction_s=0.0, noise=0.0, perception=0.0, align_tol=0.0083, **profile),
-                              np.random.default_rng(0))
-    op.reset(task, layout, "static", 0.05, rng=np.random.default_rng(0))
-    objects = {k: np.asarray(v, float) for k, v in layout.objects.items()}
-
-    def step(t, pos, executed):
-        last = StepRecord(t=t - 0.05, state=[], user_action=[0, 0, 1], a_m=[0] * 6, a_f=[1, 0, 0, 0, 0, 0],
-                          cosine=0.0, executed=executed, executed_action=[0] * 6, gripper=0.0, rotation_mode=False,
-                          phase=2, ee_pos=list(pos), ee_rpy=[0, 0, 0])
-        obs = Observation(time_s=t, ee_pos=pos, ee_rpy=np.zeros(3), gripper=0.0, objects=objects, phase=2,
-                          drawer_opening=0.14)
-        return op.act(obs, StepEvents(), last).translation
-
+    op, layout, objects = _exact_pill_participant(reaction_s=0.0, condition="static", **profile)
+    step = _pill_stepper(op, objects)
     step(0.0, np.asarray(layout.obj("bottle"), float) + np.array([-0.25, 0.0, 0.0]), Executed.IDLE)
     pos = op._route[op._idx] - np.array([0.10, 0.0, 0.02])
     for k in range(6):  # the hand stands still there: no drift to counter-steer against
