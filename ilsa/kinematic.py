@@ -245,14 +245,15 @@ def kinematic_trajectory(task: TaskSpec, layout: Layout, rng: np.random.Generato
 
 
 def generate_kinematic(task: TaskSpec, n: int = N_TRAJECTORIES, seed: int = 0) -> TrajectorySet:
-    """`n` kinematic trajectories on `task.sample_layouts(seed, n)`; a_u from `SeedSequence(seed)`.
+    """`n` kinematic trajectories on `task.sample_layouts(seed, n, pretraining=True)` (the objects
+    anywhere in the workspace, `TaskSpec.sample_pretraining_layout`); a_u from `SeedSequence(seed)`.
 
     The user-action stream is seeded separately from the layouts (child 1 of
-    `SeedSequence([seed, 1])`) so the layouts stay those of `sample_layouts(seed, n)`.
+    `SeedSequence([seed, 1])`) so the layouts stay those of `sample_layouts(seed, n, pretraining=True)`.
     """
     if n < 1:
         raise ConfigError(f"number of kinematic trajectories must be >= 1; got {n}")
-    layouts = task.sample_layouts(seed, n)
+    layouts = task.sample_layouts(seed, n, pretraining=True)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
     trajs = [kinematic_trajectory(task, lay, rng) for lay in layouts]
     return TrajectorySet(trajs, task=task.name, seed=seed, meta={"layout_seeds": [lay.seed for lay in layouts]})

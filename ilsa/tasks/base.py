@@ -23,6 +23,11 @@ HOME_RPY = np.zeros(3)
 """Nominal start orientation [rad]: gripper level, pointing forward (+x)."""
 HOME_JITTER = 0.03
 """Half-width [m] of the uniform jitter applied to the start position per layout."""
+WORKSPACE_X = (0.35, 0.70)
+"""[m] the part of the table in front of the arm where the pretraining data place objects (both
+scenes' objects stand within it; the Gen3 reaches 0.90 m)."""
+WORKSPACE_Y = (-0.30, 0.30)
+"""[m] the same, across."""
 
 
 @dataclass(frozen=True)
@@ -128,13 +133,18 @@ class TaskSpec(abc.ABC):
         (the cereal falling beside the bowl); the progress rule applies the same bound."""
         return None
 
-    def sample_layouts(self, seed: int, n: int) -> list[Layout]:
-        """`n` layouts from one seed; layout k uses the child seed `SeedSequence(seed).spawn(n)[k]`."""
+    def sample_pretraining_layout(self, rng: np.random.Generator, seed: int = 0) -> Layout:
+        """A layout for the kinematic pretraining data (paper §III-B: the objects' positions "randomly
+        sampled within the workspace"); the deployment scene's layout (`sample_layout`) unless a task
+        says otherwise. Only `phases` and the state's objects are read from it: no obstacles."""
+        return self.sample_layout(rng, seed)
+
+    def sample_layouts(self, seed: int, n: int, pretraining: bool = False) -> list[Layout]:
+        """`n` layouts from one seed; layout k uses the child seed `SeedSequence(seed).spawn(n)[k]`.
+        `pretraining`: from `sample_pretraining_layout` instead of `sample_layout`."""
         children = np.random.SeedSequence(seed).spawn(n)
-        return [
-            self.sample_layout(np.random.default_rng(c), seed=int(c.generate_state(1)[0]))
-            for c in children
-        ]
+        sample = self.sample_pretraining_layout if pretraining else self.sample_layout
+        return [sample(np.random.default_rng(c), seed=int(c.generate_state(1)[0])) for c in children]
 
     @staticmethod
     def _start(rng: np.random.Generator) -> tuple[float, float, float]:

@@ -18,7 +18,7 @@ from dataclasses import replace
 import numpy as np
 
 from ilsa.geometry import Box
-from ilsa.tasks.base import Layout, Phase, Progress, TaskSpec, WorldState
+from ilsa.tasks.base import WORKSPACE_X, WORKSPACE_Y, Layout, Phase, Progress, TaskSpec, WorldState
 
 SHELF_HALF = (0.15, 0.20, 0.01)
 """Shelf board half extents [m] (x depth, y width, z thickness)."""
@@ -46,6 +46,11 @@ POUR_XY_TOL = 0.14
 """Max horizontal distance cup -> bowl while pouring [m]."""
 POUR_HOLD_S = 1.0
 """Pouring must be held this long [s]."""
+PRETRAIN_BOWL_Z = (BOWL_HALF_HEIGHT, SHELF_TOP_RANGE[1] + BOWL_HALF_HEIGHT)
+"""Bowl centre height in the pretraining layouts [m]: from on the table up to on the highest shelf."""
+PRETRAIN_GAP = 0.02
+"""[m] horizontal gap kept between cup and bowl in a pretraining layout when the bowl stands lower
+than the cup's top (they would overlap)."""
 
 
 class CerealTask(TaskSpec):
@@ -70,6 +75,23 @@ class CerealTask(TaskSpec):
                      "shelf": (float(sx), float(sy), float(top - SHELF_HALF[2]))},
             params={"shelf_top": float(top)},
         )
+
+    def sample_pretraining_layout(self, rng: np.random.Generator, seed: int = 0) -> Layout:
+        """Cup on the table and bowl anywhere in the workspace, independently (paper §III-B: "the
+        container and bowl positions are randomly sampled within the workspace"); no shelf. The
+        carries of these layouts run in every direction, so the policy's heads have produced motion
+        toward the user (-x) before its first update; in the study scene the bowl always stands
+        behind and above the cup."""
+        start = self._start(rng)
+        cup = np.array([rng.uniform(*WORKSPACE_X), rng.uniform(*WORKSPACE_Y), CUP_HALF_HEIGHT])
+        while True:
+            bowl = np.array([rng.uniform(*WORKSPACE_X), rng.uniform(*WORKSPACE_Y), rng.uniform(*PRETRAIN_BOWL_Z)])
+            below_rim = bowl[2] - BOWL_HALF_HEIGHT < 2 * CUP_HALF_HEIGHT
+            if not below_rim or np.hypot(*(bowl - cup)[:2]) >= CUP_RADIUS + BOWL_RADIUS + PRETRAIN_GAP:
+                break
+        return Layout(task=self.name, seed=seed, start_pos=start,
+                      objects={"cup": tuple(map(float, cup)), "bowl": tuple(map(float, bowl))},
+                      params={"pretraining": 1.0})
 
     def pour_pos(self, layout: Layout) -> np.ndarray:
         return layout.obj("bowl") + POUR_OFFSET

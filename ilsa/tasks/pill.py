@@ -18,7 +18,7 @@ from dataclasses import replace
 import numpy as np
 
 from ilsa.geometry import Box
-from ilsa.tasks.base import Layout, Phase, Progress, TaskSpec, WorldState
+from ilsa.tasks.base import WORKSPACE_X, WORKSPACE_Y, Layout, Phase, Progress, TaskSpec, WorldState
 
 HOUSING_HALF = (0.10, 0.13, 0.07)
 """Drawer housing half extents [m]; it stands on the table."""
@@ -40,6 +40,11 @@ MAX_OPENING = 0.16
 """Slide joint range [m]."""
 BOTTLE_RADIUS, BOTTLE_HALF_HEIGHT = 0.025, 0.045
 """Pill bottle cylinder [m]."""
+PRETRAIN_HOUSING_X = (0.45, 0.65)
+"""Housing centre x in the pretraining layouts [m] (its front, the handle and the pulled drawer stay
+within `WORKSPACE_X`)."""
+PRETRAIN_HOUSING_Y = (-0.25, 0.25)
+"""Housing centre y in the pretraining layouts [m]."""
 PLACE_CLEARANCE = 0.085
 """Height of the bottle's bottom above the drawer floor when released [m]: high enough that the hand
 (which reaches 0.13 m behind the tool point) clears the drawer's front panel; the bottle then drops in."""
@@ -65,6 +70,27 @@ class PillTask(TaskSpec):
             objects={"handle": tuple(map(float, handle)), "bottle": tuple(map(float, bottle)),
                      "housing": (float(hx), float(hy), HOUSING_HALF[2])},
         )
+
+    def sample_pretraining_layout(self, rng: np.random.Generator, seed: int = 0) -> Layout:
+        """The drawer housing and the bottle anywhere in the workspace, independently (paper §III-B:
+        object positions "randomly sampled within the workspace"): the bottle stands at any height
+        from the table to the housing's top, outside the housing and its pulled-out drawer when lower
+        than the top. In the study scene the bottle always stands on the housing."""
+        start = self._start(rng)
+        hx, hy = rng.uniform(*PRETRAIN_HOUSING_X), rng.uniform(*PRETRAIN_HOUSING_Y)
+        front, top = hx - HOUSING_HALF[0], 2 * HOUSING_HALF[2]
+        while True:
+            b = np.array([rng.uniform(*WORKSPACE_X), rng.uniform(*WORKSPACE_Y),
+                          rng.uniform(BOTTLE_HALF_HEIGHT, top + BOTTLE_HALF_HEIGHT)])
+            inside_x = front - MAX_OPENING - BOTTLE_RADIUS <= b[0] <= hx + HOUSING_HALF[0] + BOTTLE_RADIUS
+            inside_y = abs(b[1] - hy) <= HOUSING_HALF[1] + BOTTLE_RADIUS
+            if b[2] - BOTTLE_HALF_HEIGHT >= top - 1e-9 or not (inside_x and inside_y):
+                break
+        handle = (front - HANDLE_OFFSET, hy, HANDLE_Z)
+        return Layout(task=self.name, seed=seed, start_pos=start,
+                      objects={"handle": tuple(map(float, handle)), "bottle": tuple(map(float, b)),
+                               "housing": (float(hx), float(hy), HOUSING_HALF[2])},
+                      params={"pretraining": 1.0})
 
     def front_x(self, layout: Layout) -> float:
         return layout.objects["housing"][0] - HOUSING_HALF[0]

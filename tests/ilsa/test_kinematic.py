@@ -41,7 +41,7 @@ def test_interpolate_path_wraps_rotation_the_short_way_and_keeps_via_points():
 def test_kinematic_trajectories_follow_the_phase_targets():
     task = get_task("pill")
     ts = generate_kinematic(task, n=3, seed=5)
-    layouts = task.sample_layouts(5, 3)
+    layouts = task.sample_layouts(5, 3, pretraining=True)
     for traj, lay in zip(ts, layouts):
         phases = task.phases(lay)
         np.testing.assert_allclose(traj.states[0, SLICES["ee_pos"]], lay.start_pos, atol=1e-6)
@@ -86,3 +86,12 @@ def test_trajectory_set_round_trips_and_detects_damage(tmp_path):
         TrajectorySet.load(path)
     with pytest.raises(DataError, match="does not exist"):
         TrajectorySet.load(tmp_path / "missing.npz")
+
+
+def test_cereal_pretraining_carries_run_toward_the_user_as_well():
+    """The pretraining data place cup and bowl anywhere in the workspace (paper §III-B), so some
+    carries come toward the user (-x): the heads have produced the motion an update under the shelf
+    needs (measured: on the study scene's layouts alone no carry step ever had a_x < -0.03)."""
+    ts = generate_kinematic(get_task("cereal"), seed=0)
+    carry = np.concatenate([t.actions[t.phase == 1] for t in ts])
+    assert (carry[:, 0] < -0.5).mean() > 0.05 and (carry[:, 2] > 0.5).mean() > 0.3

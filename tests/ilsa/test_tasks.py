@@ -23,6 +23,32 @@ def test_layouts_are_deterministic_per_seed_and_differ_across_seeds(name):
 
 
 @pytest.mark.parametrize("name", ["cereal", "pill"])
+def test_pretraining_layouts_spread_over_the_workspace_without_overlapping(name):
+    from ilsa.tasks.base import WORKSPACE_X, WORKSPACE_Y
+    from ilsa.tasks.cereal import BOWL_RADIUS, CUP_HALF_HEIGHT, CUP_RADIUS, PRETRAIN_GAP
+    from ilsa.tasks.pill import BOTTLE_HALF_HEIGHT, BOTTLE_RADIUS, HOUSING_HALF
+
+    task = get_task(name)
+    lays = task.sample_layouts(11, 200, pretraining=True)
+    assert [x.to_dict() for x in lays] == [x.to_dict() for x in task.sample_layouts(11, 200, pretraining=True)]
+    assert [x.to_dict() for x in task.sample_layouts(11, 3)] != [x.to_dict() for x in lays[:3]]
+    moved = np.array([lay.obj(task.object_names[1]) for lay in lays])  # the bowl / the bottle
+    assert WORKSPACE_X[0] <= moved[:, 0].min() and moved[:, 0].max() <= WORKSPACE_X[1]
+    assert WORKSPACE_Y[0] <= moved[:, 1].min() and moved[:, 1].max() <= WORKSPACE_Y[1]
+    assert np.ptp(moved[:, 0]) > 0.3 and np.ptp(moved[:, 1]) > 0.5 and np.ptp(moved[:, 2]) > 0.1
+    for lay in lays:
+        if name == "cereal":
+            cup, bowl = lay.obj("cup"), lay.obj("bowl")
+            assert cup[2] == CUP_HALF_HEIGHT
+            if bowl[2] < 2 * CUP_HALF_HEIGHT + 0.03:  # as low as the cup: side by side
+                assert np.hypot(*(bowl - cup)[:2]) >= CUP_RADIUS + BOWL_RADIUS + PRETRAIN_GAP
+        else:
+            b, housing = lay.obj("bottle"), task.obstacles(lay)
+            if b[2] - BOTTLE_HALF_HEIGHT < 2 * HOUSING_HALF[2] - 1e-9:  # below the top: beside it
+                assert not any(o.inflated(BOTTLE_RADIUS).contains(b) for o in housing), lay.seed
+
+
+@pytest.mark.parametrize("name", ["cereal", "pill"])
 def test_layout_round_trips_through_a_dict(name):
     layout = get_task(name).sample_layouts(3, 1)[0]
     assert Layout.from_dict(layout.to_dict()) == layout
