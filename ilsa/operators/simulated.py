@@ -49,6 +49,11 @@ the way the paper's users did, through the same 3-D stick input a person produce
   stands even though the hand is not at its aimed grasp point. Pushed by the outside of a finger,
   the fingertips or the underside of the hand, it pulls the hand back along the approach axis for `BACKOFF_S` and
   approaches again.
+- **Lining up.** When the robot carries the open hand toward an object to grasp more than
+  `LINE_UP_TOL` across the fingers off the grasp point, within `LINE_UP_RANGE` of it, the participant
+  moves the hand across until it is lined up, then goes on in (a person brings the fingers either
+  side of the object before closing in; a robot that drifts sideways on every approach otherwise
+  pushes the object away with a fingertip, approach after approach).
 - **Gripper.** At a phase target it dwells `decision_s` (checking the alignment), then toggles the
   gripper if the phase ends with the other gripper state. If the phase does not advance within
   `GRASP_CHECK_S` it toggles back and retries with half the alignment tolerance. If the hand lets go
@@ -189,6 +194,15 @@ EYE = np.array([-0.70, -0.45, 0.60])
 user beside an assistive arm), looking across the table along the arm's reach."""
 TABLE = "table"
 """The contact name of the table top (`ilsa.sim.scene.TABLE_NAME`): a surface, not an obstacle box."""
+LINE_UP_TOL = 0.0075
+"""[m] how far off the line along its fingers through the grasp point the participant lets the
+robot carry the open hand toward an object before it lines the hand up itself: an 85 mm gap closing
+on a 70 mm cup leaves 7.5 mm a side (measured: a policy that drifted the hand 2.6 cm sideways on each
+approach pushed the cup with a fingertip, the participant backed off and let it approach again,
+and the cup went 16 cm back to the shelf's back panel and then along it: two 300 s time-outs)."""
+LINE_UP_RANGE = 0.10
+"""[m] ... within this distance of the grasp point along the fingers (where a person watches the
+fingers against the object)."""
 FOLLOW_SIGMAS = 2.0
 """On the final approach the participant goes along with the robot's heading when the robot's line
 passes this many endpoint-error SDs (per axis, times sqrt(3) for the 3-D norm) or fewer from where
@@ -361,6 +375,7 @@ class SimulatedParticipant:
         self._grip_on_push = False  # the pending grip was decided on a push with the object in the grip
         self._backoff_until = -1.0
         self._backoff_dir = np.zeros(3)
+        self._line_up = None
         self._await_until: float | None = None  # waiting for the phase to advance after a toggle
         self._hesitated = False
         self._was_paused = False
@@ -425,6 +440,7 @@ class SimulatedParticipant:
         self._obj_seen.clear()
         self._idx, self._tol, self._subs, self._stick, self._aim = 1, self.profile.align_tol, 0, None, None
         self._arrived = False
+        self._line_up = None
 
     def _start_regrasp(self, obs: Observation, pos: np.ndarray) -> None:
         """The hand let go of the object this phase holds, with the phase not done (measured: a retry
@@ -585,6 +601,11 @@ class SimulatedParticipant:
                     e = final + self._aim - pos
                     self._stick = "xy" if np.linalg.norm(e[:2]) >= abs(e[2]) else "z"
             goal = self._sub_goal(final, pos) if self._aim is not None else final
+            if phase.gripper_after > 0.5 and self._grip < 0.5:
+                line_up = self._lined_up_point(pos, rpy_to_matrix(obs.ee_rpy), final, last)
+                if line_up is not None:
+                    goal, need_move, self._aim, self._arrived = line_up, True, None, False
+                    tol = min(tol, LINE_UP_TOL / 2)
         if need_move:
             if self._mode:  # back to translation mode first
                 return self._switch_mode(t)
@@ -683,6 +704,30 @@ class SimulatedParticipant:
         if np.linalg.norm(nearest - believed) <= FOLLOW_SIGMAS * sigma * np.sqrt(3.0):
             self._aim = nearest - final
             self._stick = None  # the robot composes the motion: push along it
+
+    def _lined_up_point(self, pos: np.ndarray, rot: np.ndarray, final: np.ndarray,
+                        last: StepRecord | None) -> np.ndarray | None:
+        """Where the participant moves the open hand to line it up with the grasp point `final` (3,)
+        before going on in, or None when it lets the approach go on. The robot has carried the hand
+        more than `LINE_UP_TOL` across the fingers (`rot[:, 1]`) off the grasp point `final`, within
+        `LINE_UP_RANGE` of it along them (`rot[:, 0]`): the participant moves the hand across until
+        within half the tolerance (a person brings the fingers either side of an object before
+        closing in). The participant's own moves never start it (its submovements aim at the point)."""
+        d = pos - final
+        depth = float(d @ rot[:, 0])
+        across = float(d @ rot[:, 1])
+        point = pos - across * rot[:, 1]
+        off = abs(across)
+        if self._line_up is not None:
+            if off <= LINE_UP_TOL / 2 or depth > 0:
+                self._line_up = None
+            else:
+                self._line_up = point
+            return self._line_up
+        robot = last is not None and last.executed == Executed.ROBOT
+        if robot and -LINE_UP_RANGE <= depth <= 0 and off > LINE_UP_TOL:
+            self._line_up = point
+        return self._line_up
 
     def _switch_mode(self, t: float) -> UserInput:
         self._busy_until = t + self.profile.mode_switch_s

@@ -632,3 +632,38 @@ def test_a_participant_who_sees_the_cereal_miss_the_bowl_moves_the_cup_over_it()
     assert shift[1] == pytest.approx(POUR_XY_TOL + 0.001 - HELD_GOAL_MARGIN * POUR_XY_TOL)
     assert shift[0] == pytest.approx(0.0) and shift[2] == pytest.approx(0.0)
     assert any(u.translation[1] > 0 for u in inputs)  # out of rotation mode, and on its way (+y)
+
+
+def test_a_hand_the_robot_carries_off_the_line_to_the_grasp_is_lined_up_across_the_fingers_first():
+    # measured: a policy that drifted the open hand 2.6 cm sideways on every approach pushed the
+    # cup with a fingertip; the participant backed off and let it approach again, the cup went 16 cm
+    # back against the shelf's back panel and along it, and two ablation trials timed out
+    from ilsa.operators.simulated import LINE_UP_TOL
+    def approach(off_y):
+        """push(t, off_y): the stick with the robot carrying the hand in along x, 5 cm short of the
+        grasp point and `off_y` across the fingers (the first step at `off_y`)."""
+        op, layout, objects = _exact_pill_participant(reaction_s=0.0, condition="ilsa")
+        step = _pill_stepper(op, objects, moved=(0.7, 0, 0, 0, 0, 0))
+        grasp = np.asarray(layout.obj("bottle"), float) + np.array([0.01, 0.0, 0.0])  # GRASP_DEPTH along x
+        step(0.0, grasp + [-0.05, off_y, 0.0], Executed.ROBOT)
+        op._idx = len(op._route) - 1  # on the final approach
+
+        clock = [0.0]
+
+        def push(off_y):  # the hand held there for longer than the participant judges motion over
+            pos = grasp + np.array([-0.05, off_y, 0.0])
+            for _ in range(6):
+                clock[0] += 0.05
+                u = step(clock[0], pos, Executed.ROBOT, prev=pos - [0.0035, 0.0, 0.0])
+            return u
+        return push
+
+    push = approach(-0.02)
+    u = push(-0.02)  # carried 2 cm off across the fingers: it moves across, not in
+    assert u[1] > 0.25 and u[0] == 0.0
+    u = push(-0.005)  # still outside half the tolerance: it goes on across
+    assert u[1] > 0.25 and u[0] == 0.0
+    u = push(-0.5 * LINE_UP_TOL + 0.001)  # lined up: in along the fingers
+    assert u[0] > 0.25 and abs(u[1]) < 0.3 * u[0]
+    u = approach(-0.9 * LINE_UP_TOL)(-0.9 * LINE_UP_TOL)  # within the tolerance: the robot may carry it in
+    assert u[0] > 0.25 and abs(u[1]) < 0.3 * u[0]
