@@ -17,7 +17,8 @@ the way the paper's users did, through the same 3-D stick input a person produce
   when the participant believes it has arrived it looks again (`reaction_s`) and, if it is not
   within `align_tol`, starts a new submovement. A robot that stops on its own at the target (shared
   autonomy), or does not move although it was commanded to (blocked, e.g. at the drawer's end
-  stop), ends the submovement at once: the participant sees it.
+  stop), ends the submovement at once: the participant sees it. A submovement that has brought the hand no
+  nearer its aim for `SUBMOVE_STALL_S` ends too (the robot going elsewhere), and it looks again.
 - **Depth.** The endpoint error is stretched `depth_factor` times along the line of sight from
   the participant's eyes (`EYE`, seated beside the robot's base): pointing and reaching errors form
   ellipsoids elongated along the viewing direction (McIntyre et al. 1997).
@@ -203,6 +204,14 @@ and the cup went 16 cm back to the shelf's back panel and then along it: two 300
 LINE_UP_RANGE = 0.10
 """[m] ... within this distance of the grasp point along the fingers (where a person watches the
 fingers against the object)."""
+SUBMOVE_STALL_S = 1.0
+"""[s] an aimed submovement that has brought the hand no nearer (by `STALL_PROGRESS`) to where it
+aims for this long ends, and the participant looks again (submovements last a few tenths of a
+second; Meyer et al. 1988). Measured: aiming 7 cm past a drawer's place point (the endpoint error
+of a submovement begun 30 cm away), a participant pushed the bottle toward it for 75 s while the
+updated policy, rightly, would not go there, and drove only the push's up and down."""
+STALL_PROGRESS = 0.002
+"""[m] progress toward the aim that counts as getting nearer."""
 FOLLOW_SIGMAS = 2.0
 """On the final approach the participant goes along with the robot's heading when the robot's line
 passes this many endpoint-error SDs (per axis, times sqrt(3) for the 3-D norm) or fewer from where
@@ -376,6 +385,7 @@ class SimulatedParticipant:
         self._backoff_until = -1.0
         self._backoff_dir = np.zeros(3)
         self._line_up = None
+        self._sub_best = None
         self._await_until: float | None = None  # waiting for the phase to advance after a toggle
         self._hesitated = False
         self._was_paused = False
@@ -441,6 +451,7 @@ class SimulatedParticipant:
         self._idx, self._tol, self._subs, self._stick, self._aim = 1, self.profile.align_tol, 0, None, None
         self._arrived = False
         self._line_up = None
+        self._sub_best: tuple[float, float] | None = None
 
     def _start_regrasp(self, obs: Observation, pos: np.ndarray) -> None:
         """The hand let go of the object this phase holds, with the phase not done (measured: a retry
@@ -589,12 +600,15 @@ class SimulatedParticipant:
                     return self._hold()
                 if stopped:  # the robot stopped (at the target, or blocked): look again now
                     self._aim = None
+                elif self._stalled(float(np.linalg.norm(sub - pos)), t):  # no nearer for a while
+                    self._aim = None
             # once at the target (rotating, or about to grip) it only re-aligns for a clear miss
             slack = REALIGN_FACTOR if (self._mode or self._arrived) else 1.0
             need_move = self._aim is not None or np.linalg.norm(final - pos) > slack * tol
             self._arrived = not need_move
             if need_move and self._aim is None:
                 self._aim = self._perceive(pos, final)
+                self._sub_best = None
                 self._subs += 1
                 self._stick = None
                 if self._subs > 1:  # a correction: one stick at a time, the larger perceived error first
@@ -704,6 +718,17 @@ class SimulatedParticipant:
         if np.linalg.norm(nearest - believed) <= FOLLOW_SIGMAS * sigma * np.sqrt(3.0):
             self._aim = nearest - final
             self._stick = None  # the robot composes the motion: push along it
+
+    def _stalled(self, dist: float, t: float) -> bool:
+        """Whether the current submovement, now `dist` [m] from its aim at time `t` [s], has got no
+        nearer by `STALL_PROGRESS` for `SUBMOVE_STALL_S` (then the participant looks again)."""
+        if self._sub_best is None or dist < self._sub_best[0] - STALL_PROGRESS:
+            self._sub_best = (dist, t)
+            return False
+        if t - self._sub_best[1] >= SUBMOVE_STALL_S:
+            self._sub_best = None
+            return True
+        return False
 
     def _lined_up_point(self, pos: np.ndarray, rot: np.ndarray, final: np.ndarray,
                         last: StepRecord | None) -> np.ndarray | None:

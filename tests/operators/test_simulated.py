@@ -667,3 +667,27 @@ def test_a_hand_the_robot_carries_off_the_line_to_the_grasp_is_lined_up_across_t
     assert u[0] > 0.25 and abs(u[1]) < 0.3 * u[0]
     u = approach(-0.9 * LINE_UP_TOL)(-0.9 * LINE_UP_TOL)  # within the tolerance: the robot may carry it in
     assert u[0] > 0.25 and abs(u[1]) < 0.3 * u[0]
+
+
+def test_a_submovement_that_gets_no_nearer_its_aim_ends_and_the_participant_looks_again():
+    # measured: aiming 7 cm past a drawer's place point, a participant pushed the bottle toward it
+    # for 75 s while the updated policy would not go there and drove only the push's up and down
+    from ilsa.operators.simulated import SUBMOVE_STALL_S
+    op, layout, objects = _exact_pill_participant(reaction_s=0.0, condition="ilsa")
+    step = _pill_stepper(op, objects, moved=(0.0, 0, 0.5, 0, 0, 0))
+    grasp = np.asarray(layout.obj("bottle"), float) + np.array([0.01, 0.0, 0.0])
+    hand = grasp + np.array([-0.06, 0.0, 0.0])
+    step(0.0, hand, Executed.ROBOT)
+    op._idx, op._subs = len(op._route) - 1, 1  # on the final approach, a correction under way
+    op._aim = np.array([0.07, 0.0, 0.0])  # it believes the target is 7 cm past the grasp point
+    t, pushes, prev = 0.0, [], hand
+    for k in range(int((SUBMOVE_STALL_S + 0.5) / 0.05)):  # the robot drives the hand up and down,
+        t += 0.05                                          # 4 mm a step, never nearer the aim
+        cur = hand + np.array([0.0, 0.0, 0.004 * (k % 2 == 0)])
+        pushes.append((t, step(t, cur, Executed.ROBOT, prev=prev)))
+        prev = cur
+    early = [u for s, u in pushes if s < SUBMOVE_STALL_S - 0.1]
+    late = pushes[-1][1]
+    assert all(u[0] > 0.25 for u in early)  # pushing on toward where it believes the target is ...
+    assert op._aim is not None and np.linalg.norm(op._aim) < 1e-9  # ... then it looked again
+    assert late[0] > 0.25  # on toward the grasp point it now sees, 6 cm ahead
