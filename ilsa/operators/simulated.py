@@ -51,7 +51,7 @@ the way the paper's users did, through the same 3-D stick input a person produce
   the fingertips or the underside of the hand, it pulls the hand back along the approach axis for `BACKOFF_S` and
   approaches again.
 - **Lining up.** When the robot carries the open hand toward an object to grasp more than
-  `LINE_UP_TOL` across the fingers off the grasp point, within `LINE_UP_RANGE` of it, the participant
+  `LINE_UP_TOL` across the fingers off the grasp point, at most `LINE_UP_RANGE` short of it along the fingers, the participant
   moves the hand across until it is lined up, then goes on in (a person brings the fingers either
   side of the object before closing in; a robot that drifts sideways on every approach otherwise
   pushes the object away with a fingertip, approach after approach).
@@ -475,6 +475,7 @@ class SimulatedParticipant:
         vias = [] if self._regrasp is not None else self._task.safe_route(self._layout, obs.phase, pos)
         self._route = [pos.copy()] + [np.asarray(v, float) for v in vias] + [self._route[-1]]
         self._idx = 1
+        self._line_up = None
 
     def _hold(self) -> UserInput:
         return UserInput(rotation_mode=self._mode)
@@ -600,13 +601,15 @@ class SimulatedParticipant:
                     return self._hold()
                 if stopped:  # the robot stopped (at the target, or blocked): look again now
                     self._aim = None
+                elif t < self._backoff_until:  # backing away: progress counts again once it is over
+                    self._sub_best = None
                 elif self._stalled(float(np.linalg.norm(sub - pos)), t):  # no nearer for a while
                     self._aim = None
             # once at the target (rotating, or about to grip) it only re-aligns for a clear miss
             slack = REALIGN_FACTOR if (self._mode or self._arrived) else 1.0
             need_move = self._aim is not None or np.linalg.norm(final - pos) > slack * tol
             self._arrived = not need_move
-            if need_move and self._aim is None:
+            if need_move and self._aim is None and self._line_up is None:  # (a line-up aims itself)
                 self._aim = self._perceive(pos, final)
                 self._sub_best = None
                 self._subs += 1

@@ -17,6 +17,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ilsa.exceptions import ConfigError
 from ilsa.geometry import Box
 from ilsa.tasks.base import WORKSPACE_X, WORKSPACE_Y, Layout, Phase, Progress, TaskSpec, WorldState
 
@@ -110,6 +111,9 @@ class CerealTask(TaskSpec):
         return (layout.obj("bowl"), POUR_XY_TOL) if phase == 2 else None
 
     def obstacles(self, layout: Layout, drawer_opening: float | None = None) -> list[Box]:
+        if "shelf" not in layout.objects:
+            raise ConfigError(f"cereal layout {layout.seed} has no shelf (a pretraining layout: "
+                              "`sample_pretraining_layout` places no obstacle)")
         sx, sy, sz = layout.objects["shelf"]
         top = layout.params["shelf_top"]
         back_half = (0.01, SHELF_HALF[1], (top - 2 * SHELF_HALF[2]) / 2)

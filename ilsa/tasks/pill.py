@@ -41,8 +41,8 @@ MAX_OPENING = 0.16
 BOTTLE_RADIUS, BOTTLE_HALF_HEIGHT = 0.025, 0.045
 """Pill bottle cylinder [m]."""
 PRETRAIN_HOUSING_X = (0.45, 0.65)
-"""Housing centre x in the pretraining layouts [m] (its front, the handle and the pulled drawer stay
-within `WORKSPACE_X`)."""
+"""Housing centre x in the pretraining layouts [m] (the handle then stands at 0.32-0.52 m and is pulled
+to 0.18-0.38 m: the kinematic data pull toward the arm's base, as in the study scene)."""
 PRETRAIN_HOUSING_Y = (-0.25, 0.25)
 """Housing centre y in the pretraining layouts [m]."""
 PLACE_CLEARANCE = 0.085

@@ -680,14 +680,14 @@ def test_a_submovement_that_gets_no_nearer_its_aim_ends_and_the_participant_look
     step(0.0, hand, Executed.ROBOT)
     op._idx, op._subs = len(op._route) - 1, 1  # on the final approach, a correction under way
     op._aim = np.array([0.07, 0.0, 0.0])  # it believes the target is 7 cm past the grasp point
-    t, pushes, prev = 0.0, [], hand
+    t, pushes, aims, prev = 0.0, [], [], hand
     for k in range(int((SUBMOVE_STALL_S + 0.5) / 0.05)):  # the robot drives the hand up and down,
         t += 0.05                                          # 4 mm a step, never nearer the aim
         cur = hand + np.array([0.0, 0.0, 0.004 * (k % 2 == 0)])
         pushes.append((t, step(t, cur, Executed.ROBOT, prev=prev)))
+        aims.append((t, None if op._aim is None else op._aim.copy()))
         prev = cur
-    early = [u for s, u in pushes if s < SUBMOVE_STALL_S - 0.1]
-    late = pushes[-1][1]
-    assert all(u[0] > 0.25 for u in early)  # pushing on toward where it believes the target is ...
-    assert op._aim is not None and np.linalg.norm(op._aim) < 1e-9  # ... then it looked again
-    assert late[0] > 0.25  # on toward the grasp point it now sees, 6 cm ahead
+    assert all(u[0] > 0.25 for s, u in pushes)  # pushing toward the target it believes in, then the true one
+    held = [a for s, a in aims if s < SUBMOVE_STALL_S - 1e-9]
+    assert all(a is not None and np.allclose(a, [0.07, 0, 0]) for a in held)  # the belief holds for a second ...
+    assert aims[-1][1] is not None and np.linalg.norm(aims[-1][1]) < 1e-9  # ... then it looked again
