@@ -384,8 +384,8 @@ class SimulatedParticipant:
         self._grip_on_push = False  # the pending grip was decided on a push with the object in the grip
         self._backoff_until = -1.0
         self._backoff_dir = np.zeros(3)
-        self._line_up = None
-        self._sub_best = None
+        self._line_up: np.ndarray | None = None  # where the participant lines the open hand up, if it does
+        self._sub_best: tuple[float, float] | None = None  # (nearest distance to the aim, when) this submovement
         self._await_until: float | None = None  # waiting for the phase to advance after a toggle
         self._hesitated = False
         self._was_paused = False
@@ -451,7 +451,7 @@ class SimulatedParticipant:
         self._idx, self._tol, self._subs, self._stick, self._aim = 1, self.profile.align_tol, 0, None, None
         self._arrived = False
         self._line_up = None
-        self._sub_best: tuple[float, float] | None = None
+        self._sub_best = None
 
     def _start_regrasp(self, obs: Observation, pos: np.ndarray) -> None:
         """The hand let go of the object this phase holds, with the phase not done (measured: a retry
@@ -744,17 +744,13 @@ class SimulatedParticipant:
         d = pos - final
         depth = float(d @ rot[:, 0])
         across = float(d @ rot[:, 1])
-        point = pos - across * rot[:, 1]
         off = abs(across)
-        if self._line_up is not None:
-            if off <= LINE_UP_TOL / 2 or depth > 0:
-                self._line_up = None
-            else:
-                self._line_up = point
-            return self._line_up
-        robot = last is not None and last.executed == Executed.ROBOT
-        if robot and -LINE_UP_RANGE <= depth <= 0 and off > LINE_UP_TOL:
-            self._line_up = point
+        if self._line_up is not None:  # lining up: until within half the tolerance (or past the point)
+            on = off > LINE_UP_TOL / 2 and depth <= 0
+        else:  # the robot carried it off, near enough to see the fingers against the object
+            robot = last is not None and last.executed == Executed.ROBOT
+            on = robot and -LINE_UP_RANGE <= depth <= 0 and off > LINE_UP_TOL
+        self._line_up = pos - across * rot[:, 1] if on else None
         return self._line_up
 
     def _switch_mode(self, t: float) -> UserInput:

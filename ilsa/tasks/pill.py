@@ -74,8 +74,8 @@ class PillTask(TaskSpec):
     def sample_pretraining_layout(self, rng: np.random.Generator, seed: int = 0) -> Layout:
         """The drawer housing and the bottle anywhere in the workspace, independently (paper §III-B:
         object positions "randomly sampled within the workspace"): the bottle stands at any height
-        from the table to the housing's top, outside the housing and its pulled-out drawer when lower
-        than the top. In the study scene the bottle always stands on the housing."""
+        from the table up to the housing's top, always beside the housing and its pulled-out drawer,
+        never on the housing, where the study scene puts it."""
         start = self._start(rng)
         hx, hy = rng.uniform(*PRETRAIN_HOUSING_X), rng.uniform(*PRETRAIN_HOUSING_Y)
         front, top = hx - HOUSING_HALF[0], 2 * HOUSING_HALF[2]
@@ -84,7 +84,7 @@ class PillTask(TaskSpec):
                           rng.uniform(BOTTLE_HALF_HEIGHT, top + BOTTLE_HALF_HEIGHT)])
             inside_x = front - MAX_OPENING - BOTTLE_RADIUS <= b[0] <= hx + HOUSING_HALF[0] + BOTTLE_RADIUS
             inside_y = abs(b[1] - hy) <= HOUSING_HALF[1] + BOTTLE_RADIUS
-            if b[2] - BOTTLE_HALF_HEIGHT >= top - 1e-9 or not (inside_x and inside_y):
+            if not (inside_x and inside_y):
                 break
         handle = (front - HANDLE_OFFSET, hy, HANDLE_Z)
         return Layout(task=self.name, seed=seed, start_pos=start,
