@@ -73,18 +73,22 @@ class PillTask(TaskSpec):
 
     def sample_pretraining_layout(self, rng: np.random.Generator, seed: int = 0) -> Layout:
         """The drawer housing and the bottle anywhere in the workspace, independently (paper §III-B:
-        object positions "randomly sampled within the workspace"): the bottle stands at any height
-        from the table up to the housing's top, always beside the housing and its pulled-out drawer,
-        never on the housing, where the study scene puts it."""
+        object positions "randomly sampled within the workspace"): the bottle's bottom at any height
+        from the table up to the housing's top beside the housing, or standing on the housing's
+        top, where the study scene puts it; never in the housing, on its edge or in the pulled-out
+        drawer's way."""
         start = self._start(rng)
         hx, hy = rng.uniform(*PRETRAIN_HOUSING_X), rng.uniform(*PRETRAIN_HOUSING_Y)
-        front, top = hx - HOUSING_HALF[0], 2 * HOUSING_HALF[2]
+        front, back, top = hx - HOUSING_HALF[0], hx + HOUSING_HALF[0], 2 * HOUSING_HALF[2]
         while True:
             b = np.array([rng.uniform(*WORKSPACE_X), rng.uniform(*WORKSPACE_Y),
                           rng.uniform(BOTTLE_HALF_HEIGHT, top + BOTTLE_HALF_HEIGHT)])
-            inside_x = front - MAX_OPENING - BOTTLE_RADIUS <= b[0] <= hx + HOUSING_HALF[0] + BOTTLE_RADIUS
-            inside_y = abs(b[1] - hy) <= HOUSING_HALF[1] + BOTTLE_RADIUS
-            if not (inside_x and inside_y):
+            dy = abs(b[1] - hy)
+            if front + BOTTLE_RADIUS <= b[0] <= back - BOTTLE_RADIUS and dy <= HOUSING_HALF[1] - BOTTLE_RADIUS:
+                b[2] = top + BOTTLE_HALF_HEIGHT  # on the housing's top
+                break
+            inside_x = front - MAX_OPENING - BOTTLE_RADIUS <= b[0] <= back + BOTTLE_RADIUS
+            if not (inside_x and dy <= HOUSING_HALF[1] + BOTTLE_RADIUS):
                 break
         handle = (front - HANDLE_OFFSET, hy, HANDLE_Z)
         return Layout(task=self.name, seed=seed, start_pos=start,

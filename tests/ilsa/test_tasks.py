@@ -46,6 +46,22 @@ def test_pretraining_layouts_spread_over_the_workspace_without_overlapping(name)
             b, housing = lay.obj("bottle"), task.obstacles(lay)
             if b[2] - BOTTLE_HALF_HEIGHT < 2 * HOUSING_HALF[2] - 1e-9:  # below the top: beside it
                 assert not any(o.inflated(BOTTLE_RADIUS).contains(b) for o in housing), lay.seed
+    if name == "pill":  # the study scene's bottle, standing on the housing's top, is covered too
+        on_top = [lay for lay in lays if housing_top_holds(lay)]
+        assert 0.1 * len(lays) <= len(on_top) <= 0.4 * len(lays)
+
+
+def housing_top_holds(lay):
+    """True if the pill layout's bottle stands on the drawer housing's top, wholly over it."""
+    from ilsa.tasks.pill import BOTTLE_HALF_HEIGHT, BOTTLE_RADIUS, HOUSING_HALF
+
+    b, (hx, hy, _) = lay.obj("bottle"), lay.objects["housing"]
+    over = abs(b[0] - hx) <= HOUSING_HALF[0] - BOTTLE_RADIUS and abs(b[1] - hy) <= HOUSING_HALF[1] - BOTTLE_RADIUS
+    return over and abs(b[2] - (2 * HOUSING_HALF[2] + BOTTLE_HALF_HEIGHT)) < 1e-9
+
+
+def test_every_study_pill_layout_has_its_bottle_on_the_housing_top():
+    assert all(housing_top_holds(lay) for lay in get_task("pill").sample_layouts(5, 50))
 
 
 @pytest.mark.parametrize("name", ["cereal", "pill"])
