@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
+
+from ilsa.arbitration import COSINE_THRESHOLD, POLICY_STILL
+
 
 def emit(result: dict, json_path: str | None) -> None:
     """Print the result as indented JSON and, if `json_path` is given, write it there too."""
@@ -11,3 +15,12 @@ def emit(result: dict, json_path: str | None) -> None:
     if json_path:
         with open(json_path, "w") as f:
             json.dump(result, f, indent=2)
+
+
+def drives(a_f: np.ndarray, a_r: np.ndarray) -> np.ndarray:
+    """(N,) bool: a_f would be executed and moves the way a_r does: the arbitration's agreement
+    (cos >= `COSINE_THRESHOLD`) and a translation of at least `POLICY_STILL` (0.5 and 0.25)."""
+    f, r = a_f[:, :3], a_r[:, :3]
+    nf = np.linalg.norm(f, axis=1)
+    c = (f * r).sum(1) / np.maximum(nf * np.linalg.norm(r, axis=1), 1e-9)
+    return (c >= COSINE_THRESHOLD) & (nf >= POLICY_STILL)

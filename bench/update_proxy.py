@@ -35,8 +35,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from _common import drives
 from e2e_check import add_common_args, participant_trials, pretrained, trial_operator
-from ilsa.arbitration import COSINE_THRESHOLD, POLICY_STILL
+from ilsa.arbitration import POLICY_STILL
 from ilsa.correction import correct_trajectory
 from ilsa.kinematic import generate_kinematic
 from ilsa.policy import Policy
@@ -51,15 +52,6 @@ def predict(model, normalizer, traj) -> np.ndarray:
     s = build_windows([traj], normalizer, model.config.context)
     with torch.no_grad():
         return model(s, torch.from_numpy(traj.user))[1].numpy()
-
-
-def drives(a_f: np.ndarray, a_r: np.ndarray) -> np.ndarray:
-    """(N,) bool: a_f would be executed and moves the way a_r does: the arbitration's agreement
-    (cos >= `COSINE_THRESHOLD`) and a translation of at least `POLICY_STILL` (0.5 and 0.25)."""
-    f, r = a_f[:, :3], a_r[:, :3]
-    nf = np.linalg.norm(f, axis=1)
-    c = (f * r).sum(1) / np.maximum(nf * np.linalg.norm(r, axis=1), 1e-9)
-    return (c >= COSINE_THRESHOLD) & (nf >= POLICY_STILL)
 
 
 def corrected_trials(task, model, normalizer, participants: int) -> list[list]:

@@ -226,3 +226,34 @@ def test_the_study_probes_count_every_logged_step_once_and_score_the_base_model_
              and np.dot(s["user_action"], s["a_f"][:3]) / (np.linalg.norm(s["user_action"]) * np.linalg.norm(s["a_f"][:3]))
              >= 0.5]
     assert scores[0, 0] == pytest.approx(len(drive) / len(moving))  # from the a_f the study logged
+
+
+@pytest.mark.slow
+def test_the_retention_probe_scores_every_update_as_the_session_policy_would_act(tmp_path, base_dir, monkeypatch):
+    # bench/ablation_retention.py scores each update checkpoint on held-out kinematic trajectories
+    # in one batch; the batch must give the a_f the step-by-step session policy gives
+    import numpy as np
+
+    from ilsa.kinematic import generate_kinematic
+    from ilsa.policy import Policy
+    from ilsa.tasks import get_task
+
+    monkeypatch.syspath_prepend(str(Path(__file__).parents[2] / "bench"))
+    mod = _bench_module("ablation_retention")
+    d = ilsa_study(tmp_path, base_dir, trials=3, timeout=8.0)
+    pid = _invoke("enroll", d).output.strip().splitlines()[-1]
+    _invoke("session", d, "--participant", pid, "--operator", "sim")
+    task, base, rows = mod.retention(str(d), heldout_seed=5, n=2)
+    assert task == "cereal" and [r["update"] for r in rows] == [1, 2, 3]  # one after every trial
+    path = d / "participants" / pid / "models" / "ilsa-cereal" / "update2.pt"
+    pol, err = Policy.from_checkpoint(path), []
+    for traj in generate_kinematic(get_task("cereal"), n=2, seed=5):
+        pol.reset()
+        for s, u, a_r in zip(traj.states, traj.user, traj.actions):
+            a_f = pol.act(s, u)[1]
+            if np.linalg.norm(a_r[:3]) > 1e-6:
+                err.append(np.mean((a_f[:3] - a_r[:3]) ** 2))
+    assert rows[1]["mse"] == pytest.approx(float(np.mean(err)), rel=1e-4)
+    assert 0.0 <= rows[1]["drives"] <= 1.0 and base["mse"] > 0
+    with pytest.raises(mod.ConfigError, match="pretraining seed"):
+        mod.retention(str(d), heldout_seed=0, n=2)
