@@ -54,7 +54,8 @@ the way the paper's users did, through the same 3-D stick input a person produce
   `LINE_UP_TOL` across the fingers off the grasp point, at most `LINE_UP_RANGE` short of it along the fingers, the participant
   moves the hand across until it is lined up, then goes on in (a person brings the fingers either
   side of the object before closing in; a robot that drifts sideways on every approach otherwise
-  pushes the object away with a fingertip, approach after approach).
+  pushes the object away with a fingertip, approach after approach). Like a submovement's end, the
+  line-up's end is judged also where the moving hand will be `reaction_s` ahead.
 - **Gripper.** At a phase target it dwells `decision_s` (checking the alignment), then toggles the
   gripper if the phase ends with the other gripper state. If the phase does not advance within
   `GRASP_CHECK_S` it toggles back and retries with half the alignment tolerance. If the hand lets go
@@ -591,9 +592,7 @@ class SimulatedParticipant:
                 # and 6.6 mm in z, each within an 8.3 mm tolerance but 9.1 mm together, had the
                 # participant "arrive" on either stick at once and look again forever)
                 sub_tol = tol / np.sqrt(2.0) if self._stick is not None else tol
-                # it lets go where the hand will be when the release reaches the device: its inputs
-                # arrive `reaction_s` late, and a person predicts a moving hand that far ahead
-                lead = pos if last is None else pos + (pos - np.asarray(last.ee_pos, float)) * (prof.reaction_s / self._dt)
+                lead = self._lead(pos, last)
                 sub = self._sub_goal(final, pos)
                 if min(np.linalg.norm(sub - pos), np.linalg.norm(sub - lead)) <= sub_tol:  # believes it has arrived: look again
                     self._aim = None
@@ -745,13 +744,24 @@ class SimulatedParticipant:
         depth = float(d @ rot[:, 0])
         across = float(d @ rot[:, 1])
         off = abs(across)
-        if self._line_up is not None:  # lining up: until within half the tolerance (or past the point)
-            on = off > LINE_UP_TOL / 2 and depth <= 0
+        if self._line_up is not None:  # lining up: until within half the tolerance (or past the point),
+            # judged, like a submovement's end, also where the moving hand will be when a release
+            # reaches the device (measured: judged where the hand was, a participant let the robot
+            # carry the hand across the 7.5 mm band and past it, 1.5 cm to either side, for 170 s)
+            lead = abs(float((self._lead(pos, last) - final) @ rot[:, 1]))
+            on = min(off, lead) > LINE_UP_TOL / 2 and depth <= 0
         else:  # the robot carried it off, near enough to see the fingers against the object
             robot = last is not None and last.executed == Executed.ROBOT
             on = robot and -LINE_UP_RANGE <= depth <= 0 and off > LINE_UP_TOL
         self._line_up = pos - across * rot[:, 1] if on else None
         return self._line_up
+
+    def _lead(self, pos: np.ndarray, last: StepRecord | None) -> np.ndarray:
+        """Where the moving hand at `pos` (3,) will be when an input decided now reaches the device:
+        the inputs arrive `reaction_s` late, and a person predicts a moving hand that far ahead."""
+        if last is None:
+            return pos
+        return pos + (pos - np.asarray(last.ee_pos, float)) * (self.profile.reaction_s / self._dt)
 
     def _switch_mode(self, t: float) -> UserInput:
         self._busy_until = t + self.profile.mode_switch_s

@@ -669,6 +669,27 @@ def test_a_hand_the_robot_carries_off_the_line_to_the_grasp_is_lined_up_across_t
     assert u[0] > 0.25 and abs(u[1]) < 0.3 * u[0]
 
 
+def test_the_line_up_is_judged_where_the_moving_hand_will_be_a_reaction_time_later():
+    # measured: judged where the hand was, a participant (reaction 0.25 s) let the robot carry the
+    # open hand across the 7.5 mm band and past it, 1.5 cm to either side, for 170 s of a pill trial
+    from ilsa.operators.simulated import LINE_UP_TOL
+    from ilsa.records import StepRecord
+    op, layout, _ = _exact_pill_participant(reaction_s=0.25, condition="ilsa")  # 5 steps ahead
+    final, rot = np.asarray(layout.obj("bottle"), float), np.eye(3)  # fingers along x, across y
+
+    def line_up(off_y, step_y):  # the robot carried the hand in the last step by `step_y` across
+        pos = final + np.array([-0.05, off_y, 0.0])
+        last = StepRecord(t=0.0, state=[], user_action=[1, 0, 0], a_m=[0] * 6, a_f=[1, 0, 0, 0, 0, 0], cosine=1.0,
+                          executed=Executed.ROBOT, executed_action=[1, 0, 0, 0, 0, 0], gripper=0.0, rotation_mode=False,
+                          phase=2, ee_pos=list(pos - [0.0, step_y, 0.0]), ee_rpy=[0, 0, 0])
+        return op._lined_up_point(pos, rot, final, last)
+
+    assert line_up(-1.4 * LINE_UP_TOL, 0.002) is not None  # carried off the line: it lines up
+    op._line_up = final  # lining up ...
+    assert line_up(-0.8 * LINE_UP_TOL, 0.0) is not None  # ... still off by more than half: on across
+    assert line_up(-0.8 * LINE_UP_TOL, 0.0012) is None  # ... moving in so fast it will be: it lets go now
+
+
 def test_a_submovement_that_gets_no_nearer_its_aim_ends_and_the_participant_looks_again():
     # measured: aiming 7 cm past a drawer's place point, a participant pushed the bottle toward it
     # for 75 s while the updated policy would not go there and drove only the push's up and down
