@@ -18,8 +18,9 @@ def emit(result: dict, json_path: str | None) -> None:
 
 
 def drives(a_f: np.ndarray, a_r: np.ndarray) -> np.ndarray:
-    """(N,) bool: a_f would be executed and moves the way a_r does: the arbitration's agreement
-    (cos >= `COSINE_THRESHOLD`) and a translation of at least `POLICY_STILL` (0.5 and 0.25)."""
+    """(N,) bool: a_f moves the way a_r does by the arbitration's rule, cos(a_f, a_r) >=
+    `COSINE_THRESHOLD` over xyz with a translation of at least `POLICY_STILL` (0.5 and 0.25): the
+    robot would drive it for a user who pushes along a_r."""
     f, r = a_f[:, :3], a_r[:, :3]
     nf = np.linalg.norm(f, axis=1)
     c = (f * r).sum(1) / np.maximum(nf * np.linalg.norm(r, axis=1), 1e-9)

@@ -11,11 +11,12 @@ seed no model trained on, i.e. straight-line assistance between objects anywhere
 the pretraining data's distribution:
 
 - `drives`: the share of moving steps on which a_f, given the trajectory's own synthetic user
-  input, would be executed by the arbitration and moves the way the kinematic action a_r does
-  (cos >= 0.5 over xyz and |a_f[:3]| >= 0.25, `_common.drives`, as in `bench/update_proxy.py`);
+  input, agrees with the kinematic action a_r by the arbitration's rule and moves (cos(a_f, a_r)
+  >= 0.5 over xyz and |a_f[:3]| >= 0.25, `_common.drives`, as in `bench/update_proxy.py`): the
+  robot would drive it for a user who pushes along a_r;
 - `mse`: a_f's mean squared error against a_r over xyz (normalised units, 1 = full speed).
 
-    python bench/ablation_retention.py ABLATION_DIR [--heldout-seed 1000] [--n 50] [--json OUT.json]
+    python bench/ablation_retention.py ABLATION_DIR [--task T] [--heldout-seed 1000] [--n 50] [--json OUT.json]
 
 Prints, per variant and update, the mean and SD over experiments.
 """
@@ -40,9 +41,8 @@ from study.management import open_study, participant_states
 from study.session import model_dir_name, updates_model
 
 
-def heldout_arrays(task_name: str, n: int, seed: int, context: int, normalizer) -> tuple:
-    """Windows, user input and a_r of the moving steps of `n` held-out kinematic trajectories."""
-    trajs = list(generate_kinematic(get_task(task_name), n=n, seed=seed))
+def heldout_arrays(trajs: list, context: int, normalizer) -> tuple:
+    """Windows, user input and a_r of the moving steps of the held-out kinematic trajectories."""
     states = torch.cat([build_windows([t], normalizer, context) for t in trajs])
     user = torch.from_numpy(np.concatenate([t.user for t in trajs]))
     a_r = np.concatenate([t.actions for t in trajs])
@@ -51,12 +51,12 @@ def heldout_arrays(task_name: str, n: int, seed: int, context: int, normalizer) 
 
 
 def score(path, data: dict) -> dict:
-    """`drives` and `mse` of the checkpoint at `path` on the held-out arrays (cached per context and
-    state normaliser)."""
+    """`drives` and `mse` of the checkpoint at `path` on the held-out trajectories `data["trajs"]`
+    (their arrays cached per context and state normaliser)."""
     pol = Policy.from_checkpoint(path)
     key = (pol.model.config.context, pol.normalizer.center.tobytes(), pol.normalizer.half_range.tobytes())
     if key not in data["cache"]:
-        data["cache"][key] = heldout_arrays(data["task"], data["n"], data["seed"], key[0], pol.normalizer)
+        data["cache"][key] = heldout_arrays(data["trajs"], key[0], pol.normalizer)
     states, user, a_r = data["cache"][key]
     with torch.no_grad():
         a_f = pol.model(states, user)[1].numpy()
@@ -64,14 +64,20 @@ def score(path, data: dict) -> dict:
             "mse": float(np.mean((a_f[:, :3] - a_r[:, :3]) ** 2))}
 
 
-def retention(root: str, heldout_seed: int = 1000, n: int = 50) -> tuple[str, dict, list[dict]]:
+def retention(root: str, heldout_seed: int = 1000, n: int = 50, task: str | None = None) -> tuple[str, dict, list[dict]]:
     """(task, the base model's score, one row per update checkpoint: variant, experiment, update,
-    `drives`, `mse`) for the study at `root`; ConfigError if `heldout_seed` is the pretraining seed."""
+    `drives`, `mse`) for `task` (default: the protocol's first) of the study at `root`. ConfigError
+    if `heldout_seed` is negative or the pretraining seed, or `task` is not one of the study's."""
     study = open_study(root)
-    if study.protocol.pretrain.seed == heldout_seed:
-        raise ConfigError(f"held-out seed {heldout_seed} is the pretraining seed; choose another")
-    task = study.protocol.tasks.names[0]
-    data = {"task": task, "n": n, "seed": heldout_seed, "cache": {}}
+    if heldout_seed < 0 or study.protocol.pretrain.seed == heldout_seed:
+        raise ConfigError(f"held-out seed {heldout_seed} must be >= 0 and not the pretraining seed "
+                          f"({study.protocol.pretrain.seed})")
+    names = list(study.protocol.tasks.names)
+    task = names[0] if task is None else task
+    if task not in names:
+        raise ConfigError(f"task {task!r} is not one of the study's: {', '.join(names)}")
+    trajs = list(generate_kinematic(get_task(task), n=n, seed=heldout_seed))
+    data = {"trajs": trajs, "cache": {}}
     base = score(study.paths.base_model(task), data)
     rows = []
     for state in participant_states(study):
@@ -88,13 +94,19 @@ def retention(root: str, heldout_seed: int = 1000, n: int = 50) -> tuple[str, di
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("study")
+    ap.add_argument("--task", default=None, help="default: the protocol's first task")
     ap.add_argument("--heldout-seed", type=int, default=1000)
     ap.add_argument("--n", type=int, default=50, help="held-out kinematic trajectories")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     try:
-        task, base, rows = retention(args.study, args.heldout_seed, args.n)
-    except IlsaError as e:  # not a study, an unusable seed, a damaged checkpoint
+        out = open(args.json, "w") if args.json else None  # before the scoring, which takes a while
+    except OSError as e:
+        print(f"error: cannot write --json {args.json!r}: {e.strerror}", file=sys.stderr)
+        sys.exit(2)
+    try:
+        task, base, rows = retention(args.study, args.heldout_seed, args.n, args.task)
+    except IlsaError as e:  # not a study, an unusable seed or task, a damaged checkpoint
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
     by = defaultdict(list)
@@ -107,9 +119,9 @@ def main() -> None:
         d, m = np.array([r["drives"] for r in rs]), np.array([r["mse"] for r in rs])
         print(f"| {v} | {k} | {len(rs)} | {d.mean():.3f} ± {d.std(ddof=1) if len(rs) > 1 else 0:.3f} "
               f"| {m.mean():.3f} ± {m.std(ddof=1) if len(rs) > 1 else 0:.3f} |")
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"task": task, "heldout_seed": args.heldout_seed, "n": args.n, "base": base, "rows": rows}, f, indent=1)
+    if out is not None:
+        with out:
+            json.dump({"task": task, "heldout_seed": args.heldout_seed, "n": args.n, "base": base, "rows": rows}, out, indent=1)
 
 
 if __name__ == "__main__":

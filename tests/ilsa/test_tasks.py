@@ -46,6 +46,10 @@ def test_pretraining_layouts_spread_over_the_workspace_without_overlapping(name)
             b, housing = lay.obj("bottle"), task.obstacles(lay)
             if b[2] - BOTTLE_HALF_HEIGHT < 2 * HOUSING_HALF[2] - 1e-9:  # below the top: beside it
                 assert not any(o.inflated(BOTTLE_RADIUS).contains(b) for o in housing), lay.seed
+            hx, hy, _ = lay.objects["housing"]
+            over = abs(b[0] - hx) <= HOUSING_HALF[0] + BOTTLE_RADIUS and abs(b[1] - hy) <= HOUSING_HALF[1] + BOTTLE_RADIUS
+            if over:  # any part of it over the housing: it stands wholly on the top
+                assert housing_top_holds(lay), lay.seed
     if name == "pill":  # the study scene's bottle, standing on the housing's top, is covered too
         on_top = [lay for lay in lays if housing_top_holds(lay)]
         assert 0.1 * len(lays) <= len(on_top) <= 0.4 * len(lays)

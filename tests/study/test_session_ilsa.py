@@ -246,14 +246,20 @@ def test_the_retention_probe_scores_every_update_as_the_session_policy_would_act
     task, base, rows = mod.retention(str(d), heldout_seed=5, n=2)
     assert task == "cereal" and [r["update"] for r in rows] == [1, 2, 3]  # one after every trial
     path = d / "participants" / pid / "models" / "ilsa-cereal" / "update2.pt"
-    pol, err = Policy.from_checkpoint(path), []
+    pol, f, r = Policy.from_checkpoint(path), [], []
     for traj in generate_kinematic(get_task("cereal"), n=2, seed=5):
         pol.reset()
         for s, u, a_r in zip(traj.states, traj.user, traj.actions):
             a_f = pol.act(s, u)[1]
             if np.linalg.norm(a_r[:3]) > 1e-6:
-                err.append(np.mean((a_f[:3] - a_r[:3]) ** 2))
-    assert rows[1]["mse"] == pytest.approx(float(np.mean(err)), rel=1e-4)
-    assert 0.0 <= rows[1]["drives"] <= 1.0 and base["mse"] > 0
+                f.append(a_f)
+                r.append(a_r)
+    f, r = np.array(f), np.array(r)
+    assert rows[1]["mse"] == pytest.approx(float(np.mean((f[:, :3] - r[:, :3]) ** 2)), rel=1e-4)
+    cos = (f[:, :3] * r[:, :3]).sum(1) / (np.linalg.norm(f[:, :3], axis=1) * np.linalg.norm(r[:, :3], axis=1))
+    assert rows[1]["drives"] == pytest.approx(float(np.mean((cos >= 0.5) & (np.linalg.norm(f[:, :3], axis=1) >= 0.25))))
+    assert base["mse"] > 0
     with pytest.raises(mod.ConfigError, match="pretraining seed"):
         mod.retention(str(d), heldout_seed=0, n=2)
+    with pytest.raises(mod.ConfigError, match="'pill' is not one of the study's: cereal"):
+        mod.retention(str(d), heldout_seed=5, n=2, task="pill")
