@@ -739,7 +739,9 @@ class SimulatedParticipant:
         more than `LINE_UP_TOL` across the fingers (`rot[:, 1]`) off the grasp point `final`, within
         `LINE_UP_RANGE` of it along them (`rot[:, 0]`): the participant moves the hand across until
         within half the tolerance (a person brings the fingers either side of an object before
-        closing in). The participant's own moves never start it (its submovements aim at the point)."""
+        closing in). It ends as a submovement does, also judged where the moving hand will be a
+        reaction time ahead (`_lead`). The participant's own moves never start it (its submovements
+        aim at the point)."""
         d = pos - final
         depth = float(d @ rot[:, 0])
         across = float(d @ rot[:, 1])

@@ -684,10 +684,11 @@ def test_the_line_up_is_judged_where_the_moving_hand_will_be_a_reaction_time_lat
                           phase=2, ee_pos=list(pos - [0.0, step_y, 0.0]), ee_rpy=[0, 0, 0])
         return op._lined_up_point(pos, rot, final, last)
 
-    assert line_up(-1.4 * LINE_UP_TOL, 0.002) is not None  # carried off the line: it lines up
-    op._line_up = final  # lining up ...
+    assert line_up(-1.4 * LINE_UP_TOL, 0.002) is not None  # carried off the line: it lines up ...
     assert line_up(-0.8 * LINE_UP_TOL, 0.0) is not None  # ... still off by more than half: on across
     assert line_up(-0.8 * LINE_UP_TOL, 0.0012) is None  # ... moving in so fast it will be: it lets go now
+    op._line_up = final
+    assert line_up(-0.4 * LINE_UP_TOL, -0.001) is None  # ... within half now, though drifting out
 
 
 def test_a_submovement_that_gets_no_nearer_its_aim_ends_and_the_participant_looks_again():
