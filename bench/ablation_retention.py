@@ -32,9 +32,9 @@ import numpy as np
 import torch
 
 from _common import drives
+from ilsa.checkpoint import load_checkpoint
 from ilsa.exceptions import ConfigError, IlsaError
 from ilsa.kinematic import generate_kinematic
-from ilsa.policy import Policy
 from ilsa.tasks import get_task
 from ilsa.training import build_windows
 from study.management import open_study, participant_states
@@ -43,7 +43,7 @@ from study.session import model_dir_name, updates_model
 
 def heldout_arrays(trajs: list, context: int, normalizer) -> tuple:
     """Windows, user input and a_r of the moving steps of the held-out kinematic trajectories."""
-    states = torch.cat([build_windows([t], normalizer, context) for t in trajs])
+    states = build_windows(trajs, normalizer, context)  # windows never cross a trajectory's start
     user = torch.from_numpy(np.concatenate([t.user for t in trajs]))
     a_r = np.concatenate([t.actions for t in trajs])
     moving = np.linalg.norm(a_r[:, :3], axis=1) > 1e-6
@@ -53,13 +53,13 @@ def heldout_arrays(trajs: list, context: int, normalizer) -> tuple:
 def score(path, data: dict) -> dict:
     """`drives` and `mse` of the checkpoint at `path` on the held-out trajectories `data["trajs"]`
     (their arrays cached per context and state normaliser)."""
-    pol = Policy.from_checkpoint(path)
-    key = (pol.model.config.context, pol.normalizer.center.tobytes(), pol.normalizer.half_range.tobytes())
+    ck = load_checkpoint(path)
+    key = (ck.model.config.context, ck.normalizer.center.tobytes(), ck.normalizer.half_range.tobytes())
     if key not in data["cache"]:
-        data["cache"][key] = heldout_arrays(data["trajs"], key[0], pol.normalizer)
+        data["cache"][key] = heldout_arrays(data["trajs"], key[0], ck.normalizer)
     states, user, a_r = data["cache"][key]
     with torch.no_grad():
-        a_f = pol.model(states, user)[1].numpy()
+        a_f = ck.model.eval()(states, user)[1].numpy()
     return {"drives": float(drives(a_f, a_r).mean()),
             "mse": float(np.mean((a_f[:, :3] - a_r[:, :3]) ** 2))}
 

@@ -747,8 +747,7 @@ class SimulatedParticipant:
         across = float(d @ rot[:, 1])
         off = abs(across)
         if self._line_up is not None:  # lining up: until within half the tolerance (or past the point),
-            # judged, like a submovement's end, also where the moving hand will be when a release
-            # reaches the device (measured: judged where the hand was, a participant let the robot
+            # here or a reaction time ahead (measured: judged only here, a participant let the robot
             # carry the hand across the 7.5 mm band and past it, 1.5 cm to either side, for 170 s)
             lead = abs(float((self._lead(pos, last) - final) @ rot[:, 1]))
             on = min(off, lead) > LINE_UP_TOL / 2 and depth <= 0
