@@ -455,6 +455,11 @@ def trial_seed_of(state: dict, bi: int, k: int) -> int:
     return _seed(state["seed"], 23, bi, k)
 
 
+def update_seed_of(state: dict, bi: int, k: int) -> int:
+    """The seed of the model update after trial k of block bi of a participant's `state`."""
+    return _seed(state["seed"], 29, bi, k)
+
+
 def model_dir_name(block: dict) -> str:
     """The name of the directory holding a block's updated checkpoints (`StudyPaths.update_checkpoint`)."""
     return block["dir_name"] if block["experiment"] is None else f"exp{block['experiment']}-{block['dir_name']}"
@@ -593,7 +598,7 @@ def _update_model(study: Any, state: dict, bi: int, k: int, kinematic: dict, con
         kinematic[block["task"]] = kinematic_data(protocol, block["task"])
     trials = _block_trials(study, state, block, k)
     new = [variant.prepare(t.records, task, t.layout) for t in trials]
-    useed = _seed(state["seed"], 29, bi, k)
+    useed = update_seed_of(state, bi, k)
     with Progress(TextColumn(f"  updating ({variant.name}) after trial {k}"), BarColumn(),
                   TextColumn("{task.completed}/{task.total} steps, loss {task.fields[loss]:.4f}"),
                   TimeElapsedColumn(), console=con.c, transient=True) as bar:

@@ -228,6 +228,17 @@ def test_the_study_probes_count_every_logged_step_once_and_score_the_base_model_
     assert scores[0, 0] == pytest.approx(len(drive) / len(moving))  # from the a_f the study logged
 
 
+def _bench_on_a_session(tmp_path, base_dir, monkeypatch, name: str):
+    """The bench script `name` loaded, and a tiny study with one simulated 3-trial ILSA session:
+    (module, study directory, participant)."""
+    monkeypatch.syspath_prepend(str(Path(__file__).parents[2] / "bench"))
+    mod = _bench_module(name)
+    d = ilsa_study(tmp_path, base_dir, trials=3, timeout=8.0)
+    pid = _invoke("enroll", d).output.strip().splitlines()[-1]
+    _invoke("session", d, "--participant", pid, "--operator", "sim")
+    return mod, d, pid
+
+
 @pytest.mark.slow
 def test_the_retention_probe_scores_every_update_as_the_session_policy_would_act(tmp_path, base_dir, monkeypatch):
     # bench/ablation_retention.py scores each update checkpoint on held-out kinematic trajectories
@@ -238,11 +249,7 @@ def test_the_retention_probe_scores_every_update_as_the_session_policy_would_act
     from ilsa.policy import Policy
     from ilsa.tasks import get_task
 
-    monkeypatch.syspath_prepend(str(Path(__file__).parents[2] / "bench"))
-    mod = _bench_module("ablation_retention")
-    d = ilsa_study(tmp_path, base_dir, trials=3, timeout=8.0)
-    pid = _invoke("enroll", d).output.strip().splitlines()[-1]
-    _invoke("session", d, "--participant", pid, "--operator", "sim")
+    mod, d, pid = _bench_on_a_session(tmp_path, base_dir, monkeypatch, "ablation_retention")
     task, base, rows = mod.retention(str(d), heldout_seed=5, n=2)
     assert task == "cereal" and [r["update"] for r in rows] == [1, 2, 3]  # one after every trial
     path = d / "participants" / pid / "models" / "ilsa-cereal" / "update2.pt"
@@ -263,3 +270,48 @@ def test_the_retention_probe_scores_every_update_as_the_session_policy_would_act
         mod.retention(str(d), heldout_seed=0, n=2)
     with pytest.raises(mod.ConfigError, match="'pill' is not one of the study's: cereal"):
         mod.retention(str(d), heldout_seed=5, n=2, task="pill")
+
+
+def test_near_target_scores_count_progress_only_where_the_arbitration_would_drive(monkeypatch):
+    import numpy as np
+
+    from ilsa.state import SLICES, STATE_DIM
+
+    monkeypatch.syspath_prepend(str(Path(__file__).parents[2] / "bench"))
+    mod = _bench_module("near_target_probe")
+    states = np.zeros((4, STATE_DIM))
+    states[:, SLICES["phase"].start] = 1.0  # all phase 0; the phase ends at the last step's position
+    states[:, 0] = [0.0, 0.01, 0.02, 0.03]
+    user = np.array([[1.0, 0, 0], [0, 0, 1.0], [1.0, 0, 0], [0, 0, 0]])
+    a_f = np.array([[0.5, 0, 0.5, 0, 0, 0], [0.5, 0, 0.1, 0, 0, 0], [0.2, 0.0, 0.0, 0, 0, 0], [0] * 6])
+    x = mod.near_target_scores(states, user, a_f, radius=0.025)[0]
+    # step 0 is 3 cm away (out of the radius), step 3 has no input and is at the aim: steps 1 and 2 remain
+    assert x.shape == (2, 3)
+    # step 1: the push is +z, a_f mostly +x (cos 0.196): not accepted, no progress; across = its x part
+    np.testing.assert_allclose(x[0], [0.0, 0.0, 0.5], atol=1e-9)
+    # step 2: accepted, all of a_f toward the aim, nothing across
+    np.testing.assert_allclose(x[1], [0.2, 1.0, 0.0], atol=1e-9)
+
+
+@pytest.mark.slow
+def test_the_near_target_probe_replays_the_updates_the_study_logged(tmp_path, base_dir, monkeypatch):
+    import shutil
+
+    mod, d, pid = _bench_on_a_session(tmp_path, base_dir, monkeypatch, "near_target_probe")
+    task, rows = mod.probe(str(d), replay=True, radius=0.5)
+    assert task == "cereal"
+    assert {r["model"] for r in rows} == {"base", "trial's", "replayed"}
+    replayed = [r for r in rows if r["model"] == "replayed"]
+    assert replayed and all(r["replay_max_diff"] < 1e-4 for r in replayed)  # the same code, the same models
+    for r in rows:
+        assert r["trials"] == 1 and r["steps"] > 0 and 0.0 <= r["accepted"] <= 1.0 and r["across"] >= 0.0
+    with pytest.raises(mod.ConfigError, match="'pill' is not one of the study's: cereal"):
+        mod.probe(str(d), task_name="pill")
+    with pytest.raises(mod.ConfigError, match="--trial must be 2..3"):
+        mod.probe(str(d), trial=1)
+    with pytest.raises(mod.ConfigError, match="--radius must be a positive distance"):
+        mod.probe(str(d), radius=0.0)
+    models = d / "participants" / pid / "models" / "ilsa-cereal"
+    shutil.copy(base_dir / "cereal.pt", models / "update2.pt")  # not the checkpoint trial 3 ran
+    with pytest.raises(mod.DataError, match="does not give back the a_f"):
+        mod.probe(str(d))
