@@ -25,7 +25,14 @@ the way the paper's users did, through the same 3-D stick input a person produce
 - **Corrections one stick at a time.** The first submovement of a final approach uses both sticks;
   each correction after it uses one stick, x-y or z, whichever error looks larger (the paper's
   dual-stick mapping, §III-B; a novice with a multi-axis controller commands one control group at a
-  time, the assumption behind mode-switching assistance, Herlant et al. 2016).
+  time, the assumption behind mode-switching assistance, Herlant et al. 2016). That choice
+  takes the other stick's axes to stay put. When the hand has moved off on them during a
+  correction (their error grew by more than the tolerance, e.g. the robot driving along its own
+  way), the participant sees the error on both and the next correction uses both
+  sticks, as the first one did
+  (measured: with one stick every time, an updated policy that answered the x stick with forward
+  and up and the z stick with down and back kept a participant 1-2 cm from the place point for
+  20 s, each correction undoing the last; docs/bench/e2e.md, round 11).
 - **Going along with the robot.** When the robot drives on the final approach and its heading passes
   within the participant's own endpoint uncertainty of the believed target (`FOLLOW_SIGMAS`), the
   participant takes the robot's line as the better estimate and pushes along it (cue combination
@@ -393,6 +400,7 @@ class SimulatedParticipant:
         self._aim: np.ndarray | None = None  # perception error (3,) [m] of the current submovement
         self._subs = 0  # submovements started on this phase's final approach
         self._stick: str | None = None  # "xy" / "z": the one stick a correction uses; None: both
+        self._stick_from: np.ndarray | None = None  # where the current submovement began
         self._target_obj: str | None = None
         self._carry_goal: np.ndarray | None = None  # where the held object goes (3,) [m]
         self._held: str | None = None  # the object this phase began holding (handle, cup, bottle)
@@ -612,10 +620,12 @@ class SimulatedParticipant:
                 self._aim = self._perceive(pos, final)
                 self._sub_best = None
                 self._subs += 1
+                carried = self._carried_off(pos, final, tol)
                 self._stick = None
-                if self._subs > 1:  # a correction: one stick at a time, the larger perceived error first
+                if self._subs > 1 and not carried:  # a correction: one stick at a time, the larger perceived error first
                     e = final + self._aim - pos
                     self._stick = "xy" if np.linalg.norm(e[:2]) >= abs(e[2]) else "z"
+                self._stick_from = pos.copy()
             goal = self._sub_goal(final, pos) if self._aim is not None else final
             if phase.gripper_after > 0.5 and self._grip < 0.5:
                 line_up = self._lined_up_point(pos, rpy_to_matrix(obs.ee_rpy), final, last)
@@ -689,6 +699,17 @@ class SimulatedParticipant:
             # along it, until the 300 s time-out)
             e = float(e @ self._pull_dir) * self._pull_dir
         return e
+
+    def _carried_off(self, pos: np.ndarray, final: np.ndarray, tol: float) -> bool:
+        """Whether the last one-stick correction, now ending at `pos`, left the error to `final` on
+        the other stick's axes more than `tol` larger than where it began: the hand moved off on the
+        axes the participant left alone, and the next correction uses both sticks."""
+        if self._stick is None or self._stick_from is None:
+            return False
+        axes = slice(2, 3) if self._stick == "xy" else slice(0, 2)
+        then = float(np.linalg.norm((final - self._stick_from)[axes]))
+        now = float(np.linalg.norm((final - pos)[axes]))
+        return now - then > tol
 
     def _sub_goal(self, final: np.ndarray, pos: np.ndarray) -> np.ndarray:
         """Where the current submovement aims (3,): the believed target, on the axes of the one

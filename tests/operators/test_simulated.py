@@ -415,6 +415,32 @@ def test_one_stick_corrections_converge_when_each_axis_group_alone_is_within_tol
     assert runs and max(runs) >= 3  # a correction keeps pushing until the hand has moved
 
 
+def test_a_correction_the_robot_carried_off_on_the_other_axes_is_followed_by_one_on_both_sticks():
+    # measured loop: the updated policy answered the x stick with forward and up and the z stick
+    # with down and back; correcting one stick at a time, the participant stayed 1-2 cm from the
+    # place point for 20 s, each correction undoing the last
+    from ilsa.robot import Observation, StepEvents
+
+    def next_push(started_at):
+        op, layout, objects = _exact_pill_participant(reaction_s=0.0, condition="ilsa")
+        grasp = np.asarray(layout.obj("bottle"), float) + np.array([0.01, 0.0, 0.0])  # 1 cm past the centre
+        hand = grasp + np.array([-0.02, 0.0, 0.02])  # 2 cm short and 2 cm high
+
+        def obs(t):
+            return Observation(time_s=t, ee_pos=hand, ee_rpy=np.zeros(3), gripper=0.0, objects=objects, phase=2,
+                               drawer_opening=0.14)
+        op.act(obs(0.0), StepEvents(), None)
+        op._idx = len(op._route) - 1  # on the final approach
+        op._subs, op._aim = 2, None  # an x-y correction has just ended: the next one starts now
+        op._stick, op._stick_from = "xy", grasp + started_at
+        return op.act(obs(0.05), StepEvents(), None).translation
+
+    carried = next_push(np.array([-0.04, 0.0, 0.0]))  # began level with the grasp point: z error grew 2 cm
+    assert carried[0] > 0 and carried[2] < 0  # forward and down together
+    kept = next_push(np.array([-0.04, 0.0, 0.02]))  # began as high as it is now: one stick again
+    assert (kept[2] != 0) != bool(np.any(kept[:2]))  # exactly one stick pushed
+
+
 def test_a_hand_on_the_table_backs_away_upward_not_toward_the_nearest_box():
     # measured dead-lock: taking the nearest box (the drawer) for the table, the hand backed off
     # along the table top, touched it again, and so on until the time-out
