@@ -8,9 +8,12 @@ correction can then undo the last one. This probe measures that on the logs alon
 every updating block of the task (default: each block's last trial), it evaluates, in one batch, the
 a_f of the checkpoint the trial ran with (the update after trial N - 1) and of the base model on the
 trial's own logged states and the participant's logged input, at the steps with input within
-`--radius` of where each phase of that trial ended (the participant's real aim; farther than 2 mm):
+`--radius` of where each completed phase of that trial ended (where the participant took it to be
+done; farther than 2 mm; the phase a trial timed out in is left out):
 
-- `accepted`: the share of those steps whose a_f the arbitration would drive (cos >= 0.5);
+- `accepted`: the share of those steps whose a_f the arbitration would drive
+  (`ilsa.arbitration.agreement` >= 0.5: the cosine, with a policy that barely translates counted
+  as it is counted there; one step at a time, without the pause and override windows);
 - `progress`: a_f's component toward where the phase ended, counted on the accepted steps, 0 on the
   others (normalised units, 1 = full speed straight at it), averaged over all the steps;
 - `across`: |a_f| across the push (the part of a_f perpendicular to a_u).
@@ -19,7 +22,7 @@ The trial's checkpoint must give back the a_f the trial logged (to 1e-4); a repl
 checkpoint is an error. With `--replay` the updates 1..N-1 are also redone from the base model on the
 logged trials, under whatever code is on `sys.path` (the block's variant, the session's seeds and
 epochs), and that model is scored too: under the code that ran the study it is the logged checkpoint
-(its `replay_max_diff` is ~0); under a change to the corrected trajectories or the update it
+(each variant's `replay_max_diff`, its largest |a_f - logged a_f|, is ~0); under a change to the corrected trajectories or the update it
 measures what the change would have taught from the same trials, without a new study (the states
 are still those the logged policy led to).
 
@@ -31,13 +34,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections import defaultdict
 
 import numpy as np
 import torch
 
-from ilsa.arbitration import COSINE_THRESHOLD, ZERO_EPS
+from ilsa.arbitration import COSINE_THRESHOLD, ZERO_EPS, agreement
 from ilsa.checkpoint import load_checkpoint
 from ilsa.exceptions import ConfigError, DataError, IlsaError
 from ilsa.kinematic import Trajectory
@@ -65,13 +69,17 @@ def batch_a_f(model, normalizer, states: np.ndarray, user: np.ndarray) -> np.nda
         return model.eval()(windows, torch.from_numpy(user.astype(np.float32)))[1].numpy()
 
 
-def near_target_scores(states: np.ndarray, user: np.ndarray, a_f: np.ndarray, radius: float) -> dict[int, np.ndarray]:
+def near_target_scores(states: np.ndarray, user: np.ndarray, a_f: np.ndarray, radius: float,
+                       completed: bool = True) -> dict[int, np.ndarray]:
     """Per phase: (n, 3) columns progress, accepted, across at the steps with input within `radius`
-    (and beyond `MIN_DIST`) of the hand's position at the phase's last step."""
+    (and beyond `MIN_DIST`) of the hand's position at the phase's last step; the trial's last phase
+    only if `completed` (the trial succeeded)."""
     phase = np.argmax(states[:, SLICES["phase"]], axis=1)
     pos = states[:, SLICES["ee_pos"]]
     out = {}
     for q in np.unique(phase):
+        if not completed and q == phase[-1]:
+            continue
         aim = pos[np.flatnonzero(phase == q)[-1]]
         dist = np.linalg.norm(aim - pos, axis=1)
         un = np.linalg.norm(user, axis=1)
@@ -82,7 +90,7 @@ def near_target_scores(states: np.ndarray, user: np.ndarray, a_f: np.ndarray, ra
         to_aim = (aim - pos[k]) / dist[k, None]
         f = a_f[k, :3]
         along = (f * u).sum(1)
-        accepted = along / np.maximum(np.linalg.norm(f, axis=1), 1e-9) >= COSINE_THRESHOLD
+        accepted = np.array([agreement(ui, fi) >= COSINE_THRESHOLD for ui, fi in zip(user[k], a_f[k])])
         progress = np.where(accepted, (f * to_aim).sum(1), 0.0)
         across = np.linalg.norm(f - along[:, None] * u, axis=1)
         out[int(q)] = np.c_[progress, accepted, across]
@@ -110,7 +118,7 @@ def probe(root: str, task_name: str | None = None, trial: int | None = None, rad
         train_config = _train_config(study.protocol)
     acc: dict[tuple, list] = defaultdict(list)
     trials_seen: dict[str, int] = defaultdict(int)
-    replay_diff = 0.0
+    replay_diff: dict[str, float] = defaultdict(float)
     for state in participant_states(study):
         pid = state["participant"]
         for bi, block in enumerate(state["blocks"]):
@@ -118,7 +126,10 @@ def probe(root: str, task_name: str | None = None, trial: int | None = None, rad
                 continue
             if variants is not None and block["variant"] not in variants:
                 continue
-            n = trial or block["trials"]
+            n = block["trials"] if trial is None else trial
+            if block["trials"] < 2:
+                raise ConfigError(f"the study's blocks have {block['trials']} trial(s); the probe needs 2 or more "
+                                  "(trial 1 runs the base model)")
             if not 2 <= n <= block["trials"]:
                 raise ConfigError(f"--trial must be 2..{block['trials']} (trial 1 runs the base model); got {n}")
             if n not in block["completed"]:
@@ -147,10 +158,12 @@ def probe(root: str, task_name: str | None = None, trial: int | None = None, rad
                                                   seed=update_seed_of(state, bi, j), epochs=study.protocol.finetune.epochs,
                                                   train_config=train_config)
                 models["replayed"] = batch_a_f(model, base.normalizer, states, user)
-                replay_diff = max(replay_diff, float(np.abs(models["replayed"] - logged).max()))
+                replay_diff[block["variant"]] = max(replay_diff[block["variant"]],
+                                                    float(np.abs(models["replayed"] - logged).max()))
             trials_seen[block["variant"]] += 1
+            completed = bool((logs[-1].summary or {}).get("success", True))
             for name, a_f in models.items():
-                for q, x in near_target_scores(states, user, a_f, radius).items():
+                for q, x in near_target_scores(states, user, a_f, radius, completed).items():
                     acc[(block["variant"], q, name)].append(x)
     if not acc:
         raise ConfigError(f"the study has no completed trial {trial or 'N'} of an updating {task_name!r} block to probe")
@@ -160,7 +173,7 @@ def probe(root: str, task_name: str | None = None, trial: int | None = None, rad
         rows.append({"variant": variant, "phase": q, "phase_name": task.phase_names[q], "model": name,
                      "trials": trials_seen[variant], "steps": len(x), "progress": float(x[:, 0].mean()),
                      "accepted": float(x[:, 1].mean()), "across": float(x[:, 2].mean()),
-                     **({"replay_max_diff": replay_diff} if name == "replayed" else {})})
+                     **({"replay_max_diff": replay_diff[variant]} if name == "replayed" else {})})
     return task_name, rows
 
 
@@ -175,11 +188,10 @@ def main() -> None:
     ap.add_argument("--json", default=None, help="also write the rows here")
     a = ap.parse_args()
     if a.json:
-        try:
-            open(a.json, "a").close()  # an unwritable path fails now, not after the scoring
-        except OSError as e:
-            print(f"error: cannot write --json {a.json}: {e.strerror}", file=sys.stderr)
-            sys.exit(2)
+        folder = os.path.dirname(os.path.abspath(a.json))
+        if not os.path.isdir(folder) or not os.access(folder, os.W_OK) or os.path.isdir(a.json):
+            print(f"error: cannot write --json {a.json}: not a writable file path", file=sys.stderr)
+            sys.exit(2)  # now, not after the scoring
     try:
         task, rows = probe(a.study, a.task, a.trial, a.radius,
                            set(a.variants.split(",")) if a.variants else None, a.replay)

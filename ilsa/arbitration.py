@@ -126,6 +126,15 @@ def cosine(a: np.ndarray, b: np.ndarray, eps: float = ZERO_EPS) -> float:
     return float(np.dot(a, b) / (na * nb))
 
 
+
+def agreement(u: np.ndarray, f: np.ndarray, still: float = POLICY_STILL, zero_eps: float = ZERO_EPS) -> float:
+    """The arbitration's agreement of a user input u (3,) with a policy action f (6,): cos(u, f[:3]);
+    1.0 when f rotates in place and 0.0 when it neither translates nor rotates (both norms below
+    `still`). The robot drives f when this reaches the threshold."""
+    if float(np.linalg.norm(f[:3])) < still:
+        return 1.0 if float(np.linalg.norm(f[3:])) >= still else 0.0
+    return cosine(u, f[:3], zero_eps)
+
 class Arbiter:
     """The arbitration state machine; `control_dt` [s] converts `pause_s` to steps."""
 
@@ -197,11 +206,7 @@ class Arbiter:
         return Decision(Executed.PAUSED, zero, c)
 
     def _agreement(self, u: np.ndarray, f: np.ndarray) -> float:
-        """cos(u (3,), f[:3]) for a policy action f (6,); 1.0 when f rotates in place and 0.0 when it
-        neither translates nor rotates (both norms below `still`)."""
-        if float(np.linalg.norm(f[:3])) < self.config.still:
-            return 1.0 if float(np.linalg.norm(f[3:])) >= self.config.still else 0.0
-        return cosine(u, f[:3], self.config.zero_eps)
+        return agreement(u, f, self.config.still, self.config.zero_eps)
 
     @staticmethod
     def _user_action(u: np.ndarray) -> np.ndarray:

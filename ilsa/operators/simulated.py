@@ -703,7 +703,8 @@ class SimulatedParticipant:
     def _carried_off(self, pos: np.ndarray, final: np.ndarray, tol: float) -> bool:
         """Whether the last one-stick correction, now ending at `pos`, left the error to `final` on
         the other stick's axes more than `tol` larger than where it began: the hand moved off on the
-        axes the participant left alone, and the next correction uses both sticks."""
+        axes that correction left alone (the robot driving its own way, or a back-off from a contact
+        on the way), and the next correction uses both sticks."""
         if self._stick is None or self._stick_from is None:
             return False
         axes = slice(2, 3) if self._stick == "xy" else slice(0, 2)

@@ -279,18 +279,21 @@ def test_near_target_scores_count_progress_only_where_the_arbitration_would_driv
 
     monkeypatch.syspath_prepend(str(Path(__file__).parents[2] / "bench"))
     mod = _bench_module("near_target_probe")
-    states = np.zeros((4, STATE_DIM))
+    states = np.zeros((5, STATE_DIM))
     states[:, SLICES["phase"].start] = 1.0  # all phase 0; the phase ends at the last step's position
-    states[:, 0] = [0.0, 0.01, 0.02, 0.03]
-    user = np.array([[1.0, 0, 0], [0, 0, 1.0], [1.0, 0, 0], [0, 0, 0]])
-    a_f = np.array([[0.5, 0, 0.5, 0, 0, 0], [0.5, 0, 0.1, 0, 0, 0], [0.2, 0.0, 0.0, 0, 0, 0], [0] * 6])
+    states[:, 0] = [0.0, 0.01, 0.015, 0.02, 0.03]
+    user = np.array([[1.0, 0, 0], [0, 0, 1.0], [1.0, 0, 0], [1.0, 0, 0], [0, 0, 0]])
+    a_f = np.array([[0.5, 0, 0.5, 0, 0, 0], [0.5, 0, 0.1, 0, 0, 0], [0.4, 0, 0, 0, 0, 0], [0.2, 0, 0, 0, 0, 0], [0] * 6])
     x = mod.near_target_scores(states, user, a_f, radius=0.025)[0]
-    # step 0 is 3 cm away (out of the radius), step 3 has no input and is at the aim: steps 1 and 2 remain
-    assert x.shape == (2, 3)
-    # step 1: the push is +z, a_f mostly +x (cos 0.196): not accepted, no progress; across = its x part
+    # step 0 is 3 cm away (out of the radius), step 4 has no input and is at the aim: steps 1-3 remain
+    assert x.shape == (3, 3)
+    # step 1: the push is +z, a_f mostly +x (cos 0.196): not driven, no progress; across = its x part
     np.testing.assert_allclose(x[0], [0.0, 0.0, 0.5], atol=1e-9)
-    # step 2: accepted, all of a_f toward the aim, nothing across
-    np.testing.assert_allclose(x[1], [0.2, 1.0, 0.0], atol=1e-9)
+    # step 2: driven, all of a_f toward the aim, nothing across
+    np.testing.assert_allclose(x[1], [0.4, 1.0, 0.0], atol=1e-9)
+    # step 3: along the push but below the arbitration's stillness threshold (0.25): a pause
+    np.testing.assert_allclose(x[2], [0.0, 0.0, 0.0], atol=1e-9)
+    assert mod.near_target_scores(states, user, a_f, radius=0.025, completed=False) == {}  # timed out in it
 
 
 @pytest.mark.slow
@@ -298,6 +301,8 @@ def test_the_near_target_probe_replays_the_updates_the_study_logged(tmp_path, ba
     import shutil
 
     mod, d, pid = _bench_on_a_session(tmp_path, base_dir, monkeypatch, "near_target_probe")
+    scores = mod.near_target_scores  # the tiny model's trials time out: score their last phase too
+    monkeypatch.setattr(mod, "near_target_scores", lambda s, u, a, r, completed=True: scores(s, u, a, r, True))
     task, rows = mod.probe(str(d), replay=True, radius=0.5)
     assert task == "cereal"
     assert {r["model"] for r in rows} == {"base", "trial's", "replayed"}
@@ -309,6 +314,8 @@ def test_the_near_target_probe_replays_the_updates_the_study_logged(tmp_path, ba
         mod.probe(str(d), task_name="pill")
     with pytest.raises(mod.ConfigError, match="--trial must be 2..3"):
         mod.probe(str(d), trial=1)
+    with pytest.raises(mod.ConfigError, match="--trial must be 2..3"):
+        mod.probe(str(d), trial=0)
     with pytest.raises(mod.ConfigError, match="--radius must be a positive distance"):
         mod.probe(str(d), radius=0.0)
     models = d / "participants" / pid / "models" / "ilsa-cereal"
