@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import torch
 
 from ilsa.arbitration import COSINE_THRESHOLD, POLICY_STILL
 
@@ -25,3 +26,13 @@ def drives(a_f: np.ndarray, a_r: np.ndarray) -> np.ndarray:
     nf = np.linalg.norm(f, axis=1)
     c = (f * r).sum(1) / np.maximum(nf * np.linalg.norm(r, axis=1), 1e-9)
     return (c >= COSINE_THRESHOLD) & (nf >= POLICY_STILL)
+
+
+def predict_a_f(model, normalizer, traj) -> np.ndarray:
+    """a_f (N, 6) of `model` (in eval mode) on every state of the trajectory `traj`, with its own user
+    input, in one batch (windows as the session policy's context buffer: the first state repeated)."""
+    from ilsa.training import build_windows
+
+    windows = build_windows([traj], normalizer, model.config.context)
+    with torch.no_grad():
+        return model.eval()(windows, torch.from_numpy(traj.user))[1].numpy()

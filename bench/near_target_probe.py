@@ -21,10 +21,10 @@ done; farther than 2 mm; the phase a trial timed out in is left out):
 The trial's checkpoint must give back the a_f the trial logged (to 1e-4); a replaced or damaged
 checkpoint is an error. With `--replay` the updates 1..N-1 are also redone from the base model on the
 logged trials, under whatever code is on `sys.path` (the block's variant, the session's seeds and
-epochs), and that model is scored too: under the code that ran the study it is the logged checkpoint
-(each variant's `replay_max_diff`, its largest |a_f - logged a_f|, is ~0); under a change to the corrected trajectories or the update it
-measures what the change would have taught from the same trials, without a new study (the states
-are still those the logged policy led to).
+epochs), and that model is scored too. Under the code that ran the study it is the logged
+checkpoint (each variant's `replay_max_diff`, its largest |a_f - logged a_f|, is ~0). Under a change
+to the corrected trajectories or the update it measures what the change would have taught from the
+same trials, without a new study (the states are still those the logged policy led to).
 
     python bench/near_target_probe.py STUDY [--task pill] [--trial N] [--radius 0.03]
         [--variants ilsa,C2] [--replay] [--json OUT.json]
@@ -39,8 +39,8 @@ import sys
 from collections import defaultdict
 
 import numpy as np
-import torch
 
+from _common import predict_a_f
 from ilsa.arbitration import COSINE_THRESHOLD, ZERO_EPS, agreement
 from ilsa.checkpoint import load_checkpoint
 from ilsa.exceptions import ConfigError, DataError, IlsaError
@@ -48,7 +48,6 @@ from ilsa.kinematic import Trajectory
 from ilsa.state import ACTION_DIM, SLICES
 from ilsa.tasks import get_task
 from ilsa.tasks.base import Layout
-from ilsa.training import build_windows
 from study.logs.mcap_log import read_trial
 from study.management import open_study, participant_states
 from study.session import kinematic_data, model_dir_name, records_from_dicts, update_seed_of, updates_model
@@ -57,16 +56,6 @@ MIN_DIST = 0.002
 """[m] steps nearer than this to where the phase ended are left out (no direction to progress in)."""
 LOG_TOL = 1e-4
 """Largest |a_f - logged a_f| accepted from the trial's checkpoint on its own trial."""
-
-
-def batch_a_f(model, normalizer, states: np.ndarray, user: np.ndarray) -> np.ndarray:
-    """a_f (N, 6) of `model` along one trial's raw states (N, 23) and inputs (N, 3), with the context
-    buffer the session policy keeps (`ilsa.policy.Policy`: the first state repeated at the start)."""
-    tr = Trajectory(states.astype(np.float32), user.astype(np.float32), np.zeros((len(states), ACTION_DIM), np.float32),
-                    np.zeros(len(states), np.int64), "raw")
-    windows = build_windows([tr], normalizer, model.config.context)
-    with torch.no_grad():
-        return model.eval()(windows, torch.from_numpy(user.astype(np.float32)))[1].numpy()
 
 
 def near_target_scores(states: np.ndarray, user: np.ndarray, a_f: np.ndarray, radius: float,
@@ -140,10 +129,12 @@ def probe(root: str, task_name: str | None = None, trial: int | None = None, rad
             states = np.array([s["state"] for s in steps], np.float64)
             user = np.array([s["user_action"] for s in steps], np.float64)
             logged = np.array([s["a_f"] for s in steps], np.float64)
+            logged_trial = Trajectory(states.astype(np.float32), user.astype(np.float32),
+                                      np.zeros((len(states), ACTION_DIM), np.float32), np.zeros(len(states), np.int64), "raw")
             path = study.paths.update_checkpoint(pid, model_dir_name(block), task_name, n - 1)
             ck = load_checkpoint(path)
-            models = {"trial's": batch_a_f(ck.model, ck.normalizer, states, user),
-                      "base": batch_a_f(base.model, base.normalizer, states, user)}
+            models = {"trial's": predict_a_f(ck.model, ck.normalizer, logged_trial),
+                      "base": predict_a_f(base.model, base.normalizer, logged_trial)}
             diff = float(np.abs(models["trial's"] - logged).max())
             if diff > LOG_TOL:
                 raise DataError(f"{path} does not give back the a_f that {pid}'s trial {n} logged "
@@ -157,7 +148,7 @@ def probe(root: str, task_name: str | None = None, trial: int | None = None, rad
                     model, _ = incremental_update(model, base.normalizer, kinematic, new, variant,
                                                   seed=update_seed_of(state, bi, j), epochs=study.protocol.finetune.epochs,
                                                   train_config=train_config)
-                models["replayed"] = batch_a_f(model, base.normalizer, states, user)
+                models["replayed"] = predict_a_f(model, base.normalizer, logged_trial)
                 replay_diff[block["variant"]] = max(replay_diff[block["variant"]],
                                                     float(np.abs(models["replayed"] - logged).max()))
             trials_seen[block["variant"]] += 1

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from _common import drives
+from _common import drives, predict_a_f
 from e2e_check import add_common_args, participant_trials, pretrained, trial_operator
 from ilsa.arbitration import POLICY_STILL
 from ilsa.correction import correct_trajectory
@@ -43,15 +43,8 @@ from ilsa.kinematic import generate_kinematic
 from ilsa.policy import Policy
 from ilsa.sim import MujocoRobot, SimConfig
 from ilsa.tasks import get_task
-from ilsa.training import TrainConfig, build_windows, get_train_config, incremental_update
+from ilsa.training import TrainConfig, get_train_config, incremental_update
 from ilsa.trial import run_trial
-
-
-def predict(model, normalizer, traj) -> np.ndarray:
-    """a_f (N, 6) of `model` on every state of `traj` with the trajectory's own user input."""
-    s = build_windows([traj], normalizer, model.config.context)
-    with torch.no_grad():
-        return model(s, torch.from_numpy(traj.user))[1].numpy()
 
 
 def corrected_trials(task, model, normalizer, participants: int) -> list[list]:
@@ -77,12 +70,12 @@ def score(model, norm, kin, variant: str, data: list[list], train_config: TrainC
     for row in data:
         test = row[3]
         moving = np.linalg.norm(test.actions[:, :3], axis=1) > POLICY_STILL
-        ok0 = drives(predict(model, norm, test), test.actions)
+        ok0 = drives(predict_a_f(model, norm, test), test.actions)
         m, new = model, []
         for k in range(3):
             new.append(row[k])
             m, _ = incremental_update(m, norm, kin, new, variant, seed=k, train_config=train_config)
-        a_f = predict(m, norm, test)
+        a_f = predict_a_f(m, norm, test)
         ok1 = drives(a_f, test.actions)
         hard, easy = moving & ~ok0, moving & ok0
         if hard.any():
@@ -90,7 +83,7 @@ def score(model, norm, kin, variant: str, data: list[list], train_config: TrainC
             mag.append(np.linalg.norm(a_f[hard, :3], axis=1).mean())
         if easy.any():
             kept.append(ok1[easy].mean())
-        fit.append(np.mean([((predict(m, norm, t) - t.actions)[:, :3] ** 2).sum(1).mean() for t in new]))
+        fit.append(np.mean([((predict_a_f(m, norm, t) - t.actions)[:, :3] ** 2).sum(1).mean() for t in new]))
     return {"fixed": float(np.mean(fixed)), "kept": float(np.mean(kept)), "mag": float(np.mean(mag)),
             "fit": float(np.mean(fit)), "n": len(data)}
 
