@@ -130,8 +130,12 @@ class CerealTask(TaskSpec):
         out_x = front - 0.10  # in front of the shelf, clear of the board with the hand
         board = self.obstacles(layout)[0].inflated(0.07)
         if phase == 0:
+            # down and forward to the clearance line in front of the shelf, at the cup's height,
+            # then in under the board (the shortest clear way; it was straight down first from a
+            # start in front of that line, which the robot's own forward approach fought:
+            # docs/bench/e2e.md, round 12)
             if board.segment_hits(start, cup):
-                return [np.array([min(start[0], out_x), cup[1], cup[2]])]
+                return [np.array([out_x, cup[1], cup[2]])]
             return []
         if phase == 1:
             pour = self.pour_pos(layout)
