@@ -65,13 +65,13 @@ def near_target_scores(states: np.ndarray, user: np.ndarray, a_f: np.ndarray, ra
     only if `completed` (the trial succeeded)."""
     phase = np.argmax(states[:, SLICES["phase"]], axis=1)
     pos = states[:, SLICES["ee_pos"]]
+    un = np.linalg.norm(user, axis=1)
     out = {}
     for q in np.unique(phase):
         if not completed and q == phase[-1]:
             continue
         aim = pos[np.flatnonzero(phase == q)[-1]]
         dist = np.linalg.norm(aim - pos, axis=1)
-        un = np.linalg.norm(user, axis=1)
         k = (phase == q) & (dist < radius) & (dist > MIN_DIST) & (un > ZERO_EPS)
         if not k.any():
             continue

@@ -126,7 +126,6 @@ def cosine(a: np.ndarray, b: np.ndarray, eps: float = ZERO_EPS) -> float:
     return float(np.dot(a, b) / (na * nb))
 
 
-
 def agreement(u: np.ndarray, f: np.ndarray, still: float = POLICY_STILL, zero_eps: float = ZERO_EPS) -> float:
     """The arbitration's agreement of a user input u (3,) with a policy action f (6,): cos(u, f[:3]);
     1.0 when f rotates in place and 0.0 when it neither translates nor rotates (both norms below
@@ -134,6 +133,7 @@ def agreement(u: np.ndarray, f: np.ndarray, still: float = POLICY_STILL, zero_ep
     if float(np.linalg.norm(f[:3])) < still:
         return 1.0 if float(np.linalg.norm(f[3:])) >= still else 0.0
     return cosine(u, f[:3], zero_eps)
+
 
 class Arbiter:
     """The arbitration state machine; `control_dt` [s] converts `pause_s` to steps."""

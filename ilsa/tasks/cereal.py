@@ -37,6 +37,9 @@ CUP_Y_JITTER = 0.08
 """Cup y offset from the shelf centre, uniform in +-this [m]."""
 BOWL_RADIUS, BOWL_HALF_HEIGHT = 0.06, 0.03
 """Bowl cylinder [m]."""
+CLEARANCE_LINE = 0.10
+"""[m] in front of the shelf's front edge: where the participant's route to and from the cup under
+the board runs at the cup's height, clear of the board with the hand."""
 POUR_OFFSET = np.array([0.0, -0.11, 0.12])
 """Tool-centre-point position for pouring, relative to the bowl centre [m]."""
 POUR_ROLL = -2.0
@@ -127,7 +130,7 @@ class CerealTask(TaskSpec):
         top = layout.params["shelf_top"]
         front = sx - SHELF_HALF[0]
         cup = layout.obj("cup")
-        out_x = front - 0.10  # in front of the shelf, clear of the board with the hand
+        out_x = front - CLEARANCE_LINE
         board = self.obstacles(layout)[0].inflated(0.07)
         if phase == 0:
             # down and forward to the clearance line in front of the shelf, at the cup's height,

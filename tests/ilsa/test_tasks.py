@@ -105,23 +105,23 @@ def test_safe_route_avoids_every_obstacle(name):
             pos = phase.target_pos
 
 
-
 def test_cereal_reach_route_goes_to_the_clearance_line_in_front_of_the_shelf():
     """From a start in front of the line 10 cm before the shelf's front edge, the reach goes down
     and forward to that line at the cup's height (not straight down first), then in."""
-    from ilsa.tasks.cereal import SHELF_HALF
+    from ilsa.tasks.cereal import CLEARANCE_LINE, SHELF_HALF
 
     task = get_task("cereal")
     checked = 0
     for layout in task.sample_layouts(3, 40):
         start = np.asarray(layout.start_pos)
-        out_x = layout.objects["shelf"][0] - SHELF_HALF[0] - 0.10
+        out_x = layout.objects["shelf"][0] - SHELF_HALF[0] - CLEARANCE_LINE
         route = task.safe_route(layout, 0, start)
         if start[0] < out_x - 0.01 and route:
             (via,) = route
             np.testing.assert_allclose(via, [out_x, layout.obj("cup")[1], layout.obj("cup")[2]])
             checked += 1
     assert checked >= 10
+
 
 def test_box_segment_test_matches_hand_cases():
     box = Box("b", (0.0, 0.0, 0.0), (1.0, 1.0, 1.0))
