@@ -100,11 +100,11 @@ def probe(root: str, task_name: str | None = None, trial: int | None = None, rad
     base = load_checkpoint(study.paths.base_model(task_name))
     kinematic = kinematic_data(study.protocol, task_name) if replay else None
     if replay:
-        from study.session import _train_config
+        from study.session import protocol_train_config
         from ilsa.training import incremental_update
         from ilsa.variants import get_variant
 
-        train_config = _train_config(study.protocol)
+        train_config = protocol_train_config(study.protocol)
     acc: dict[tuple, list] = defaultdict(list)
     trials_seen: dict[str, int] = defaultdict(int)
     replay_diff: dict[str, float] = defaultdict(float)

@@ -40,7 +40,7 @@ from ilsa.training import clone_config, incremental_update, pretrain
 from ilsa.variants import get_variant
 from study.logs.mcap_log import read_trial
 from study.protocol import load_protocol
-from study.session import _train_config, kinematic_data, records_from_dicts
+from study.session import kinematic_data, protocol_train_config, records_from_dicts
 
 def agreement(model, normalizer, steps: list[dict]) -> float:
     """Share of the logged steps with user input on which `model` would drive (module docstring)."""
@@ -67,7 +67,7 @@ def agreement_curves(study: str | Path, task_name: str = "cereal", model_spec: s
     proto = load_protocol(root / "protocol.toml")
     task = get_task(task_name)
     kin = kinematic_data(proto, task_name)
-    tcfg = _train_config(proto)
+    tcfg = protocol_train_config(proto)
     if finetune_lr is not None:
         tcfg = clone_config(tcfg, finetune_lr=finetune_lr)
     n_ep = proto.finetune.epochs if epochs is None else epochs
@@ -77,7 +77,7 @@ def agreement_curves(study: str | Path, task_name: str = "cereal", model_spec: s
     else:
         t0 = time.perf_counter()
         model, norm, _ = pretrain(task_name, model_config_from_spec(model_spec), seed=proto.pretrain.seed, data=kin,
-                                  train_config=_train_config(proto, pretrain_steps=proto.pretrain.steps))
+                                  train_config=protocol_train_config(proto, pretrain_steps=proto.pretrain.steps))
         log(f"pretrained {model_spec} in {time.perf_counter() - t0:.0f} s")
     v = get_variant(variant)
     blocks = sorted(root.glob(f"participants/*/trials/ilsa/{task_name}"))[:participants or None]

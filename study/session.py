@@ -132,7 +132,10 @@ def load_state(paths: StudyPaths, pid: str) -> dict:
 
 
 # -------------------------------------------------------------------------------- learning adapters
-def _train_config(protocol: Any, **override: Any) -> Any:
+def protocol_train_config(protocol: Any, **override: Any) -> Any:
+    """The training recipe the protocol names (`[model] train_config`), with any non-None keyword
+    overriding its field of the same name (the session's updates and pretraining, and the replay
+    tools that redo them, all read it here)."""
     from ilsa.training import clone_config, get_train_config
 
     cfg = get_train_config(protocol.model.train_config)
@@ -154,7 +157,7 @@ def pretrain_base_model(protocol: Any, task: str, out: Path, progress: Callable[
     from ilsa.model import get_model_config
     from ilsa.training import pretrain
 
-    cfg = _train_config(protocol, pretrain_steps=protocol.pretrain.steps, batch_size=protocol.pretrain.batch_size)
+    cfg = protocol_train_config(protocol, pretrain_steps=protocol.pretrain.steps, batch_size=protocol.pretrain.batch_size)
     mcfg = get_model_config(protocol.model.config)
     model, normalizer, stats = pretrain(task, mcfg, seed=protocol.pretrain.seed,
                                         data=kinematic_data(protocol, task), train_config=cfg, progress=progress)
@@ -609,7 +612,7 @@ def _update_model(study: Any, state: dict, bi: int, k: int, kinematic: dict, con
 
         model, stats = incremental_update(ck.model, ck.normalizer, kinematic[block["task"]], new, variant,
                                           seed=useed, epochs=protocol.finetune.epochs, progress=progress,
-                                          train_config=_train_config(protocol))
+                                          train_config=protocol_train_config(protocol))
     out = paths.update_checkpoint(pid, model_dir_name(block), block["task"], k)
     out.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(out, model, ck.config, ck.normalizer, {**ck.meta, "update": _jsonable(stats), "after_trial": k,
