@@ -115,7 +115,7 @@ def trial_row(log: Any, path: str) -> dict:
     aborted_event = next((text for _, text in (getattr(log, "events", None) or []) if str(text).startswith("trial aborted")), None)
     if ABORTED_MARK in Path(path).name or aborted_event:
         why = aborted_event or f"file name marked {ABORTED_MARK!r}"
-        raise DataError(f"aborted attempt ({why}); kept for the record, the resumed session reran the trial")
+        raise DataError(f"aborted attempt ({why}); kept for the record (a resumed session reruns the trial)")
     if summary is None:
         if recovered:
             n = len(getattr(log, "steps", None) or [])
@@ -207,7 +207,9 @@ def drop_duplicate_trials(trials: pd.DataFrame) -> tuple[pd.DataFrame, list[Excl
     one from the last file in path order; every other copy becomes an Exclusion naming the kept file.
     (Ablation trials of different variants share condition 'ilsa': the variant tells them apart.)"""
     keys = ["study_kind", "participant", "experiment", "condition", "variant", "task", "trial"]
-    ordered = trials.sort_values("file", kind="stable")
+    # a copy at the platform's own name for its trial (trial<k>.mcap) is kept over a stray copy
+    canonical = [Path(str(f)).name == f"trial{k}.mcap" for f, k in zip(trials["file"], trials["trial"])]
+    ordered = trials.assign(_canonical=canonical).sort_values(["_canonical", "file"], kind="stable").drop(columns="_canonical")
     dup = ordered.duplicated(keys, keep="last")
     exclusions = []
     if dup.any():
@@ -360,11 +362,20 @@ def read_indexed(path: str | Path) -> _IndexedLog | None:
     return _IndexedLog(metadata=found["/trial/metadata"], summary=summary, aborted=aborted)
 
 
+def _without_path(message: str, path: str) -> str:
+    """A reader's message without the file's own path (the exclusion names the file already)."""
+    for prefix in ("trial log ", "questionnaire "):
+        message = message.replace(prefix + path, "the file")
+    return message.replace(path, "the file")
+
+
 def _read_one(path: str) -> tuple[str, dict | None, str | None]:
     """Read one log into a row (worker function; module level so it pickles)."""
     _, read_trial, _ = _reader_api()
     try:
         log = read_indexed(path)
+    except OSError as e:  # not readable at all (permissions, a folder named like a log)
+        return path, None, f"unreadable: {e.strerror or type(e).__name__}"
     except _Damaged as e:  # a changed byte: nothing from this file is trusted
         try:
             n = len(read_trial(Path(path), recover=True).steps)
@@ -380,9 +391,9 @@ def _read_one(path: str) -> tuple[str, dict | None, str | None]:
                     if not _summary_crc_ok(f):  # footer present but the index is damaged: rebuilt too
                         log.recovered = True
     except DataError as e:
-        return path, None, f"unreadable: {e}"
+        return path, None, f"unreadable: {_without_path(str(e), path)}"
     except Exception as e:  # a damaged file must never stop the analysis; the reason is reported
-        return path, None, f"unreadable ({type(e).__name__}): {e}"
+        return path, None, f"unreadable ({type(e).__name__}): {_without_path(str(e), path)}"
     try:
         return path, trial_row(log, path), None
     except DataError as e:
@@ -403,25 +414,41 @@ QUESTIONNAIRE_GLOB = "participants/*/questionnaires/*.mcap"
 """Where the study platform keeps questionnaire files (study.paths.StudyPaths.questionnaire)."""
 
 
-def _read_answers(root: Path, read_questionnaires: Callable) -> tuple[list[dict], list[Exclusion]]:
-    """Every answer; when the whole-study reader fails on a damaged file, read file by file so
-    that only the damaged file is excluded (with its reason)."""
-    try:
-        return list(read_questionnaires(root)), []
-    except DataError:
-        pass
-    from study.logs.mcap_log import read_questionnaire_file
+def _read_answers(root: Path) -> tuple[list[dict], list[Exclusion], list[str]]:
+    """Every answer, file by file: a damaged file is excluded with its reason, a file cut by a crash
+    gives its complete answers and is listed as recovered."""
+    from study.logs.mcap_log import read_questionnaire_log
 
     answers: list[dict] = []
     exclusions: list[Exclusion] = []
+    recovered: list[str] = []
     for p in sorted(root.glob(QUESTIONNAIRE_GLOB)):
+        rel = _rel(p, root)
         try:
-            got = read_questionnaire_file(p)
+            got, cut = read_questionnaire_log(p)
         except DataError as e:
-            exclusions.append(Exclusion(_rel(p, root), f"questionnaire unreadable: {e}"))
+            exclusions.append(Exclusion(rel, f"questionnaire unreadable: {_without_path(str(e), str(p))}"))
             continue
+        except OSError as e:  # a folder named like a questionnaire
+            exclusions.append(Exclusion(rel, f"questionnaire unreadable: {e.strerror or type(e).__name__}"))
+            continue
+        if cut:
+            recovered.append(rel)
         answers += [dict(a, file=str(p)) for a in got]
-    return answers, exclusions
+    return answers, exclusions, recovered
+
+
+def unlistable_folders(root: Path) -> list[Exclusion]:
+    """Folders under `root/participants` that cannot be listed (their logs, if any, are unseen):
+    `Path.glob` skips them without a word."""
+    errors: list[OSError] = []
+    top = root / "participants"
+    if top.is_dir():
+        for _ in os.walk(top, onerror=errors.append):
+            pass
+    return [Exclusion(_rel(Path(e.filename), root) if e.filename else "participants",
+                      f"unreadable folder ({e.strerror or type(e).__name__}): any logs in it are not analysed")
+            for e in errors]
 
 
 DEFAULT_JOBS = 1
@@ -440,16 +467,18 @@ def load_study(study_dir: str | os.PathLike, *, jobs: int | None = None) -> Load
         raise DataError(f"study directory {str(root)!r} does not exist")
     if not root.is_dir():
         raise DataError(f"{str(root)!r} is not a directory; give the study directory")
-    iter_trial_logs, _, read_questionnaires = _reader_api()
+    iter_trial_logs, _, _ = _reader_api()
     try:  # aborted attempts too: they are excluded with their reason, never silently skipped
         found = iter_trial_logs(root, include_aborted=True)
     except TypeError:  # a reader without the keyword
         found = iter_trial_logs(root)
     paths = sorted(str(p) for p in found)
+    unlisted = unlistable_folders(root)
     if not paths:
-        raise DataError(f"no trial logs (*.mcap) found under {str(root)!r}")
+        why = f" ({unlisted[0].path}: {unlisted[0].reason})" if unlisted else ""
+        raise DataError(f"no trial logs (*.mcap) found under {str(root)!r}{why}")
     rows: list[dict] = []
-    exclusions: list[Exclusion] = []
+    exclusions: list[Exclusion] = list(unlisted)
     recovered: list[str] = []
     for path, row, reason in _map_paths(paths, DEFAULT_JOBS if jobs is None else jobs):
         rel = _rel(Path(path), root)
@@ -466,8 +495,9 @@ def load_study(study_dir: str | os.PathLike, *, jobs: int | None = None) -> Load
     recovered = [r for r in recovered if r in set(trials["file"])]
 
     answers: list[dict] = []
-    raw_answers, q_excl = _read_answers(root, read_questionnaires)
+    raw_answers, q_excl, q_recovered = _read_answers(root)
     exclusions += q_excl
+    recovered += q_recovered
     for a in raw_answers:
         src = _rel(Path(a["file"]), root) if a.get("file") else "questionnaire"
         try:
@@ -497,11 +527,91 @@ def load_study(study_dir: str | os.PathLike, *, jobs: int | None = None) -> Load
             Exclusion("questionnaire", f"repeated answer of {r['participant']} for {r['condition']}/{r['task']}/{r['item']}: the last one is kept")
         )
     likert = likert.loc[~dup].reset_index(drop=True)
+    exclusions += missing_data(trials, likert, exclusions)
     return LoadedStudy(trials=trials, likert=likert, exclusions=exclusions, recovered=recovered, n_files=len(paths))
+
+
+def _cell_label(condition: str, variant: Any, task: str) -> str:
+    """'ilsa/cereal', or the variant for an ablation cell ('C2/cereal')."""
+    if variant is None or (isinstance(variant, float) and math.isnan(variant)) or variant == condition:
+        return f"{condition}/{task}"
+    return f"{variant}/{task}"
+
+
+def _plain_value(v: Any) -> Any:
+    return None if v is None or (isinstance(v, float) and math.isnan(v)) or v is pd.NA else v
+
+
+def missing_data(trials: pd.DataFrame, likert: pd.DataFrame, exclusions: Iterable[Exclusion]) -> list[Exclusion]:
+    """What the logs themselves show is missing. The analysis reads the logs alone, so a deleted
+    log or questionnaire is otherwise invisible (`ilsa-study verify` sees it through the manifest):
+
+    - a trial number absent from a cell (a participant's condition x task; an ablation
+      experiment's variant x task) while the study has trials up to a higher number;
+    - a cell that the others of the participant's group (the other experiments) have and this
+      participant (experiment) has no log of;
+    - Likert items missing after a cell's last trial (user study, when the study has answers).
+
+    A file already excluded (damaged, truncated, unreadable) is not reported again; an aborted
+    attempt does not stand in for its trial. A session still running shows up here too: each
+    reason says what is present."""
+    from ilsa.questionnaire import LIKERT_ITEMS
+
+    if trials.empty:
+        return []
+    excluded = {e.path for e in exclusions}
+    out: list[Exclusion] = []
+    unit_cols = ["study_kind", "group", "participant", "experiment"]
+    cell_cols = ["condition", "variant", "task"]
+    rows = [{k: _plain_value(v) for k, v in r.items()} for r in trials[unit_cols + cell_cols + ["trial", "file"]].to_dict("records")]
+    n_expected = {kind: max(r["trial"] for r in rows if r["study_kind"] == kind) for kind in {r["study_kind"] for r in rows}}
+    units: dict[tuple, dict[tuple, dict]] = {}
+    for r in rows:
+        cell = units.setdefault(tuple(r[k] for k in unit_cols), {}).setdefault(tuple(r[k] for k in cell_cols), {})
+        cell[int(r["trial"])] = str(r["file"])
+    peers: dict[tuple, set[tuple]] = {}
+    tasks: dict[str, set[str]] = {}
+    for unit, cells in units.items():
+        peers.setdefault(unit[:2], set()).update(cells)
+        tasks.setdefault(unit[0], set()).update(c[2] for c in cells)
+    for unit, cells in sorted(units.items(), key=lambda kv: str(kv[0])):
+        kind, group, pid, exp = unit
+        who = f"experiment {exp}" if kind == ABLATION else f"participant {pid}"
+        others = "the other experiments have" if kind == ABLATION else f"the others of group {group} have"
+        folder = str(Path(next(iter(next(iter(cells.values())).values()))).parents[-3])  # participants/<pid>
+        own = {(c, v, t) for c, v, _ in cells for t in tasks[kind]}  # each condition it ran, on every task
+        for cell in sorted((peers[unit[:2]] | own) - set(cells), key=str):
+            where = f"/{cell[1] if kind == ABLATION else cell[0]}/{cell[2]}/"
+            if any(p.startswith(folder + "/") and where in p for p in excluded):
+                continue
+            why = others if cell in peers[unit[:2]] - own else f"it ran {_cell_label(*cell).split('/')[0]} on the other tasks"
+            out.append(Exclusion(folder, f"missing: no trial log of {_cell_label(*cell)} for {who} ({why})"))
+        for cell, found in sorted(cells.items(), key=lambda kv: str(kv[0])):
+            for k in range(1, n_expected[kind] + 1):
+                expected = str(Path(next(iter(found.values()))).with_name(f"trial{k}.mcap"))
+                if k in found or expected in excluded:
+                    continue
+                present = ", ".join(str(j) for j in sorted(found))
+                out.append(Exclusion(expected, f"missing: no log of trial {k} of {_cell_label(*cell)} for {who} "
+                                               f"(trials {present} present; the study has trials 1-{n_expected[kind]})"))
+            if kind != USER_STUDY or likert.empty or max(found) < n_expected[kind]:
+                continue
+            condition, _, task = cell
+            qfile = f"{folder}/questionnaires/{condition}-{task}.mcap"
+            if qfile in excluded:
+                continue
+            sel = likert.loc[(likert["participant"] == pid) & (likert["condition"] == condition) & (likert["task"] == task), "item"]
+            lacking = [i for i in LIKERT_ITEMS if i not in set(sel)]
+            if lacking:
+                what = "no answers" if len(lacking) == len(LIKERT_ITEMS) else f"{len(LIKERT_ITEMS) - len(lacking)} of {len(LIKERT_ITEMS)} items answered"
+                out.append(Exclusion(qfile, f"missing: Likert answers of {pid} after {condition}/{task}: {what} (missing: {', '.join(lacking)})"))
+    return out
 
 
 __all__ = [
     "ABLATION",
+    "missing_data",
+    "unlistable_folders",
     "Exclusion",
     "LIKERT_COLUMNS",
     "LoadedStudy",

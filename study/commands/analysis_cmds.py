@@ -32,6 +32,8 @@ def analyze(
         print(f"error: cannot write the analysis to {str(out)!r}: {e.strerror or e}", file=sys.stderr)
         raise typer.Exit(2) from None
     t = result.trials
-    print(f"analysed {len(t)} trials ({t['participant'].nunique()} participants/experiments), {len(result.likert)} Likert answers; {len(result.exclusions)} excluded")
+    n_missing = sum(e.reason.startswith("missing:") for e in result.exclusions)
+    print(f"analysed {len(t)} trials ({t['participant'].nunique()} participants/experiments), {len(result.likert)} Likert answers; "
+          f"{len(result.exclusions) - n_missing} excluded, {n_missing} missing")
     print(f"report: {result.files['report']}")
     print(f"tables: {result.out_dir / 'tables'}  figures: {result.out_dir / 'figures'}")

@@ -556,8 +556,15 @@ _DECODERS = {"ilsa_study.StepRecord": pb.StepRecord, "ilsa_study.TrialMetadata":
              "foxglove.Log": Log}
 
 
-def _scan(path: Path, recover: bool) -> tuple[list[tuple[str, Any, int]], bool]:
-    """(topic, decoded message, log_time) for our topics, and whether the file was incomplete."""
+def _error_name(e: BaseException) -> str:
+    """An exception's class for a message: `struct.error`, not the bare `error`."""
+    cls = type(e)
+    return cls.__name__ if cls.__module__ in ("builtins", "mcap.exceptions") else f"{cls.__module__}.{cls.__name__}"
+
+
+def _scan(path: Path, recover: bool, kind: str = "trial log") -> tuple[list[tuple[str, Any, int]], bool]:
+    """(topic, decoded message, log_time) for our topics, and whether the file was incomplete.
+    `kind` names the file in error messages ("trial log", "questionnaire")."""
     out: list[tuple[str, Any, int]] = []
     schemas: dict[int, str] = {}
     channels: dict[int, tuple[str, str]] = {}
@@ -565,7 +572,7 @@ def _scan(path: Path, recover: bool) -> tuple[list[tuple[str, Any, int]], bool]:
     try:
         f = open(path, "rb")
     except OSError as e:
-        raise DataError(f"cannot open trial log {path}: {e.strerror}") from None
+        raise DataError(f"cannot open {kind} {path}: {e.strerror or e}") from None
     with f:
         try:
             for rec in StreamReader(f, validate_crcs=True).records:
@@ -582,12 +589,12 @@ def _scan(path: Path, recover: bool) -> tuple[list[tuple[str, Any, int]], bool]:
                     complete = True
         except Exception as e:  # noqa: BLE001 - a cut or damaged tail raises many kinds (McapError, EOF, struct)
             if not recover:
-                raise DataError(f"trial log {path} is damaged ({e.__class__.__name__}: {e}); "
+                raise DataError(f"{kind} {path} is damaged ({_error_name(e)}: {e}); "
                                 "read it with recover=True") from None
             if not out and not channels:
-                raise DataError(f"trial log {path} is not a readable MCAP file ({e.__class__.__name__})") from None
+                raise DataError(f"{kind} {path} is not a readable MCAP file ({_error_name(e)})") from None
     if not complete and not recover:
-        raise DataError(f"trial log {path} has no footer (cut by a crash); read it with recover=True")
+        raise DataError(f"{kind} {path} has no footer (cut by a crash); read it with recover=True")
     return out, not complete
 
 
@@ -628,12 +635,19 @@ def iter_trial_logs(study_dir: str | Path, include_aborted: bool = False) -> Ite
     return iter(files)
 
 
+def read_questionnaire_log(path: str | Path) -> tuple[list[dict], bool]:
+    """The Likert answers in one questionnaire MCAP file, and whether the file had to be recovered
+    (no footer: cut by a crash; every complete answer before the cut is returned)."""
+    msgs, incomplete = _scan(Path(path), recover=True, kind="questionnaire")
+    answers = [{"participant": m.participant, "group": m.group, "condition": m.condition, "task": m.task,
+                "item": m.item, "response": m.response, "simulated": m.simulated}
+               for topic, m, _ in msgs if topic == "/questionnaire"]
+    return answers, incomplete
+
+
 def read_questionnaire_file(path: str | Path) -> list[dict]:
-    """The Likert answers in one questionnaire MCAP file."""
-    msgs, _ = _scan(Path(path), recover=True)
-    return [{"participant": m.participant, "group": m.group, "condition": m.condition, "task": m.task,
-             "item": m.item, "response": m.response, "simulated": m.simulated}
-            for topic, m, _ in msgs if topic == "/questionnaire"]
+    """The Likert answers in one questionnaire MCAP file (recovered if it was cut)."""
+    return read_questionnaire_log(path)[0]
 
 
 def read_questionnaires(study_dir: str | Path) -> list[dict]:

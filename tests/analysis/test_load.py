@@ -212,3 +212,83 @@ def test_trial_row_rejects_logs_without_summary_or_with_missing_keys():
         trial_row(SimpleNamespace(metadata={**meta, "task": ""}, summary={"completion_time_s": 3.0, "success": True}), "x.mcap")
     with pytest.raises(DataError, match="completion_time_s nan is not a finite"):
         trial_row(SimpleNamespace(metadata=meta, summary={"completion_time_s": float("nan"), "success": True}), "x.mcap")
+
+
+def test_deleted_trial_log_is_reported_missing_with_its_path(study):
+    _trial(study, cond="teleop", task="pill", k=2).unlink()
+    loaded = load_study(study)
+    [miss] = loaded.exclusions
+    assert miss.path == "participants/P000000/trials/teleop/pill/trial2.mcap"
+    assert miss.reason == ("missing: no log of trial 2 of teleop/pill for participant P000000 "
+                           "(trials 1, 3, 4 present; the study has trials 1-4)")
+    assert len(loaded.trials) == 31
+
+
+def test_deleted_condition_folder_is_reported_missing_against_the_group(study):
+    shutil.rmtree(_trial(study, cond="ilsa", task="pill").parent)
+    [miss] = load_study(study).exclusions
+    assert miss.path == "participants/P000000"
+    assert miss.reason == "missing: no trial log of ilsa/pill for participant P000000 (it ran ilsa on the other tasks)"
+
+
+def test_aborted_attempt_without_its_rerun_leaves_the_trial_missing(study):
+    p = _trial(study, k=3)
+    p.rename(p.with_name("trial3.aborted1.mcap"))
+    reasons = sorted(e.reason for e in load_study(study).exclusions)
+    assert len(reasons) == 2 and reasons[0].startswith("aborted attempt") and "a resumed session reruns the trial" in reasons[0]
+    assert reasons[1].startswith("missing: no log of trial 3 of ilsa/cereal for participant P000000")
+
+
+def test_deleted_or_cut_questionnaire_is_reported_missing_and_a_cut_one_recovered(study):
+    qdir = study / "participants" / "P000000" / "questionnaires"
+    (qdir / "teleop-cereal.mcap").unlink()
+    cut = qdir / "ilsa-pill.mcap"
+    with open(cut, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    cut.write_bytes(cut.read_bytes()[: chunks[0].chunk_start_offset + chunks[0].chunk_length])  # a kill before the footer
+    loaded = load_study(study)
+    by_path = {e.path: e.reason for e in loaded.exclusions}
+    assert by_path["participants/P000000/questionnaires/teleop-cereal.mcap"].startswith(
+        "missing: Likert answers of P000000 after teleop/cereal: no answers (missing: feel_in_control,")
+    assert loaded.recovered == ["participants/P000000/questionnaires/ilsa-pill.mcap"]
+    kept = loaded.likert.query("participant == 'P000000' and condition == 'ilsa' and task == 'pill'")
+    assert 0 < len(kept) <= 7
+    if len(kept) < 7:  # the cut lost answers: they are reported, not silently dropped
+        assert by_path["participants/P000000/questionnaires/ilsa-pill.mcap"].startswith("missing: Likert answers")
+
+
+def test_a_log_that_cannot_be_opened_is_excluded_and_the_rest_analysed(study):
+    p = _trial(study, k=4)
+    p.unlink()
+    p.mkdir()  # a folder named like a log: open() fails as it does for an unreadable file
+    loaded = load_study(study)
+    [exc] = loaded.exclusions
+    assert exc.path == "participants/P000000/trials/ilsa/cereal/trial4.mcap"
+    assert exc.reason == "unreadable: Is a directory"
+    assert len(loaded.trials) == 31
+
+
+def test_an_unlistable_folder_is_reported_not_silently_skipped(study, monkeypatch):
+    import os
+
+    hidden = _trial(study, cond="teleop", task="cereal").parent
+    real = os.scandir
+
+    def scandir(path="."):
+        if Path(path).resolve() == hidden.resolve():
+            raise PermissionError(13, "Permission denied", str(path))
+        return real(path)
+
+    monkeypatch.setattr(os, "scandir", scandir)
+    loaded = load_study(study)
+    reasons = {e.path: e.reason for e in loaded.exclusions}
+    assert reasons["participants/P000000/trials/teleop/cereal"] == (
+        "unreadable folder (Permission denied): any logs in it are not analysed")
+    assert len(loaded.trials) == 28
+
+
+def test_a_stray_copy_loses_to_the_log_at_its_trial_name(study):
+    src = _trial(study, k=2)
+    shutil.copy(src, src.with_name("trial9.mcap"))  # sorts after trial2.mcap
+    [exc] = load_study(study).exclusions
+    assert exc.path.endswith("trial9.mcap") and exc.reason.startswith("duplicate of participants/P000000/trials/ilsa/cereal/trial2.mcap")
