@@ -64,10 +64,14 @@ def verify_manifest(paths: StudyPaths, audit_events: list[dict] | None = None) -
                    for e in audit_events if e.get("type") == EventType.FILE_COMPLETED.value}
     for e in entries:
         p = paths.root / e["path"]
-        if not p.is_file():
-            problems.append(f"{e['path']}: listed in the manifest but missing")
+        try:
+            if not p.is_file():
+                problems.append(f"{e['path']}: listed in the manifest but missing")
+                continue
+            actual = sha256_file(p)
+        except OSError as err:  # an unreadable file or folder is a finding, not a crash
+            problems.append(f"{e['path']}: cannot be read ({err.strerror or type(err).__name__})")
             continue
-        actual = sha256_file(p)
         if actual != e["sha256"]:
             problems.append(f"{e['path']}: SHA-256 {actual[:12]}... does not match the manifest {e['sha256'][:12]}...")
         if audited is not None and (e["path"], e["sha256"]) not in audited:
