@@ -94,15 +94,41 @@ def init_study(root: str | Path, protocol_path: str | Path, seed: int | None = N
     `make_base_model(task, path)` (pretraining; see `study.session.pretrain_base_model`).
     """
     paths = StudyPaths(Path(root))
+    if paths.root.exists() and not paths.root.is_dir():
+        raise StudyError(f"{root} is a file; a new study needs a new or empty directory")
     if paths.study.exists():
         raise StudyError(f"{root} already holds a study (study.json exists); choose a new directory")
     if paths.root.exists() and any(p for p in paths.root.iterdir() if p.name != ".study.lock"):
-        raise StudyError(f"{root} is not empty; `init` needs a new or empty directory")
+        raise StudyError(f"{root} is not empty; a new study needs a new or empty directory")
     protocol = load_protocol(protocol_path)
     seed = protocol.seeds.study if seed is None else int(seed)
     if seed < 0:
         raise StudyError(f"--seed must be >= 0, got {seed}")
+    sources: dict[str, Path | None] = {}  # every base model's source checked before anything is written
+    for task in protocol.tasks.names:
+        src = Path(checkpoints[task]) if checkpoints and task in checkpoints else (
+            Path(base_dir) / f"{task}.pt" if base_dir is not None else None)
+        if src is not None and not src.is_file():
+            raise StudyError(f"base checkpoint for {task} not found: {src}")
+        if src is None and make_base_model is None:
+            raise StudyError(f"no base model for {task}: give --checkpoint-{task}, --base DIR, or let init pretrain")
+        sources[task] = src
+    created = not paths.root.exists()
     paths.root.mkdir(parents=True, exist_ok=True)
+    try:
+        return _write_new_study(paths, protocol, protocol_path, seed, sources, make_base_model)
+    except BaseException:  # a failed or interrupted init leaves no half-made study to block the retry
+        if created:
+            shutil.rmtree(paths.root, ignore_errors=True)
+        else:
+            for p in paths.root.iterdir():
+                if p.name != ".study.lock":
+                    shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+        raise
+
+
+def _write_new_study(paths: StudyPaths, protocol: Any, protocol_path: str | Path, seed: int,
+                     sources: dict[str, Path | None], make_base_model: BaseModelMaker | None) -> Study:
     audit = AuditLog(paths.audit)
     proto_bytes = Path(protocol_path).read_bytes()
     write_bytes_atomic(paths.protocol, proto_bytes)
@@ -125,19 +151,12 @@ def init_study(root: str | Path, protocol_path: str | Path, seed: int | None = N
     for task in protocol.tasks.names:
         out = paths.base_model(task)
         out.parent.mkdir(parents=True, exist_ok=True)
-        src = None
-        if checkpoints and task in checkpoints:
-            src = Path(checkpoints[task])
-        elif base_dir is not None:
-            src = Path(base_dir) / f"{task}.pt"
+        src = sources[task]
         if src is not None:
-            if not src.is_file():
-                raise StudyError(f"base checkpoint for {task} not found: {src}")
             write_bytes_atomic(out, src.read_bytes())
             how = f"copied from {src.name}"
         else:
-            if make_base_model is None:
-                raise StudyError(f"no base model for {task}: give --checkpoint-{task}, --base DIR, or let init pretrain")
+            assert make_base_model is not None  # checked by init_study
             make_base_model(task, out)
             how = "pretrained"
         sha = sha256_file(out)

@@ -4,48 +4,75 @@ from __future__ import annotations
 
 import shutil
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
-from ilsa.exceptions import DataError
+from ilsa.exceptions import ConfigError, DataError
 from study.logs.mcap_log import read_trial
 from study.logs.rerun_log import RerunTrialRecorder
 from study.paths import rrd_for
 
 
-def rebuild_rrd(mcap_path: Path, out: Path) -> Path:
-    """Write a Rerun recording of a trial from its MCAP log (scene, actions, events)."""
+def rebuild_rrd(mcap_path: Path, out: Path, warn: Callable[[str], None] | None = None) -> Path:
+    """Write a Rerun recording of a trial from its MCAP log (scene, actions, events). A log cut by
+    a crash or damaged is recorded as far as it is readable, and `warn` is told so."""
     from ilsa.tasks import Layout, get_task
     from study.session import records_from_dicts
 
     log = read_trial(mcap_path, recover=True)
+    if warn is not None and (log.recovered or log.summary is None):
+        how = "cut or damaged" if log.recovered else "without a trial summary (an aborted attempt)"
+        warn(f"warning: {mcap_path} is {how}: the recording holds its {len(log.steps)} readable steps "
+             f"{'and its summary' if log.summary is not None else 'and no summary'}")
     obstacles = []
     try:
         layout = Layout.from_dict(log.metadata["layout"])
         obstacles = get_task(layout.task).obstacles(layout)
     except (KeyError, TypeError, ValueError):
         pass
-    rec = RerunTrialRecorder(out, log.metadata, obstacles=obstacles)
-    for r in records_from_dicts(log.steps):
-        rec.on_step(r)
-    return rec.flush(log.summary)
+    try:
+        rec = RerunTrialRecorder(out, log.metadata, obstacles=obstacles)
+        for r in records_from_dicts(log.steps):
+            rec.on_step(r)
+        return rec.flush(log.summary)
+    except RuntimeError as e:  # the Rerun SDK reports a file it cannot create this way
+        raise DataError(f"cannot write the recording {str(out)!r}: {e}") from None
 
 
-def recording_for(trial: Path, save: Path | None = None) -> Path:
-    """The .rrd for `trial` (.rrd or .mcap); with `save`, a copy written there."""
+def _check_save(save: Path, src: Path | None) -> None:
+    if save.suffix != ".rrd":
+        raise ConfigError(f"--save {str(save)!r} must name a .rrd file")
+    if save.is_dir():
+        raise ConfigError(f"--save {str(save)!r} is a folder; give a .rrd file name")
+    if save.parent.exists() and not save.parent.is_dir():
+        raise ConfigError(f"--save {str(save)!r}: {str(save.parent)!r} is a file, not a folder")
+    if src is not None and save.exists() and save.resolve() == src.resolve():
+        raise ConfigError(f"--save {str(save)!r} is the recording itself; give another file name")
+
+
+def recording_for(trial: Path, save: Path | None = None, warn: Callable[[str], None] | None = None) -> Path:
+    """The .rrd for `trial` (.rrd or .mcap); with `save`, a copy written there. A recording rebuilt
+    from a cut or damaged log is reported through `warn`."""
     trial = Path(trial)
     if not trial.exists():
         raise DataError(f"no such trial file: {trial}")
+    if trial.is_dir():
+        raise DataError(f"{trial} is a folder; give a trial's .mcap log or .rrd recording")
     if trial.suffix == ".rrd":
         src = trial
     elif trial.suffix == ".mcap":
         src = rrd_for(trial)
         if not src.exists():
+            if save is not None:
+                _check_save(save, None)
+                save.parent.mkdir(parents=True, exist_ok=True)
             out = save if save is not None else Path(tempfile.mkdtemp(prefix="ilsa-replay-")) / (trial.stem + ".rrd")
-            return rebuild_rrd(trial, out)
+            return rebuild_rrd(trial, out, warn)
     else:
         raise DataError(f"{trial} is neither a .mcap trial log nor a .rrd recording")
     if save is None:
         return src
+    _check_save(save, src)
     save.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(src, save)
     return save

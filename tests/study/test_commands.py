@@ -68,6 +68,29 @@ def test_init_records_the_allocation_hash_and_refuses_an_existing_study(tmp_path
     assert gen["data"]["sha256"] == rec["allocation_sha256"] and rec["seed"] == 11
 
 
+def test_init_with_a_bad_base_or_a_failing_pretraining_leaves_no_half_made_study(tmp_path):
+    from ilsa.exceptions import StudyError
+    from study.management import init_study
+
+    proto = teleop_protocol(tmp_path)
+    with pytest.raises(StudyError, match="base checkpoint for cereal not found: nowhere/cereal.pt"):
+        init_study(tmp_path / "a", proto, base_dir="nowhere")
+    assert not (tmp_path / "a").exists()  # checked before anything was written
+
+    def failing(task, out):
+        out.write_bytes(b"half a checkpoint")
+        raise RuntimeError("pretraining died")
+
+    (tmp_path / "b").mkdir()
+    with pytest.raises(RuntimeError, match="pretraining died"):
+        init_study(tmp_path / "b", proto, make_base_model=failing)
+    assert list((tmp_path / "b").iterdir()) == []  # emptied, so a retry is accepted
+    d = init_teleop_study(tmp_path)  # the retry's path works as ever
+    assert (d / "study.json").exists()
+    with pytest.raises(StudyError, match="is a file; a new study needs a new or empty directory"):
+        init_study(d / "study.json", proto, base_dir=tmp_path)
+
+
 def test_enroll_prints_the_new_id_last_and_never_enrols_an_id_twice(tmp_path):
     d = init_teleop_study(tmp_path)
     r = invoke("enroll", d, "--staff", "AB")
@@ -124,6 +147,18 @@ def test_session_status_verify_and_replay_on_a_teleop_study(tmp_path):
     out2 = tmp_path / "rebuilt.rrd"
     r = invoke("replay", trial, "--save", out2)
     assert r.exit_code == 0 and out2.stat().st_size > 0
+    from ilsa.exceptions import ConfigError
+    from study.logs.replay import recording_for
+
+    for bad, why in ((tmp_path, "is a folder|must name a .rrd file"), (tmp_path / "x.txt", "must name a .rrd file"),
+                     (out2 / "x.rrd", "is a file, not a folder"), (out2, "is the recording itself")):
+        with pytest.raises(ConfigError, match=why):
+            recording_for(out2 if bad == out2 else trial, bad)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(trial.read_bytes()[: trial.stat().st_size // 2])  # a kill mid-trial
+    said: list[str] = []
+    recording_for(cut, tmp_path / "cut.rrd", warn=said.append)
+    assert len(said) == 1 and "is cut or damaged: the recording holds its" in said[0] and "no summary" in said[0]
     from study.logs.mcap_log import read_questionnaires
 
     q = read_questionnaires(d)
