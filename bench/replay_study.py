@@ -33,7 +33,6 @@ import numpy as np
 from scipy.stats import wilcoxon
 
 from ilsa.arbitration import Arbiter
-from ilsa.atomic import sha256_file
 from ilsa.policy import Policy
 from ilsa.tasks import get_task
 from ilsa.trial import run_trial
@@ -52,7 +51,8 @@ COUNTS = ("pauses", "overrides", "contacts", "pause_steps", "override_steps")
 
 def replay(root: str, tasks: set[str], conditions: set[str]) -> list[dict]:
     """One row per replayed trial: participant, task, condition, variant, experiment, trial, the
-    checkpoint's SHA-256 (`model_hash`, as in the trial's log), completion time, success and `COUNTS`."""
+    model's SHA-256 (`model_hash`, `ilsa.checkpoint.model_sha256`, as in the trial's log),
+    completion time, success and `COUNTS`."""
     study = open_study(root)
     protocol, paths = study.protocol, study.paths
     ablation = protocol.study.kind == "ablation"
@@ -75,14 +75,14 @@ def replay(root: str, tasks: set[str], conditions: set[str]) -> list[dict]:
                 else:
                     path = paths.base_model(block["task"])
                 shared = block["condition"] != "teleop"
-                res = run_trial(robot, task, layouts[k - 1], block["condition"], operator,
-                                policy=Policy.from_checkpoint(path) if shared else None,
+                policy = Policy.from_checkpoint(path) if shared else None
+                res = run_trial(robot, task, layouts[k - 1], block["condition"], operator, policy=policy,
                                 seed=trial_seed_of(state, bi, k), max_time_s=protocol.tasks.timeout_s,
                                 arbiter=Arbiter(None, float(robot.control_dt)) if shared else None)
                 s = res.summary
                 rows.append({"participant": pid, "task": block["task"], "condition": block["condition"],
                              "variant": block["variant"], "experiment": block["experiment"], "trial": k,
-                             "model_hash": sha256_file(path) if shared else None,
+                             "model_hash": policy.model_hash if policy is not None else None,
                              "completion_time_s": float(s.completion_time_s), "success": bool(s.success),
                              **{f: int(getattr(s, f)) for f in COUNTS}})
     return rows

@@ -93,6 +93,21 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     return Checkpoint(model, config, Normalizer.from_dict(payload["normalizer"]), dict(payload["meta"]))
 
 
+def model_sha256(model: ActionModel, config: ModelConfig, normalizer: Normalizer) -> str:
+    """sha256 (hex) of what a checkpoint's policy computes with: the model config, every weight
+    (name, dtype, shape, bytes, in state-dict order) and the state normaliser. Unlike the file's
+    hash it leaves out the metadata (creation time, wall time of the update), so the same seed
+    gives the same hash in every run."""
+    h = hashlib.sha256()
+    h.update(json.dumps(config.to_dict(), sort_keys=True, default=_plain).encode())
+    for name, t in model.state_dict().items():
+        t = t.detach().cpu().contiguous()
+        h.update(f"{name}|{t.dtype}|{tuple(t.shape)}|".encode())
+        h.update(t.numpy().tobytes() if t.dtype != torch.bfloat16 else t.float().numpy().tobytes())
+    h.update(json.dumps(normalizer.to_dict(), sort_keys=True, default=_plain).encode())
+    return h.hexdigest()
+
+
 def file_sha256(path: str | Path) -> str:
     """sha256 (hex) of a file's bytes."""
     h = hashlib.sha256()

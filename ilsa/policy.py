@@ -28,10 +28,11 @@ class Policy:
     """Batch-1 inference wrapper around an `ActionModel` (put in eval mode; not modified)."""
 
     def __init__(self, model: ActionModel, normalizer: Normalizer, checkpoint_hash: str | None = None,
-                 threads: int = POLICY_THREADS) -> None:
+                 threads: int = POLICY_THREADS, model_hash: str | None = None) -> None:
         self.model = model.eval()
         self.normalizer = normalizer
-        self.checkpoint_hash = checkpoint_hash
+        self.checkpoint_hash = checkpoint_hash  # the checkpoint file's sha256 (the manifest's)
+        self.model_hash = model_hash  # `ilsa.checkpoint.model_sha256`: weights, config, normaliser
         self.threads = threads
         self.context = model.config.context
         self._buf = np.zeros((self.context, STATE_DIM), dtype=np.float32)  # normalised, oldest first
@@ -45,10 +46,11 @@ class Policy:
     @classmethod
     def from_checkpoint(cls, path: str | Path, threads: int = POLICY_THREADS) -> Policy:
         """Load a checkpoint written by `ilsa.checkpoint.save_checkpoint`."""
-        from ilsa.checkpoint import file_sha256, load_checkpoint
+        from ilsa.checkpoint import file_sha256, load_checkpoint, model_sha256
 
         ck = load_checkpoint(path)
-        return cls(ck.model, ck.normalizer, checkpoint_hash=file_sha256(path), threads=threads)
+        return cls(ck.model, ck.normalizer, checkpoint_hash=file_sha256(path), threads=threads,
+                   model_hash=model_sha256(ck.model, ck.config, ck.normalizer))
 
     def reset(self) -> None:
         """Forget the context: the next `act` fills the buffer with its state."""

@@ -68,3 +68,20 @@ def test_loading_a_missing_or_foreign_file_raises_data_error(tmp_path):
     torch.save({"format": "other"}, tmp_path / "o.pt")
     with pytest.raises(DataError, match="is not an ilsa-checkpoint file"):
         load_checkpoint(tmp_path / "o.pt")
+
+
+def test_model_hash_follows_the_weights_not_the_file_metadata(tmp_path):
+    from ilsa.checkpoint import model_sha256
+
+    cfg, model, norm = make()
+    a, b = tmp_path / "a.pt", tmp_path / "b.pt"
+    save_checkpoint(a, model, cfg, norm, {"data_hash": "x", "update": {"wall_s": 1.0}})
+    save_checkpoint(b, model, cfg, norm, {"data_hash": "x", "update": {"wall_s": 2.5}})  # another run's timing
+    assert file_sha256(a) != file_sha256(b)
+    pa, pb = Policy.from_checkpoint(a), Policy.from_checkpoint(b)
+    assert pa.model_hash == pb.model_hash == model_sha256(model, cfg, norm)
+    with torch.no_grad():
+        next(model.parameters()).view(-1)[0] += 1e-3
+    assert model_sha256(model, cfg, norm) != pa.model_hash
+    ck = load_checkpoint(a)
+    assert model_sha256(ck.model, ck.config, ck.normalizer) == pa.model_hash

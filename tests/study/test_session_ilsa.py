@@ -10,7 +10,6 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from ilsa.atomic import sha256_file
 from study.cli import app
 from study.logs.mcap_log import iter_trial_logs, read_questionnaires, read_trial
 from study.protocol import load_protocol
@@ -49,6 +48,13 @@ rerun = false
 """
 
 
+def _model_hash(path: Path) -> str:
+    from ilsa.checkpoint import load_checkpoint, model_sha256
+
+    ck = load_checkpoint(path)
+    return model_sha256(ck.model, ck.config, ck.normalizer)
+
+
 def _invoke(*args):
     r = runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
     assert r.exit_code == 0, r.output
@@ -80,7 +86,7 @@ def test_each_ilsa_trial_runs_the_model_of_the_previous_update(tmp_path, base_di
     pid = _invoke("enroll", d).output.strip().splitlines()[-1]
     _invoke("session", d, "--participant", pid, "--operator", "sim")
     models = d / "participants" / pid / "models" / "ilsa-cereal"
-    want = [sha256_file(base_dir / "cereal.pt"), sha256_file(models / "update1.pt"), sha256_file(models / "update2.pt")]
+    want = [_model_hash(base_dir / "cereal.pt"), _model_hash(models / "update1.pt"), _model_hash(models / "update2.pt")]
     logs = [read_trial(p) for p in iter_trial_logs(d)]
     assert [lg.metadata["trial"] for lg in logs] == [1, 2, 3]
     assert [lg.metadata["model_hash"] for lg in logs] == want
@@ -99,8 +105,8 @@ def test_sigkill_mid_ilsa_session_resumes_with_the_last_completed_update(tmp_pat
     tdir = d / "participants" / pid / "trials" / "ilsa" / "cereal"
     kill_and_resume(d, pid, tdir, first_block_trials=1)
     up1 = d / "participants" / pid / "models" / "ilsa-cereal" / "update1.pt"
-    assert read_trial(tdir / "trial2.mcap").metadata["model_hash"] == sha256_file(up1)
-    assert read_trial(tdir / "trial2.aborted1.mcap").metadata["model_hash"] == sha256_file(up1)
+    assert read_trial(tdir / "trial2.mcap").metadata["model_hash"] == _model_hash(up1)
+    assert read_trial(tdir / "trial2.aborted1.mcap").metadata["model_hash"] == _model_hash(up1)
 
 
 @pytest.mark.slow
@@ -121,7 +127,7 @@ def test_an_update_cut_short_is_redone_from_the_logs_on_resume(tmp_path, base_di
     events = [json.loads(x) for x in (d / "audit.jsonl").read_text().splitlines()]
     assert [e["data"]["after_trial"] for e in events if e["type"] == "model_update"] == [1, 1, 2]
     log2 = read_trial(d / "participants" / pid / "trials" / "ilsa" / "cereal" / "trial2.mcap")
-    assert log2.metadata["model_hash"] == sha256_file(d / "participants" / pid / "models" / "ilsa-cereal" / "update1.pt")
+    assert log2.metadata["model_hash"] == _model_hash(d / "participants" / pid / "models" / "ilsa-cereal" / "update1.pt")
 
 
 def test_invalid_likert_answers_are_asked_again():
@@ -144,7 +150,7 @@ def test_simulate_gives_the_same_data_whatever_the_number_of_jobs(tmp_path, base
         for p in iter_trial_logs(d):
             lg = read_trial(p)
             res[(lg.metadata["participant"], lg.metadata["trial"])] = (
-                lg.summary["steps"], [s["ee_pos"] for s in lg.steps[::20]], lg.metadata["model_hash"] is not None)
+                lg.summary["steps"], [s["ee_pos"] for s in lg.steps[::20]], lg.metadata["model_hash"])  # the same models too
         return {"ids": ids, "res": res}
 
     a, b = run("a", 1), run("b", 2)
