@@ -443,8 +443,8 @@ def _policy_for(study: Any, block: dict) -> tuple[Any, str | None]:
         path = study.paths.root / block["checkpoint"]
     else:
         path = study.paths.base_model(block["task"])
-    sha = sha256_file(path)
-    return Policy.from_checkpoint(path), sha
+    policy = Policy.from_checkpoint(path)
+    return policy, policy.model_hash
 
 
 def trial_seed_of(state: dict, bi: int, k: int) -> int:
