@@ -21,8 +21,8 @@ GROUP_LEVELS = {
     "ablation": "the ablation study's single allocation (no user-study group; paper §IV-B)",
 }
 TASK_LEVELS = {
-    "cereal": "cereal pouring: move the cereal container beside the bowl and pour (paper §IV-A)",
-    "pill": "pill bottle storage: put the pill bottle on the shelf (paper §IV-A)",
+    "cereal": "cereal pouring: pick up the cup of cereal under a shelf, pour it into the bowl on top of the shelf (paper §IV-A)",
+    "pill": "pill bottle storage: open the drawer, pick up the pill bottle behind it, place it inside (paper §IV-A)",
 }
 VARIANT_LEVELS = {
     "ilsa": "ILSA: corrected trajectories, layered supervision, partial model update (paper §III)",
@@ -53,15 +53,12 @@ intermediate anchors are the usual 7-point wording; the paper names only 1, 4 an
 
 
 def _condition_levels() -> dict[str, str]:
-    levels = {name: CONDITIONS.get(name).description for name in CONDITIONS}
-    for k, v in VARIANT_LEVELS.items():
-        levels.setdefault(k, v)
-    return levels
+    return {name: CONDITIONS.get(name).description for name in CONDITIONS}
 
 
 TRIALS_CODEBOOK: dict[str, dict] = {
-    "participant": {"Description": "pseudonymous participant ID (ablation: experiment-<n>)"},
-    "group": {"Description": "allocation group (empty for ablation trials)", "Levels": GROUP_LEVELS},
+    "participant": {"Description": "pseudonymous participant ID (ablation: the experiment's ID; experiment-<n> when a log names none)"},
+    "group": {"Description": "allocation group ('ablation' for ablation trials)", "Levels": GROUP_LEVELS},
     "condition": {"Description": "condition; in ablation trials 'static' for the static reference and 'ilsa' for every updated variant (see variant)", "Levels": _condition_levels()},
     "task": {"Description": "task", "Levels": TASK_LEVELS},
     "trial": {"Description": "trial number within a condition x task (1-4, fresh layout each)"},
@@ -76,7 +73,7 @@ TRIALS_CODEBOOK: dict[str, dict] = {
     "study_kind": {"Description": "which study the trial belongs to", "Levels": STUDY_KIND_LEVELS},
     "variant": {"Description": "model variant: the ablation variant, or the update variant of the user study's ILSA/static condition (empty for teleoperation)", "Levels": VARIANT_LEVELS},
     "experiment": {"Description": "ablation experiment number (empty for the user study)"},
-    "layout": {"Description": "layout identifier of the trial (object and obstacle placement)"},
+    "layout": {"Description": "the trial's layout as sorted JSON: object and obstacle positions [m], start pose, parameters and the layout's seed"},
     "seed": {"Description": "seed the layout was sampled from"},
     "model_hash": {"Description": "SHA-256 of the model the trial ran with: its config, weights and state normaliser (ilsa.checkpoint.model_sha256; the checkpoint's metadata such as its creation time left out, so the same seed gives the same hash); empty for teleoperation"},
     "software_version": {"Description": "ilsa-study version that ran the trial"},

@@ -72,7 +72,7 @@ def test_codebook_documents_every_column_and_every_observed_level(run, name):
             assert "undocumented level" not in entry["Levels"].values(), (col, entry["Levels"])
     if name == "trials":
         assert book["completion_time_s"]["Units"] == "s"
-        assert {"G1", "G2"} <= set(book["group"]["Levels"]) and {"ilsa", "teleop", "static", "A", "C1"} <= set(book["condition"]["Levels"])
+        assert {"G1", "G2"} <= set(book["group"]["Levels"]) and set(book["condition"]["Levels"]) == {"ilsa", "teleop", "static"} and {"A", "C1"} <= set(book["variant"]["Levels"])
     if name == "likert":
         assert set(book["response"]["Levels"]) == {str(i) for i in range(1, 8)}
 
