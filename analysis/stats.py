@@ -214,6 +214,11 @@ def wilcoxon_arrays(
         if p_min > ALPHA:
             notes.append(f"smallest attainable p with n={n_nonzero} is {p_min:.4g} > {ALPHA}")
     elif n_nonzero <= PERMUTATION_MAX_N:
+        # the smallest p these tied ranks allow: every difference on the side the test looks for
+        extreme = np.abs(d[d != 0]) * (-1.0 if alternative == "less" else 1.0)
+        p_min = signed_rank_exact_conditional_p(extreme, alternative)
+        if p_min > ALPHA:
+            notes.append(f"smallest attainable p with n={n_nonzero} (tied ranks) is {p_min:.4g} > {ALPHA}")
         row.update(
             statistic=float(min(r_plus, r_minus)) if alternative == "two-sided" else float(r_plus),
             p_value=signed_rank_exact_conditional_p(d, alternative),

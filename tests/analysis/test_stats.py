@@ -29,6 +29,17 @@ def test_wilcoxon_all_positive_five_pairs_gives_w_zero_and_exact_p_two_over_32()
     assert "method='exact'" in row["method"] and "zero_method='wilcox'" in row["method"]
 
 
+def test_wilcoxon_with_tied_ranks_notes_its_smallest_attainable_p_too():
+    # d = 1, 1, 2, 3 (tied ranks 1.5, 1.5, 3, 4): all 16 sign assignments; the all-positive one
+    # (R+ = 10) and its mirror are the most extreme, so the smallest two-sided p is 2/16.
+    row = stats.wilcoxon_arrays(np.array([1.0, 1, 2, 3]), np.zeros(4))
+    assert "ties present" in row["method"]
+    assert row["p_value"] == pytest.approx(2 / 16, abs=1e-12)
+    assert "smallest attainable p with n=4 (tied ranks) is 0.125 > 0.05" in row["note"]
+    many = stats.wilcoxon_arrays(np.array([1.0, 1, 2, 3, 4, 5, 6, 7]), np.zeros(8))  # 2/256 < 0.05: no note
+    assert "smallest attainable" not in many["note"]
+
+
 def test_wilcoxon_mixed_signs_matches_hand_counted_exact_distribution():
     # d = -1, 2, 3, -4, 5, 6 -> ranks 1..6; R+ = 16, R- = 5, W = 5.
     # Subsets of {1..6} with sum <= 5: {}, 1, 2, 3, 4, 5, 12, 13, 14, 23 -> 10 of 64; p = 20/64.
