@@ -78,7 +78,8 @@ def load_checkpoint(path: str | Path) -> Checkpoint:
     try:
         payload = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises several types for a damaged or foreign file
-        raise DataError(f"checkpoint {str(path)!r} cannot be read: {type(e).__name__}: {e}") from None
+        raise DataError(f"checkpoint {str(path)!r} cannot be read ({type(e).__name__}): not a checkpoint file, "
+                        "or a damaged one") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT_NAME:
         raise DataError(f"{str(path)!r} is not an {FORMAT_NAME} file")
     if payload.get("version") != FORMAT_VERSION:

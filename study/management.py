@@ -110,6 +110,8 @@ def init_study(root: str | Path, protocol_path: str | Path, seed: int | None = N
             Path(base_dir) / f"{task}.pt" if base_dir is not None else None)
         if src is not None and not src.is_file():
             raise StudyError(f"base checkpoint for {task} not found: {src}")
+        if src is not None and _uses_policy(protocol):
+            check_base_checkpoint(src, task, protocol)
         if src is None and make_base_model is None:
             raise StudyError(f"no base model for {task}: give --checkpoint-{task}, --base DIR, or let init pretrain")
         sources[task] = src
@@ -125,6 +127,35 @@ def init_study(root: str | Path, protocol_path: str | Path, seed: int | None = N
                 if p.name != ".study.lock":
                     shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
         raise
+
+
+def _uses_policy(protocol: Protocol) -> bool:
+    """Whether any trial of the protocol runs a policy (teleoperation-only studies need no model)."""
+    from ilsa.conditions import get_condition
+
+    if protocol.study.kind == "ablation":
+        return True
+    return any(get_condition(c).uses_policy for g in protocol.groups.values() for c in g.conditions)
+
+
+def check_base_checkpoint(src: Path, task: str, protocol: Protocol) -> None:
+    """Refuse, in one line, a base checkpoint the study could not run: unreadable, trained for
+    another task, or of another model configuration than the protocol's `[model] config`."""
+    from ilsa.checkpoint import load_checkpoint
+    from ilsa.model import get_model_config
+
+    try:
+        ck = load_checkpoint(src)
+    except DataError as e:
+        raise StudyError(f"base checkpoint for {task} is not usable: {str(e).splitlines()[0]}") from None
+    trained_for = ck.meta.get("task")
+    if trained_for not in (None, task):
+        raise StudyError(f"base checkpoint {src} was pretrained for {trained_for!r}, not {task!r}; "
+                         f"give the {task} model")
+    want = get_model_config(protocol.model.config)
+    if ck.config.to_dict() != want.to_dict():
+        raise StudyError(f"base checkpoint {src} has another model configuration than the protocol's "
+                         f"[model] config = {protocol.model.config!r}; pretrain with it or change the protocol")
 
 
 def _write_new_study(paths: StudyPaths, protocol: Any, protocol_path: str | Path, seed: int,

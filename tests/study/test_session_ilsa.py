@@ -80,6 +80,34 @@ def ilsa_study(tmp: Path, base: Path, trials: int = 2, timeout: float = 5.0) -> 
     return d
 
 
+def test_init_refuses_a_base_checkpoint_it_could_not_run(tmp_path, base_dir):
+    import shutil
+
+    from ilsa.exceptions import StudyError
+    from study.management import init_study
+
+    p = tmp_path / "ilsa.toml"
+    p.write_text(ILSA_ONLY.format(trials=2, timeout=5.0))
+    garbage = tmp_path / "garbage.pt"
+    garbage.write_bytes(b"\x80\x04 not a checkpoint")
+    with pytest.raises(StudyError, match=r"base checkpoint for cereal is not usable: .*not a checkpoint file"):
+        init_study(tmp_path / "a", p, checkpoints={"cereal": garbage})
+    other = tmp_path / "other"
+    other.mkdir()
+    shutil.copy(base_dir / "cereal.pt", other / "cereal.pt")
+    from ilsa.checkpoint import load_checkpoint, save_checkpoint
+
+    ck = load_checkpoint(base_dir / "cereal.pt")
+    save_checkpoint(other / "pill.pt", ck.model, ck.config, ck.normalizer, {**ck.meta, "task": "pill"})
+    with pytest.raises(StudyError, match="was pretrained for 'pill', not 'cereal'"):
+        init_study(tmp_path / "b", p, checkpoints={"cereal": other / "pill.pt"})
+    wrong = p.read_text().replace('config = "test"', 'config = "default"')
+    (tmp_path / "default.toml").write_text(wrong)
+    with pytest.raises(StudyError, match="another model configuration than the protocol's \\[model\\] config = 'default'"):
+        init_study(tmp_path / "c", tmp_path / "default.toml", base_dir=base_dir)
+    assert not any((tmp_path / d).exists() for d in "abc")
+
+
 @pytest.mark.slow
 def test_each_ilsa_trial_runs_the_model_of_the_previous_update(tmp_path, base_dir):
     d = ilsa_study(tmp_path, base_dir, trials=3)
