@@ -89,7 +89,7 @@ def test_init_refuses_a_base_checkpoint_it_could_not_run(tmp_path, base_dir):
     p = tmp_path / "ilsa.toml"
     p.write_text(ILSA_ONLY.format(trials=2, timeout=5.0))
     garbage = tmp_path / "garbage.pt"
-    garbage.write_bytes(b"\x80\x04 not a checkpoint")
+    garbage.write_bytes(b"not a checkpoint at all")
     with pytest.raises(StudyError, match=r"base checkpoint for cereal is not usable: .*not a checkpoint file"):
         init_study(tmp_path / "a", p, checkpoints={"cereal": garbage})
     other = tmp_path / "other"
