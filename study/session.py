@@ -23,6 +23,8 @@ finish is redone from the logs; the model is the checkpoint of the last complete
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
 import signal
@@ -252,12 +254,48 @@ class _Console:
         self.c.print(*a, **k)
 
 
+SESSION_LOCK = ".session.lock"
+"""In a participant's folder: held (flock) by the process running that participant's session."""
+
+
+@contextlib.contextmanager
+def participant_lock(paths: StudyPaths, pid: str) -> Iterator[None]:
+    """Hold `pid`'s session lock, or refuse in one line while another process holds it: two
+    sessions of one participant would rename each other's in-flight logs and break the resume."""
+    lock = paths.participant(pid) / SESSION_LOCK
+    with open(lock, "a+") as f:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "unknown"
+            raise StudyError(f"the session of {pid} is already running (process {holder}); "
+                             "wait for it to end or stop it, then --resume") from None
+        try:
+            f.seek(0)
+            f.truncate()
+            f.write(str(os.getpid()))
+            f.flush()
+            yield
+        finally:
+            f.seek(0)
+            f.truncate()
+            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+
 def run_session(root: str | Path, pid: str, opts: SessionOptions | None = None) -> dict:
-    """Run (or resume) participant `pid`'s session; returns the final state."""
+    """Run (or resume) participant `pid`'s session; returns the final state. One process at a
+    time per participant (`participant_lock`)."""
     from study.management import open_study
 
     opts = opts or SessionOptions()
     study = open_study(root)
+    load_state(study.paths, pid)  # an unknown participant: one line, before any lock file is made
+    with participant_lock(study.paths, pid):
+        return _run_session(study, pid, opts)
+
+
+def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
     paths, protocol, audit = study.paths, study.protocol, study.audit
     state = load_state(paths, pid)
     con = _Console(opts.quiet)

@@ -165,6 +165,23 @@ def test_session_status_verify_and_replay_on_a_teleop_study(tmp_path):
     assert len(q) == 7 and all(1 <= a["response"] <= 7 and a["simulated"] for a in q)
 
 
+def test_a_second_session_of_one_participant_is_refused_while_the_first_runs(tmp_path):
+    import os
+
+    from ilsa.exceptions import StudyError
+    from study.paths import study_paths
+    from study.session import SessionOptions, participant_lock, run_session
+
+    d = init_teleop_study(tmp_path)
+    pid = invoke("enroll", d).output.strip().splitlines()[-1]
+    with participant_lock(study_paths(d), pid):  # as a running session holds it
+        with pytest.raises(StudyError, match=f"the session of {pid} is already running \\(process {os.getpid()}\\)"):
+            run_session(d, pid, SessionOptions(operator="sim", quiet=True))
+    assert json.loads((d / "participants" / pid / "state.json").read_text())["status"] == "enrolled"  # untouched
+    r = invoke("session", d, "--participant", pid, "--operator", "sim")  # free again once the first ends
+    assert r.exit_code == 0, r.output
+
+
 def test_verify_catches_one_modified_byte_in_a_completed_file(tmp_path):
     d = init_teleop_study(tmp_path)
     pid = invoke("enroll", d).output.strip().splitlines()[-1]
