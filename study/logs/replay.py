@@ -48,6 +48,12 @@ def _check_save(save: Path, src: Path | None) -> None:
         raise ConfigError(f"--save {str(save)!r}: {str(save.parent)!r} is a file, not a folder")
     if src is not None and save.exists() and save.resolve() == src.resolve():
         raise ConfigError(f"--save {str(save)!r} is the recording itself; give another file name")
+    if save.exists():
+        raise ConfigError(f"--save {str(save)!r} exists; give a new file name (replay never overwrites)")
+    study = next((d for d in save.resolve().parents if (d / "study.json").is_file()), None)
+    if study is not None:
+        raise ConfigError(f"--save {str(save)!r} is inside the study {str(study)!r}, whose files are its records; "
+                          "save the copy elsewhere")
 
 
 def recording_for(trial: Path, save: Path | None = None, warn: Callable[[str], None] | None = None) -> Path:

@@ -151,7 +151,9 @@ def test_session_status_verify_and_replay_on_a_teleop_study(tmp_path):
     from study.logs.replay import recording_for
 
     for bad, why in ((tmp_path, "is a folder|must name a .rrd file"), (tmp_path / "x.txt", "must name a .rrd file"),
-                     (out2 / "x.rrd", "is a file, not a folder"), (out2, "is the recording itself")):
+                     (out2 / "x.rrd", "is a file, not a folder"), (out2, "is the recording itself"),
+                     (out, "exists; give a new file name"), (trial.with_name("trial2.rrd"), "exists|is inside the study"),
+                     (trial.with_name("new.rrd"), "is inside the study")):
         with pytest.raises(ConfigError, match=why):
             recording_for(out2 if bad == out2 else trial, bad)
     cut = tmp_path / "cut.mcap"
