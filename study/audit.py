@@ -48,6 +48,7 @@ class EventType(str, enum.Enum):
     DEVIATION = "deviation"
     CORRECTION = "correction"
     SESSION_END = "session_end"
+    AUDIT_TAIL_RECOVERED = "audit_tail_recovered"
 
 
 class DeviationKind(str, enum.Enum):
@@ -96,6 +97,28 @@ def _last_line(f) -> bytes | None:
         read = min(size, read * 2)
 
 
+TORN_SUFFIX = ".torn"
+"""Beside the trail (audit.jsonl.torn): the bytes of appends cut by a crash, moved aside."""
+
+
+def _torn_tail(f) -> int:
+    """Length of an incomplete last line: an append cut by a crash leaves bytes after the last
+    newline that are no JSON event (0 when the file ends with a newline or a complete event)."""
+    f.seek(0, os.SEEK_END)
+    size = f.tell()
+    if size == 0:
+        return 0
+    f.seek(size - 1)
+    if f.read(1) == b"\n":
+        return 0
+    last = _last_line(f) or b""
+    try:
+        json.loads(last)
+        return 0  # a complete event whose newline did not make it: kept
+    except json.JSONDecodeError:
+        return len(last)
+
+
 @dataclass
 class AuditLog:
     """The audit trail of one study (`path` = DIR/audit.jsonl)."""
@@ -109,24 +132,56 @@ class AuditLog:
         with open(self.path, "a+b") as f:
             fcntl.flock(f.fileno(), fcntl.LOCK_EX)
             try:
+                recovered = self._move_torn_tail(f)
                 last = _last_line(f)
                 if last:
                     try:
                         prev_ev = json.loads(last)
                     except json.JSONDecodeError:
-                        raise DataError(f"{self.path}: last line is not JSON; run `ilsa-study verify`") from None
+                        raise DataError(f"{self.path}: last line is not JSON (a damaged event, not a cut append); "
+                                        "run `ilsa-study verify`") from None
                     seq, prev = int(prev_ev["seq"]) + 1, str(prev_ev["hash"])
                 else:
                     seq, prev = 0, GENESIS
-                event = {"seq": seq, "time_utc": utc_now(), "type": etype, "data": data or {}, "prev": prev}
-                event["hash"] = event_hash(event)
-                f.seek(0, os.SEEK_END)
-                f.write((canonical_json(event) + "\n").encode("utf-8"))
-                f.flush()
-                os.fsync(f.fileno())
+                if recovered is not None:  # the repair is itself on the record, before the new event
+                    rec = self._write(f, seq, prev, EventType.AUDIT_TAIL_RECOVERED.value, recovered)
+                    seq, prev = rec["seq"] + 1, rec["hash"]
+                event = self._write(f, seq, prev, etype, data or {})
             finally:
                 fcntl.flock(f.fileno(), fcntl.LOCK_UN)
         return event
+
+    def _write(self, f, seq: int, prev: str, etype: str, data: dict) -> dict:
+        event = {"seq": seq, "time_utc": utc_now(), "type": etype, "data": data, "prev": prev}
+        event["hash"] = event_hash(event)
+        f.seek(0, os.SEEK_END)
+        f.write((canonical_json(event) + "\n").encode("utf-8"))
+        f.flush()
+        os.fsync(f.fileno())
+        return event
+
+    def _move_torn_tail(self, f) -> dict | None:
+        """Under the lock: an append cut by a crash (bytes after the last newline, no JSON event)
+        is moved to audit.jsonl.torn and cut from the trail, so the chain goes on; returns the
+        data of the `audit_tail_recovered` event that records it (None when the tail is intact).
+        A damaged complete line is not touched (`verify` reports it)."""
+        n = _torn_tail(f)
+        if not n:
+            return None
+        f.seek(0, os.SEEK_END)
+        size = f.tell()
+        f.seek(size - n)
+        torn = f.read(n)
+        side = self.path.with_name(self.path.name + TORN_SUFFIX)
+        with open(side, "ab") as g:
+            g.write(torn + b"\n")
+            g.flush()
+            os.fsync(g.fileno())
+        f.truncate(size - n)
+        f.flush()
+        os.fsync(f.fileno())
+        return {"bytes": n, "sha256": hashlib.sha256(torn).hexdigest(), "kept_in": side.name,
+                "note": "an append cut by a crash (no complete event) was moved aside"}
 
     def deviation(self, kind: DeviationKind | str, note: str, participant: str | None = None,
                   staff: str | None = None, **context: Any) -> dict:
@@ -156,6 +211,8 @@ class AuditLog:
                 try:
                     ev = json.loads(line)
                 except json.JSONDecodeError:
+                    if not line.endswith(b"\n"):  # an append cut by a crash: no event; the next append moves it aside
+                        break
                     raise DataError(f"{self.path}: line {n + 1} is not JSON") from None
                 if want is None or ev.get("type") == want:
                     out.append(ev)
@@ -172,7 +229,12 @@ class AuditLog:
                 try:
                     ev = json.loads(line)
                 except json.JSONDecodeError:
-                    problems.append(f"{self.path.name} line {n + 1}: not JSON")
+                    if not line.endswith(b"\n"):
+                        problems.append(f"{self.path.name} line {n + 1}: an incomplete append ({len(line)} bytes, cut by a "
+                                        f"crash); the next recorded event, e.g. `ilsa-study deviation DIR --kind technical --note ...`, "
+                                        f"moves it to {self.path.name}{TORN_SUFFIX}")
+                    else:
+                        problems.append(f"{self.path.name} line {n + 1}: not JSON")
                     return problems
                 if ev.get("seq") != n:
                     problems.append(f"{self.path.name} line {n + 1}: seq {ev.get('seq')} != {n}")

@@ -8,12 +8,11 @@ the file, the key and what is allowed, which the CLI prints with exit code 2.
 
 from __future__ import annotations
 
-import math
 import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args, get_origin
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 from ilsa.conditions import CONDITIONS
 from ilsa.exceptions import ConfigError
@@ -30,7 +29,9 @@ ABLATION_VARIANTS = ("ilsa", "static", "A", "B1", "B2", "B3", "B4", "C1", "C2")
 
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+    # allow_inf_nan=False: a nan or inf float is refused as "Input should be a finite number" (before
+    # any range check, which would otherwise report nan as out of range)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
 class StudySection(_Model):
@@ -89,6 +90,10 @@ class GroupSection(_Model):
         return v
 
 
+def _repeats(v: list[str]) -> str:
+    return ", ".join(repr(n) for n in dict.fromkeys(n for n in v if v.count(n) > 1))
+
+
 class AllocationSection(_Model):
     """[allocation]: the pre-generated permuted-block allocation table."""
 
@@ -111,6 +116,8 @@ class QuestionnaireSection(_Model):
         for n in v:
             if n not in LIKERT_ITEMS:
                 raise ValueError(f"unknown Likert item {n!r}; allowed: {', '.join(LIKERT_ITEMS)}")
+        if len(set(v)) != len(v):
+            raise ValueError(f"Likert items repeat: {_repeats(v)}; each item may be asked once")
         return v
 
     @field_validator("scale")
@@ -145,6 +152,10 @@ class ModelSection(_Model):
         allowed = _variant_names()
         if v not in allowed:
             raise ValueError(f"unknown variant {v!r}; allowed: {', '.join(allowed)}")
+        updating = _variant_names(updating=True)
+        if v not in updating:
+            raise ValueError(f"variant {v!r} never updates the model; allowed: {', '.join(updating)} "
+                             "(for no updates use the `static` condition)")
         return v
 
 
@@ -184,6 +195,12 @@ class SimSection(_Model):
     def _ratio(self) -> SimSection:
         if self.control_dt < self.physics_dt:
             raise ValueError(f"control_dt {self.control_dt} must be >= physics_dt {self.physics_dt}")
+        from ilsa.sim.env import SimConfig  # the simulator's own check (MuJoCo's import: ~0.1 s)
+
+        try:
+            SimConfig(physics_dt=self.physics_dt, control_dt=self.control_dt)
+        except ConfigError as e:
+            raise ValueError(str(e)) from None
         return self
 
 
@@ -216,13 +233,14 @@ class AblationSection(_Model):
         return v
 
 
-def _variant_names() -> list[str]:
+def _variant_names(updating: bool = False) -> list[str]:
+    """The variant names; `updating`: only those that update the model (not `static`)."""
     try:
         from ilsa.variants import VARIANTS  # type: ignore[attr-defined]
 
-        return list(VARIANTS.names())
+        return [n for n in VARIANTS.names() if not updating or VARIANTS.get(n).updates]
     except (ImportError, AttributeError):
-        return list(ABLATION_VARIANTS)
+        return [n for n in ABLATION_VARIANTS if not updating or n != "static"]
 
 
 class Protocol(_Model):
@@ -242,6 +260,31 @@ class Protocol(_Model):
     logging: LoggingSection = LoggingSection()
     ablation: AblationSection | None = None
 
+    @field_validator("groups")
+    @classmethod
+    def _distinct_groups(cls, v: dict[str, GroupSection]) -> dict[str, GroupSection]:
+        seen: dict[tuple[str, ...], str] = {}
+        for g, sec in v.items():
+            key = tuple(sorted(sec.conditions))  # both orders are cells anyway: the set is what counts
+            if key in seen:
+                raise ValueError(
+                    f"groups {seen[key]!r} and {g!r} have the same conditions {sorted(sec.conditions)}; "
+                    "each group must compare a different set of conditions")
+            seen[key] = g
+        return v
+
+    @field_validator("groups", "ablation")
+    @classmethod
+    def _applies_to_kind(cls, v: Any, info: ValidationInfo) -> Any:
+        kind = info.data["study"].kind if "study" in info.data else None
+        if info.field_name == "ablation" and v is not None and kind == "user_study":
+            raise ValueError('the [ablation] table applies only to ablation protocols (study.kind = "ablation"); '
+                             "this is a user_study")
+        if info.field_name == "groups" and v and kind == "ablation":
+            raise ValueError('[groups.NAME] tables apply only to user_study protocols (study.kind = "user_study"); '
+                             f"this is an ablation (got groups {', '.join(v)})")
+        return v
+
     @model_validator(mode="after")
     def _consistent(self) -> Protocol:
         if self.study.kind == "user_study":
@@ -252,6 +295,11 @@ class Protocol(_Model):
                 raise ValueError(
                     f"allocation.block_size {self.allocation.block_size} must be a multiple of the "
                     f"{cells} group x order cells")
+            if self.allocation.slots % self.allocation.block_size:
+                raise ValueError(
+                    f"allocation.slots {self.allocation.slots} must be a multiple of allocation.block_size "
+                    f"{self.allocation.block_size} (whole permuted blocks; a cut block leaves some of the "
+                    f"{cells} group x order cells short)")
             if self.questionnaire.after_trial > self.tasks.trials_per_block:
                 raise ValueError(
                     f"questionnaire.after_trial {self.questionnaire.after_trial} exceeds "
@@ -340,11 +388,7 @@ def load_protocol(path: str | Path) -> Protocol:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"protocol {path}: invalid TOML: {e}".replace("\n", " ")) from None
-    proto = parse_protocol(data, path)
-    for f in ("timeout_s",):
-        if not math.isfinite(getattr(proto.tasks, f)):
-            raise ConfigError(f"protocol {path}: key 'tasks.{f}' must be finite")
-    return proto
+    return parse_protocol(data, path)
 
 
 def protocol_dict(p: Protocol) -> dict:

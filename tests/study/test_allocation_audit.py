@@ -8,7 +8,7 @@ from collections import Counter
 
 import pytest
 
-from ilsa.exceptions import ConfigError, StudyError
+from ilsa.exceptions import ConfigError, DataError, StudyError
 from study.allocation import balance, generate_table, next_slot, table_sha256, table_to_json
 from ilsa.atomic import canonical_json, sha256_file, write_json_atomic
 from study.audit import GENESIS, AuditLog, EventType
@@ -60,6 +60,28 @@ def test_audit_events_chain_by_hash_and_a_changed_byte_breaks_the_chain(tmp_path
     log.path.write_bytes(raw.replace(b"PAAAAAA", b"PAAAAAB", 1))
     problems = log.verify()
     assert any("hash does not match" in p for p in problems)
+
+
+def test_an_append_cut_by_a_crash_is_moved_aside_and_the_chain_goes_on(tmp_path):
+    log = AuditLog(tmp_path / "audit.jsonl")
+    for k in range(3):
+        log.append(EventType.DEVIATION, {"kind": "other", "note": f"n{k}"})
+    intact = log.path.read_bytes()
+    with open(log.path, "ab") as f:
+        f.write(b'{"seq":3,"time_utc":"2026-12-15T0')  # a kill mid-write: no newline, no event
+    assert [e["seq"] for e in log.events()] == [0, 1, 2]  # readers see the complete events
+    [problem] = log.verify()
+    assert "line 4: an incomplete append (33 bytes, cut by a crash)" in problem
+    ev = log.append(EventType.DEVIATION, {"kind": "technical", "note": "after the crash"})
+    events = log.events()
+    assert [e["type"] for e in events[3:]] == ["audit_tail_recovered", "deviation"] and ev["seq"] == 4
+    assert events[3]["data"]["bytes"] == 33 and events[3]["data"]["kept_in"] == "audit.jsonl.torn"
+    assert log.path.read_bytes().startswith(intact) and log.verify() == []
+    assert (tmp_path / "audit.jsonl.torn").read_bytes() == b'{"seq":3,"time_utc":"2026-12-15T0\n'
+    # a damaged complete line is not a cut append: it is left alone and refused
+    log.path.write_bytes(intact + b"garbage\n")
+    with pytest.raises(DataError, match="last line is not JSON"):
+        log.append(EventType.DEVIATION, {"kind": "other", "note": "x"})
 
 
 def test_a_correction_is_a_new_event_pointing_at_the_old_one(tmp_path):
