@@ -24,10 +24,47 @@ app = typer.Typer(
 from study.commands import analysis_cmds, learning, pipeline_cmds, study_cmds  # noqa: E402,F401
 
 
+def _given_value(opts: list[str], argv: list[str]) -> str | None:
+    """The value given on the command line for an option spelled any of `opts` (the last wins)."""
+    found = None
+    for i, tok in enumerate(argv):
+        for o in opts:
+            if tok == o and i + 1 < len(argv):
+                found = argv[i + 1]
+            elif tok.startswith(o + "="):
+                found = tok[len(o) + 1:]
+    return found
+
+
+def usage_line(e: Exception, argv: list[str]) -> str:
+    """A Click/Typer usage error as one line, naming the value given and where to read more."""
+    ctx = getattr(e, "ctx", None)
+    where = f" (see `{ctx.command_path} --help`)" if ctx is not None else ""
+    param = getattr(e, "param", None)
+    opts = list(getattr(param, "opts", None) or [])
+    value = _given_value(opts, argv) if opts and getattr(param, "param_type_name", "") == "option" else None
+    if value is not None and hasattr(e, "message"):
+        return f"error: invalid value {value!r} for {opts[-1]}: {e.message}{where}"
+    return f"error: {e.format_message()}{where}"  # type: ignore[attr-defined]
+
+
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point: every error is one line on stderr (usage errors and
+    `IlsaError` exit 2, file-system refusals 1, an interrupt 130)."""
     try:
-        app()
+        rv = app(prog_name="ilsa-study", standalone_mode=False)
+        sys.exit(rv if isinstance(rv, int) else 0)
+    except typer.Abort:
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)
+    except typer.TyperException as e:  # Click's usage errors (bad option, value, missing argument)
+        if type(e).__name__ == "NoArgsIsHelpError":  # `ilsa-study` alone: the help, as Typer shows it
+            e.show()  # type: ignore[attr-defined]
+            sys.exit(2)
+        if not hasattr(e, "format_message"):
+            raise
+        print(usage_line(e, sys.argv[1:]), file=sys.stderr)
+        sys.exit(getattr(e, "exit_code", 2))
     except IlsaError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)

@@ -1,0 +1,31 @@
+"""The console entry point turns Click/Typer usage errors into one line that names the value."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+CLI = [sys.executable, "-c", "from study.cli import main; main()"]
+
+
+@pytest.mark.parametrize(("args", "line"), [
+    (["analyze", "x", "--out", "y", "--jobs", "0"],
+     "error: invalid value '0' for --jobs: Input should be greater than or equal to 1 (see `ilsa-study analyze --help`)"),
+    (["init", "x", "--seed=abc"], "error: invalid value 'abc' for --seed: Input should be a valid integer"),
+    (["analyze", "x", "--bogus"], "error: No such option: --bogus"),
+    (["nosuchcmd"], "error: No such command 'nosuchcmd'."),
+])
+def test_a_usage_error_is_one_line_naming_the_value_with_exit_code_2(args, line):
+    r = subprocess.run(CLI + args, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert r.stdout == "" and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert r.stderr.startswith(line), r.stderr
+
+
+def test_help_and_exit_codes_of_commands_pass_through(tmp_path):
+    r = subprocess.run(CLI + ["analyze", "--help"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "--out" in r.stdout
+    r = subprocess.run(CLI + ["verify", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr.startswith("error: ") and len(r.stderr.strip().splitlines()) == 1, r.stderr
