@@ -164,7 +164,9 @@ def _write_new_study(paths: StudyPaths, protocol: Any, protocol_path: str | Path
     proto_bytes = Path(protocol_path).read_bytes()
     write_bytes_atomic(paths.protocol, proto_bytes)
     cells = protocol.allocation_cells()
-    slots = protocol.allocation.slots if protocol.study.kind == "user_study" else max(1, protocol.allocation.slots)
+    # an ablation enrols one run per experiment: its table holds at least that many slots
+    slots = (protocol.allocation.slots if protocol.study.kind == "user_study"
+             else max(1, protocol.allocation.slots, protocol.ablation.experiments))  # type: ignore[union-attr]
     block = protocol.allocation.block_size if protocol.study.kind == "user_study" else 1
     table = alloc.generate_table(cells, slots, block, seed)
     doc = alloc.table_to_json(table, seed, block)

@@ -124,3 +124,14 @@ def test_demo_refuses_a_non_empty_directory_in_one_line(tmp_path):
     r = runner.invoke(app, ["demo", str(d), "--cache", str(tmp_path / "c")])
     assert r.exit_code != 0
     assert (d / "keep.txt").read_text() == "data"
+
+
+def test_an_ablation_with_more_experiments_than_slots_gets_a_slot_for_each(tmp_path):
+    from study.management import init_study
+
+    text = (Path(__file__).parents[2] / "protocols" / "ablation.toml").read_text()
+    p = tmp_path / "abl.toml"
+    p.write_text(text.replace("experiments = 5", "experiments = 45"))
+    assert "experiments = 45" in p.read_text()
+    init_study(tmp_path / "s", p, make_base_model=lambda task, out: out.write_bytes(b"not run"))
+    assert len(json.loads((tmp_path / "s" / "allocation.json").read_text())["slots"]) >= 45  # protocol slots: 40
