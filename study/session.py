@@ -568,6 +568,9 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
         if recorder is not None:
             recorder.flush()
         raise
+    end_line = getattr(operator, "end_status_line", None)
+    if end_line is not None:  # the keyboard's live status line ends before the trial's summary
+        end_line()
     if result.summary.aborted:  # the operator quit: keep the log as an aborted attempt, stop
         logger.finish(result.summary)
         if recorder is not None:

@@ -67,6 +67,7 @@ class KeyboardOperator:
                                 "(run it in a terminal or under tmux, or use --operator sim)")
         self.out = out if out is not None else sys.stderr
         self.hold_s, self.magnitude, self.realtime, self.status = hold_s, magnitude, realtime, status
+        self._status_open = False  # a status line is on screen, not yet ended
         self._saved: list | None = None
         self._held_until = np.zeros(3)  # [s, monotonic] per axis
         self._sign = np.zeros(3)
@@ -91,9 +92,14 @@ class KeyboardOperator:
 
             termios.tcsetattr(self.fd, termios.TCSADRAIN, self._saved)
             self._saved = None
-            if self.status:
-                self.out.write("\n")
-                self.out.flush()
+            self.end_status_line()
+
+    def end_status_line(self) -> None:
+        """End the status line (once) so that what is printed next starts on a line of its own."""
+        if self.status and self._status_open:
+            self.out.write("\n")
+            self.out.flush()
+        self._status_open = False
 
     def __del__(self) -> None:  # a crash must not leave the terminal without echo
         try:
@@ -167,3 +173,4 @@ class KeyboardOperator:
                 f"exec={executed:<6} ee=({p[0]:+.3f},{p[1]:+.3f},{p[2]:+.3f}) | {HELP}")
         self.out.write(line)
         self.out.flush()
+        self._status_open = True

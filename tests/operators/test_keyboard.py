@@ -97,3 +97,18 @@ def test_without_a_terminal_the_keyboard_operator_says_so(tmp_path):
     with open(tmp_path / "f", "w+") as f:
         with pytest.raises(OperatorError, match="the keyboard operator needs a terminal, but its input is not a TTY"):
             KeyboardOperator(fd=f.fileno())
+
+
+def test_the_status_line_is_ended_once_before_anything_else_is_printed():
+    import io
+
+    op = object.__new__(KeyboardOperator)  # no terminal needed: only the status line's bookkeeping
+    op.status, op.out, op._saved, op._status_open = True, io.StringIO(), None, False
+    op.end_status_line()
+    assert op.out.getvalue() == ""  # nothing shown yet: nothing to end
+    op.out.write("\r[teleop] t=   1.0s ...")
+    op._status_open = True
+    op.end_status_line()
+    op.end_status_line()
+    op.close()
+    assert op.out.getvalue() == "\r[teleop] t=   1.0s ...\n"
