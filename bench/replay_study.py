@@ -33,6 +33,7 @@ import numpy as np
 from scipy.stats import wilcoxon
 
 from ilsa.arbitration import Arbiter
+from ilsa.exceptions import IlsaError
 from ilsa.policy import Policy
 from ilsa.tasks import get_task
 from ilsa.trial import run_trial
@@ -129,7 +130,10 @@ def main() -> None:
         except (OSError, ValueError) as e:
             sys.exit(f"error: cannot read --against {a.against!r}: {e}")
     t0 = time.perf_counter()
-    rows = replay(a.study, set(a.tasks.split(",")), set(a.conditions.split(",")))
+    try:
+        rows = replay(a.study, set(a.tasks.split(",")), set(a.conditions.split(",")))
+    except IlsaError as e:  # not a study, a damaged state file, an unknown name: one line
+        sys.exit(f"error: {e}")
     if a.json:
         with open(a.json, "w") as f:
             json.dump(rows, f, indent=1)

@@ -24,6 +24,7 @@ one thread, so a run repeats exactly.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -32,6 +33,7 @@ import torch
 
 from ilsa.arbitration import COSINE_THRESHOLD, POLICY_STILL, cosine
 from ilsa.checkpoint import load_checkpoint
+from ilsa.exceptions import IlsaError
 from ilsa.model import model_config_from_spec
 from ilsa.policy import Policy
 from ilsa.tasks import get_task
@@ -114,8 +116,11 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=None)
     args = ap.parse_args()
     torch.set_num_threads(1)
-    scores, walls = agreement_curves(args.study, args.task, args.model, args.variant, args.participants,
-                                     args.finetune_lr, args.epochs, log=lambda s: print(s, flush=True))
+    try:
+        scores, walls = agreement_curves(args.study, args.task, args.model, args.variant, args.participants,
+                                         args.finetune_lr, args.epochs, log=lambda s: print(s, flush=True))
+    except IlsaError as e:  # not a study, an unknown task or variant: one line
+        sys.exit(f"error: {e}")
     lr = "default" if args.finetune_lr is None else f"{args.finetune_lr:g}"
     ep = "default" if args.epochs is None else args.epochs
     print(f"{args.task} model {args.model} variant {args.variant} lr {lr} epochs {ep}, {len(scores)} participants: "

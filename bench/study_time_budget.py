@@ -8,7 +8,9 @@ override (user) or without input (idle), split by where the tool centre point wa
 - `target`: within `--near` of the phase target (the final approach: grasps, the pour);
 - `transit`: anywhere else.
 
-Reads only the MCAP trial logs (`study.logs.mcap_log`), so it works on any finished study.
+Reads only the MCAP trial logs (`study.logs.mcap_log`), so it works on any finished study. Logs
+cut by a crash, damaged or aborted are skipped (as `analyze` excludes them) and named on stderr.
+The time is the sum of the logged steps' intervals: within a step or two of `completion_time_s`.
 
     python bench/study_time_budget.py STUDY [--tasks cereal,pill] [--conditions static,ilsa]
         [--trials 1,4] [--near 0.06] [--summary]
@@ -21,10 +23,12 @@ from __future__ import annotations
 
 import argparse
 import collections
+import sys
 from pathlib import Path
 
 import numpy as np
 
+from ilsa.exceptions import DataError
 from ilsa.tasks import get_task
 from ilsa.state import SLICES
 from ilsa.tasks.base import Layout
@@ -49,7 +53,14 @@ def budget(study: str | Path, tasks: list[str], conditions: list[str], trials: l
     secs: dict = collections.defaultdict(float)
     n: collections.Counter = collections.Counter()
     for path in iter_trial_logs(Path(study)):
-        log = read_trial(path)
+        try:
+            log = read_trial(path)
+        except DataError as e:
+            print(f"skipped: {e}", file=sys.stderr)
+            continue
+        if log.recovered or log.aborted or log.summary is None:  # as `analyze` excludes them
+            print(f"skipped: {path} (cut, damaged or aborted: not a whole trial)", file=sys.stderr)
+            continue
         m = log.metadata
         if (m["task"] not in tasks or m["condition"] not in conditions or m["trial"] not in trials
                 or m.get("study_kind") == "ablation"):
@@ -74,6 +85,8 @@ def main() -> None:
     ap.add_argument("--near", type=float, default=0.06, help="[m] distance to the phase target counted as 'target'")
     ap.add_argument("--summary", action="store_true", help="one row per task, condition and trial")
     args = ap.parse_args()
+    if not (Path(args.study) / "study.json").is_file():
+        raise SystemExit(f"error: {args.study!r} is not a study directory (no study.json)")
     secs, n = budget(args.study, args.tasks.split(","), args.conditions.split(","),
                      [int(k) for k in args.trials.split(",")], args.near)
     if not n:
