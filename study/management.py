@@ -269,11 +269,136 @@ def enroll(root: str | Path, staff: str, consent_form_version: str | None = None
 
 
 # ----------------------------------------------------------------------------------------- status
-def participant_states(study: Study) -> list[dict]:
-    """Every participant's session state, in enrolment order."""
-    from study.session import load_state
+STATE_KEYS: dict[str, type | tuple[type, ...]] = {
+    "participant": str, "group": str, "order": list, "seed": int, "status": str, "blocks": list}
+"""Keys every participant state file must have (what `status` and the session runner read), with their types."""
+BLOCK_KEYS: dict[str, type | tuple[type, ...]] = {
+    "key": str, "condition": str, "task": str, "dir_name": str, "layout_seed": int, "trials": int,
+    "completed": list, "updates_done": int, "questionnaire_done": bool, "aborted_attempts": dict,
+    "variant": (str, type(None)), "experiment": (int, type(None)), "checkpoint": (str, type(None))}
+"""Keys every block of a state file must have, with their types."""
+STATE_STATUSES = ("enrolled", "in_progress", "completed")
 
-    return [load_state(study.paths, pid) for pid in enrolled_ids(study)]
+
+def _keys_problem(d: dict, keys: dict[str, type | tuple[type, ...]], where: str) -> str | None:
+    """The first key of `keys` that `d` lacks or holds with another type (a bool is no int)."""
+    for key, kind in keys.items():
+        if key not in d:
+            return f"{where}has no {key!r} key"
+        if not isinstance(d[key], kind) or (kind is int and isinstance(d[key], bool)):
+            return f"{where}has a {key!r} of type {type(d[key]).__name__}"
+    return None
+
+
+def _state_problem(state: Any, pid: str) -> str | None:
+    """What is wrong with a parsed state file's content (None when it is usable)."""
+    if not isinstance(state, dict):
+        return f"holds a JSON {type(state).__name__}, not an object"
+    if (problem := _keys_problem(state, STATE_KEYS, "")) is not None:
+        return problem
+    if state["participant"] != pid:
+        return f"belongs to participant {state['participant']!r}, not {pid!r}"
+    if state["status"] not in STATE_STATUSES:
+        return f"has status {state['status']!r}; allowed: {', '.join(STATE_STATUSES)}"
+    for i, block in enumerate(state["blocks"]):
+        if not isinstance(block, dict):
+            return f"block {i} is not an object"
+        if (problem := _keys_problem(block, BLOCK_KEYS, f"block {i} ")) is not None:
+            return problem
+        if not all(isinstance(k, int) and not isinstance(k, bool) for k in block["completed"]):
+            return f"block {i} has a 'completed' list that is not trial numbers"
+    return None
+
+
+def read_participant_state(paths: StudyPaths, pid: str, enrolled: bool | None = None) -> dict:
+    """Participant `pid`'s state file, checked; a one-line StudyError/DataError naming the file if it
+    is missing, unreadable, not JSON or lacks a key the session needs.
+
+    `enrolled`: whether the audit trail records the participant's enrolment (None: read it here), so
+    a missing file of an enrolled participant is told apart from an unknown participant.
+    """
+    p = paths.state(pid)
+    if not p.exists():
+        if enrolled is None:
+            try:
+                enrolled = pid in [e["data"].get("participant") for e in AuditLog(paths.audit).events(EventType.ENROLMENT)]
+            except (DataError, AttributeError, KeyError, TypeError):
+                enrolled = False
+        if enrolled:
+            raise DataError(f"{p} is missing, although the audit trail records the enrolment of "
+                            f"{pid}; restore the state file from a backup (its session cannot run without it)")
+        raise StudyError(f"unknown participant {pid!r} (no {p.relative_to(paths.root)}); enrol with `ilsa-study enroll`")
+    try:
+        state = json.loads(p.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DataError(f"{p} is damaged (not JSON: {e})") from None
+    except OSError as e:
+        raise DataError(f"{p} cannot be read ({e.strerror or e})") from None
+    problem = _state_problem(state, pid)
+    if problem is not None:
+        raise DataError(f"{p} is damaged: it {problem}")
+    return state
+
+
+@dataclass
+class ParticipantRecord:
+    """One enrolled participant as `status` and `verify` see it: the state, or why it cannot be read."""
+
+    participant: str
+    state: dict | None
+    problem: str | None
+
+
+def participant_records(study: Study) -> list[ParticipantRecord]:
+    """Every enrolled participant, in enrolment order; a missing or damaged state file is reported
+    in its record (`problem`) instead of stopping the others."""
+    out = []
+    for pid in dict.fromkeys(enrolled_ids(study)):
+        try:
+            out.append(ParticipantRecord(pid, read_participant_state(study.paths, pid, enrolled=True), None))
+        except (DataError, StudyError) as e:
+            out.append(ParticipantRecord(pid, None, str(e)))
+    return out
+
+
+def participant_states(study: Study, problems: list[str] | None = None) -> list[dict]:
+    """Every readable participant's session state, in enrolment order.
+
+    A participant whose state file is missing or damaged is left out (so the others can still be
+    seen and run): its one-line problem is appended to `problems`, or, when no list is given,
+    printed to stderr as a warning.
+    """
+    import sys
+
+    states = []
+    for rec in participant_records(study):
+        if rec.state is not None:
+            states.append(rec.state)
+        elif problems is not None:
+            problems.append(rec.problem or f"{rec.participant}: state unreadable")
+        else:
+            print(f"warning: {rec.participant} left out: {rec.problem}", file=sys.stderr)
+    return states
+
+
+def next_step(state: dict, protocol: Protocol) -> str:
+    """What a resumed session of `state` does first, in the session runner's order (see
+    `study.session.run_session`): a trial, a model update left unfinished, or a questionnaire."""
+    from study.session import updates_model
+
+    if state.get("status") == "completed":
+        return "-"
+    for block in state["blocks"]:
+        for k in range(1, block["trials"] + 1):
+            if k not in block["completed"]:
+                return f"{block['key']} trial {k}"
+            last_of_ablation = protocol.study.kind == "ablation" and k == block["trials"]
+            if not last_of_ablation and block["updates_done"] < k and updates_model(block):
+                return f"{block['key']} model update after trial {k}"
+            if (protocol.study.kind == "user_study" and k == protocol.questionnaire.after_trial
+                    and not block["questionnaire_done"]):
+                return f"{block['key']} questionnaire"
+    return "-"
 
 
 def progress_of(state: dict) -> tuple[int, int]:
@@ -311,7 +436,31 @@ def verify_study(root: str | Path) -> VerifyReport:
     created = [e for e in events if e["type"] == EventType.ALLOCATION_GENERATED.value]
     if created and created[0]["data"]["sha256"] != study.record["allocation_sha256"]:
         problems.append("study.json's allocation SHA-256 differs from the audit trail's")
+    problems += _state_file_problems(study, events)
     return VerifyReport(n, len(study.audit.events()) if not study.audit.verify() else 0, problems)
+
+
+def _state_file_problems(study: Study, events: list[dict]) -> list[str]:
+    """Every enrolled participant's state file must exist and be readable (`read_participant_state`).
+    With a broken audit chain (`events` empty) the state files present on disk are checked instead."""
+    if events:
+        ids = list(dict.fromkeys(e["data"].get("participant") for e in events
+                                 if e["type"] == EventType.ENROLMENT.value and isinstance(e.get("data"), dict)))
+        enrolled = True
+    else:
+        root = study.paths.participants
+        ids = sorted(d.name for d in root.iterdir() if PARTICIPANT_ID_RE.match(d.name)) if root.is_dir() else []
+        enrolled = None
+    problems = []
+    for pid in ids:
+        if not isinstance(pid, str) or not PARTICIPANT_ID_RE.match(pid):
+            problems.append(f"{study.paths.audit.name}: an enrolment names participant {pid!r}, not an ID")
+            continue
+        try:
+            read_participant_state(study.paths, pid, enrolled=enrolled)
+        except (DataError, StudyError) as e:
+            problems.append(str(e))
+    return problems
 
 
 def record_deviation(root: str | Path, participant: str | None, note: str, kind: str = "other",

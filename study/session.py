@@ -124,13 +124,11 @@ def save_state(paths: StudyPaths, state: dict) -> None:
 
 
 def load_state(paths: StudyPaths, pid: str) -> dict:
-    p = paths.state(pid)
-    if not p.exists():
-        raise StudyError(f"unknown participant {pid!r} (no {p.relative_to(paths.root)}); enrol with `ilsa-study enroll`")
-    try:
-        return json.loads(p.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise DataError(f"{p} is damaged ({e})") from None
+    """The participant's state file, checked (`study.management.read_participant_state`): a missing,
+    damaged or incomplete file is a one-line error naming it."""
+    from study.management import read_participant_state
+
+    return read_participant_state(paths, pid)
 
 
 # -------------------------------------------------------------------------------- learning adapters
@@ -357,7 +355,7 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
     except KeyboardInterrupt:
         audit.append(EventType.SESSION_END, {"participant": pid, "status": "interrupted"})
         raise SessionInterrupted(f"session of {pid} interrupted; continue with "
-                                 f"`ilsa-study session {root} --participant {pid} --operator {opts.operator} --resume`") from None
+                                 f"`ilsa-study session {paths.root} --participant {pid} --operator {opts.operator} --resume`") from None
     except SessionInterrupted:
         audit.append(EventType.SESSION_END, {"participant": pid, "status": "interrupted"})
         raise

@@ -111,22 +111,34 @@ def status(directory: Annotated[Path, typer.Argument(help="study directory")]) -
     from rich.console import Console
     from rich.table import Table
 
-    from study.management import open_study, participant_states, progress_of
+    from ilsa.exceptions import IlsaError
+    from study.management import next_step, open_study, participant_records, progress_of
 
     study = open_study(directory)
-    states = participant_states(study)
+    records = participant_records(study)
     table = Table(title=f"{study.protocol.study.name} ({study.paths.root})")
     for col in ("participant", "group", "order", "status", "trials", "next"):
         table.add_column(col)
-    for s in states:
+    for rec in records:
+        s = rec.state
+        if s is None:  # a missing or damaged state file: shown, and the others still listed
+            table.add_row(rec.participant, "?", "?", "[red]state missing[/]" if " is missing, " in (rec.problem or "")
+                          else "[red]damaged[/]", "?", "-")
+            continue
         done, total = progress_of(s)
-        nxt = next((f"{b['key']} trial {min(set(range(1, b['trials'] + 1)) - set(b['completed']))}"
-                    for b in s["blocks"] if len(b["completed"]) < b["trials"]), "-")
-        table.add_row(s["participant"], s["group"], " -> ".join(s["order"]) if study.protocol.study.kind == "user_study"
-                      else f"{len(s['order'])} variants", s["status"], f"{done}/{total}", nxt)
+        try:
+            nxt = next_step(s, study.protocol)
+        except IlsaError as e:  # e.g. a block variant this software does not know
+            nxt = f"? ({str(e).splitlines()[0]})"
+        table.add_row(s["participant"], s["group"], " -> ".join(map(str, s["order"]))
+                      if study.protocol.study.kind == "user_study" else f"{len(s['order'])} variants",
+                      s["status"], f"{done}/{total}", nxt)
     Console().print(table)
+    for rec in records:
+        if rec.problem is not None:
+            typer.echo(f"{rec.participant}: {rec.problem}")
     slots = len(study.table())
-    typer.echo(f"{len(states)} enrolled, {slots - len(states)} allocation slots left")
+    typer.echo(f"{len(records)} enrolled, {slots - len(records)} allocation slots left")
 
 
 @app.command()
@@ -196,13 +208,42 @@ def correction(
     """Correct an audit event: a new `correction` event pointing at the old one (never a rewrite)."""
     from study.management import open_study
 
+    if not reason.strip():
+        raise ConfigError("a correction needs a non-empty --reason")
+    audit = open_study(directory).audit
+    events = audit.events()
+    if not 0 <= event < len(events):
+        raise ConfigError(f"no audit event {event}; valid: 0..{len(events) - 1}")
+    data = events[event].get("data")
+    data = data if isinstance(data, dict) else {}
+    allowed = ", ".join(sorted(data)) or "(none: the event has no data)"
     changes = {}
     for item in set_:
         if "=" not in item:
             raise ConfigError(f"--set {item!r} is not KEY=VALUE")
         k, v = item.split("=", 1)
-        changes[k.strip()] = v
-    if not reason.strip():
-        raise ConfigError("a correction needs a non-empty --reason")
-    ev = open_study(directory).audit.correction(event, reason, changes, staff=staff)
+        k = k.strip()
+        if not k:
+            raise ConfigError(f"--set {item!r} has an empty KEY; allowed keys of event {event} "
+                              f"({events[event].get('type')}): {allowed}")
+        if not _has_key(data, k):
+            raise ConfigError(f"--set {item!r}: event {event} ({events[event].get('type')}) has no key {k!r}; "
+                              f"allowed: {allowed} (a nested key as KEY.SUBKEY)")
+        if k in changes:
+            raise ConfigError(f"--set {k}=... is given twice; give each key once")
+        changes[k] = v
+    ev = audit.correction(event, reason, changes, staff=staff)
     typer.echo(f"correction recorded (audit event {ev['seq']} corrects {event})")
+
+
+def _has_key(data: dict, key: str) -> bool:
+    """Whether the `--set` KEY names a value of an audit event's data: a top-level key, or a dotted
+    path into nested objects (`summary.success` of a trial_end event)."""
+    if key in data:
+        return True
+    node: object = data
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return False
+        node = node[part]
+    return True
