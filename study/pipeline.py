@@ -49,6 +49,28 @@ def derive_protocol(proto: Protocol, **changes: dict) -> Protocol:
     return parse_protocol({k: v for k, v in d.items() if v is not None}, "<derived protocol>")
 
 
+def check_folder_arg(path: Path, what: str, new_study: bool = False) -> None:
+    """Refuse, in one line (ConfigError, exit 2), a folder argument that the work would only fail on
+    at its end: a file, a path through a file, a folder this user may not write in, or (with
+    `new_study`) a folder that is not empty. Checked before any pretraining or session runs."""
+    import os
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ConfigError(f"{what} {path} is a file; give a folder")
+    if new_study and path.is_dir() and any(p for p in path.iterdir() if p.name != ".study.lock"):
+        raise ConfigError(f"{what} {path} is not empty"
+                          + (" (it already holds a study)" if (path / "study.json").exists() else "")
+                          + "; give a new or empty folder")
+    near = path
+    while not near.exists() and near != near.parent:
+        near = near.parent  # the nearest existing folder: the missing ones are created
+    if not near.is_dir():
+        raise ConfigError(f"{what} {path} lies under {near}, which is a file, not a folder")
+    if not os.access(near, os.W_OK | os.X_OK):
+        raise ConfigError(f"{what} {path}: the folder {near} is not writable")
+
+
 def _init_with(root: Path, proto: Protocol, header: str, seed: int | None, base: Path | None,
                make_base_model: BaseMaker | None):
     from study.management import init_study
@@ -75,6 +97,7 @@ def run_ablation(root: str | Path, protocol_path: str | Path | None = None, task
     from study.simulate import run_sessions
 
     root = Path(root)
+    check_folder_arg(root, "the ablation directory", new_study=True)
     proto = load_protocol(protocol_path or shipped_protocol("ablation.toml"))
     if proto.study.kind != "ablation":
         raise ConfigError(f"protocol {protocol_path} is a {proto.study.kind}, not an ablation")
@@ -128,6 +151,8 @@ def run_demo(root: str | Path, cache: str | Path, participants: int = DEMO_PARTI
     from study.simulate import simulate_study
 
     root, cache = Path(root), Path(cache)
+    check_folder_arg(root, "the demo directory", new_study=True)  # before ~a minute of pretraining
+    check_folder_arg(cache, "--cache")
     make_base_model = make_base_model or _plain_pretrain(root)
     proto_path = Path(protocol_path or shipped_protocol("user_study.toml"))
     proto = load_protocol(proto_path)

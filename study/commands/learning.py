@@ -13,6 +13,24 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from study.cli import app
 
 
+def check_output_file(path: Path, flag: str, example: str = "out.file") -> None:
+    """Refuse, in one line (ConfigError, exit 2), an output file path that cannot be written: an
+    existing folder, a path through a file, or a folder this user may not write in."""
+    import os
+
+    from ilsa.exceptions import ConfigError
+
+    if path.is_dir():
+        raise ConfigError(f"{flag} {path} is a folder; give a file path (e.g. {path / example})")
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent  # the nearest existing folder: the missing ones are created on writing
+    if not parent.is_dir():
+        raise ConfigError(f"{flag} {path} lies under {parent}, which is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"{flag} {path}: the folder {parent} is not writable")
+
+
 @app.command()
 def pretrain(
     task: Annotated[str, typer.Option(help="Task to pretrain: cereal or pill.")],
@@ -33,6 +51,11 @@ def pretrain(
     from ilsa.tasks import get_task
     from ilsa.training import get_train_config, pretrain as run_pretrain
 
+    if seed < 0:
+        raise ConfigError(f"--seed must be >= 0, got {seed}")
+    check_output_file(out, "--out", f"{task}.pt")  # before any work: training must not end in a refused write
+    if save_data is not None:
+        check_output_file(save_data, "--save-data", f"{task}.npz")
     spec = get_task(task)
     mcfg = get_model_config(config)
     tcfg = get_train_config(recipe)
