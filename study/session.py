@@ -53,7 +53,15 @@ OPERATOR_CHOICES = ("sim", "keyboard", "gamepad")
 
 
 class SessionInterrupted(StudyError):
-    """The session stopped before the end (operator quit, Ctrl-C); continue with --resume."""
+    """The session stopped before the end (operator quit, Ctrl-C); continue with --resume.
+
+    `exit_code` is what the CLI exits with: 130 for an interruption (Ctrl-C, SIGTERM, the operator
+    or coordinator quitting), 0 for a stop that was asked for (`--max-trials`), 2 for a session
+    that cannot go on here (no terminal input)."""
+
+    def __init__(self, message: str, exit_code: int = 130) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
 
 
 # ------------------------------------------------------------------------------------------ plan
@@ -220,7 +228,7 @@ def _input_ask(item: str, prompt: str) -> str:
     try:
         return input(f"{prompt} [1 = strongly disagree .. 7 = strongly agree]: ")
     except EOFError:
-        raise SessionInterrupted("no terminal input for the questionnaire; resume with --resume") from None
+        raise SessionInterrupted("no terminal input for the questionnaire; resume with --resume", exit_code=2) from None
 
 
 # --------------------------------------------------------------------------------------- runner
@@ -333,7 +341,7 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
                 if k not in block["completed"]:
                     if opts.max_trials is not None and trials_run >= opts.max_trials:
                         raise SessionInterrupted(f"stopped after {trials_run} trials (--max-trials); "
-                                                 "continue with --resume")
+                                                 "continue with --resume", exit_code=0)
                     if opts.operator != "sim":
                         _between_trials(study, state, block, k, operator, opts, con)
                     _run_one_trial(study, state, bi, k, operator, robots, use_rerun, con, opts.pace)
@@ -430,7 +438,7 @@ def _input_prompt(text: str) -> str:
     try:
         return input(text)
     except EOFError:
-        raise SessionInterrupted("no terminal input; resume with --resume") from None
+        raise SessionInterrupted("no terminal input; resume with --resume", exit_code=2) from None
 
 
 def updates_model(block: dict) -> bool:

@@ -86,8 +86,17 @@ def session(
         raise ConfigError(f"unknown operator {operator!r}; valid: {', '.join(OPERATOR_CHOICES)}")
     if max_trials is not None and max_trials < 1:
         raise ConfigError(f"--max-trials must be >= 1, got {max_trials}")
-    run_session(directory, participant, SessionOptions(operator=operator, resume=resume, rerun=rerun,
-                                                       max_trials=max_trials, pace=pace))
+    from study.session import SessionInterrupted
+
+    try:
+        run_session(directory, participant, SessionOptions(operator=operator, resume=resume, rerun=rerun,
+                                                           max_trials=max_trials, pace=pace))
+    except SessionInterrupted as e:  # exit 0 for a stop asked for (--max-trials), 130 for Ctrl-C
+        if e.exit_code == 0:
+            typer.echo(str(e))
+            return
+        typer.echo(f"{'interrupted' if e.exit_code == 130 else 'error'}: {e}", err=True)
+        raise typer.Exit(e.exit_code) from None
 
 
 @app.command()

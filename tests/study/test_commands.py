@@ -222,12 +222,11 @@ def test_deviation_is_recorded_and_needs_a_known_participant(tmp_path):
 
 def test_a_started_session_needs_resume_and_a_finished_one_refuses(tmp_path):
     from ilsa.exceptions import StudyError
-    from study.session import SessionInterrupted
 
     d = init_teleop_study(tmp_path)
     pid = invoke("enroll", d).output.strip().splitlines()[-1]
-    with pytest.raises(SessionInterrupted, match="--max-trials"):
-        runner.invoke(app, ["session", str(d), "--participant", pid, "--max-trials", "1"], catch_exceptions=False)
+    r = runner.invoke(app, ["session", str(d), "--participant", pid, "--max-trials", "1"], catch_exceptions=False)
+    assert r.exit_code == 0 and "stopped after 1 trials (--max-trials)" in r.output  # asked for: not an error
     with pytest.raises(StudyError, match="continue it with --resume"):
         runner.invoke(app, ["session", str(d), "--participant", pid], catch_exceptions=False)
     assert invoke("session", d, "--participant", pid, "--resume").exit_code == 0

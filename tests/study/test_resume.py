@@ -92,7 +92,7 @@ def test_ctrl_c_closes_the_partial_log_as_aborted_and_resume_completes(tmp_path)
     _wait_for(lambda: t1.exists() and t1.stat().st_size > 20_000, 240, proc)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 2 and "--resume" in err and "Traceback" not in err
+    assert proc.returncode == 130 and "interrupted: " in err and "--resume" in err and "Traceback" not in err
     state = json.loads((d / "participants" / pid / "state.json").read_text())
     k = min(set(range(1, 3)) - set(state["blocks"][0]["completed"]))  # the trial Ctrl-C interrupted
     cut = tdir / f"trial{k}.mcap"

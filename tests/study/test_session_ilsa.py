@@ -141,10 +141,9 @@ def test_sigkill_mid_ilsa_session_resumes_with_the_last_completed_update(tmp_pat
 def test_an_update_cut_short_is_redone_from_the_logs_on_resume(tmp_path, base_dir):
     d = ilsa_study(tmp_path, base_dir, trials=2)
     pid = _invoke("enroll", d).output.strip().splitlines()[-1]
-    from study.session import SessionInterrupted
 
-    with pytest.raises(SessionInterrupted):
-        runner.invoke(app, ["session", str(d), "--participant", pid, "--max-trials", "1"], catch_exceptions=False)
+    r = runner.invoke(app, ["session", str(d), "--participant", pid, "--max-trials", "1"], catch_exceptions=False)
+    assert r.exit_code == 0, r.output
     state_p = d / "participants" / pid / "state.json"
     state = json.loads(state_p.read_text())
     assert state["blocks"][0]["updates_done"] == 1
