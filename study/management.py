@@ -64,7 +64,7 @@ def open_study(root: str | Path) -> Study:
         record = json.loads(paths.study.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as e:
         raise DataError(f"cannot read {paths.study}: {e}") from None
-    protocol = load_protocol(paths.protocol)
+    protocol = load_protocol(paths.protocol, new_study=False)  # valid when the study was made: it must still open
     return Study(paths, protocol, record, AuditLog(paths.audit))
 
 

@@ -90,6 +90,13 @@ class GroupSection(_Model):
         return v
 
 
+def _new_study(info: ValidationInfo) -> bool:
+    """Whether the rules for a new study apply: they do unless the protocol is an existing study's
+    copy being reopened (`load_protocol(..., new_study=False)`), which was valid when the study was
+    made and must still open, be analysed and resume."""
+    return bool((info.context or {}).get("new_study", True))
+
+
 def _repeats(v: list[str]) -> str:
     return ", ".join(repr(n) for n in dict.fromkeys(n for n in v if v.count(n) > 1))
 
@@ -112,11 +119,11 @@ class QuestionnaireSection(_Model):
 
     @field_validator("items")
     @classmethod
-    def _known_items(cls, v: list[str]) -> list[str]:
+    def _known_items(cls, v: list[str], info: ValidationInfo) -> list[str]:
         for n in v:
             if n not in LIKERT_ITEMS:
                 raise ValueError(f"unknown Likert item {n!r}; allowed: {', '.join(LIKERT_ITEMS)}")
-        if len(set(v)) != len(v):
+        if len(set(v)) != len(v) and _new_study(info):
             raise ValueError(f"Likert items repeat: {_repeats(v)}; each item may be asked once")
         return v
 
@@ -148,12 +155,12 @@ class ModelSection(_Model):
 
     @field_validator("update_variant")
     @classmethod
-    def _known_variant(cls, v: str) -> str:
+    def _known_variant(cls, v: str, info: ValidationInfo) -> str:
         allowed = _variant_names()
         if v not in allowed:
             raise ValueError(f"unknown variant {v!r}; allowed: {', '.join(allowed)}")
         updating = _variant_names(updating=True)
-        if v not in updating:
+        if v not in updating and _new_study(info):
             raise ValueError(f"variant {v!r} never updates the model; allowed: {', '.join(updating)} "
                              "(for no updates use the `static` condition)")
         return v
@@ -192,9 +199,11 @@ class SimSection(_Model):
     control_dt: float = Field(default=0.05, gt=0, le=1.0, description="control period [s] (20 Hz)")
 
     @model_validator(mode="after")
-    def _ratio(self) -> SimSection:
+    def _ratio(self, info: ValidationInfo) -> SimSection:
         if self.control_dt < self.physics_dt:
             raise ValueError(f"control_dt {self.control_dt} must be >= physics_dt {self.physics_dt}")
+        if not _new_study(info):
+            return self
         from ilsa.sim.env import SimConfig  # the simulator's own check (MuJoCo's import: ~0.1 s)
 
         try:
@@ -262,7 +271,9 @@ class Protocol(_Model):
 
     @field_validator("groups")
     @classmethod
-    def _distinct_groups(cls, v: dict[str, GroupSection]) -> dict[str, GroupSection]:
+    def _distinct_groups(cls, v: dict[str, GroupSection], info: ValidationInfo) -> dict[str, GroupSection]:
+        if not _new_study(info):
+            return v
         seen: dict[tuple[str, ...], str] = {}
         for g, sec in v.items():
             key = tuple(sorted(sec.conditions))  # both orders are cells anyway: the set is what counts
@@ -276,6 +287,8 @@ class Protocol(_Model):
     @field_validator("groups", "ablation")
     @classmethod
     def _applies_to_kind(cls, v: Any, info: ValidationInfo) -> Any:
+        if not _new_study(info):
+            return v
         kind = info.data["study"].kind if "study" in info.data else None
         if info.field_name == "ablation" and v is not None and kind == "user_study":
             raise ValueError('the [ablation] table applies only to ablation protocols (study.kind = "ablation"); '
@@ -286,7 +299,7 @@ class Protocol(_Model):
         return v
 
     @model_validator(mode="after")
-    def _consistent(self) -> Protocol:
+    def _consistent(self, info: ValidationInfo) -> Protocol:
         if self.study.kind == "user_study":
             if not self.groups:
                 raise ValueError("a user_study needs at least one [groups.NAME] table")
@@ -295,7 +308,7 @@ class Protocol(_Model):
                 raise ValueError(
                     f"allocation.block_size {self.allocation.block_size} must be a multiple of the "
                     f"{cells} group x order cells")
-            if self.allocation.slots % self.allocation.block_size:
+            if self.allocation.slots % self.allocation.block_size and _new_study(info):
                 raise ValueError(
                     f"allocation.slots {self.allocation.slots} must be a multiple of allocation.block_size "
                     f"{self.allocation.block_size} (whole permuted blocks; a cut block leaves some of the "
@@ -367,16 +380,19 @@ def _one_line(path: Path, err: ValidationError) -> str:
     return f"protocol {path}: key {key!r}: {msg}{got_s}".replace("\n", " ")
 
 
-def parse_protocol(data: dict, source: str | Path = "<protocol>") -> Protocol:
-    """Validate an already-parsed TOML mapping; raises ConfigError (one line) on any problem."""
+def parse_protocol(data: dict, source: str | Path = "<protocol>", new_study: bool = True) -> Protocol:
+    """Validate an already-parsed TOML mapping; raises ConfigError (one line) on any problem.
+    `new_study=False` (an existing study's copy) skips the rules added for new studies since it
+    may have been made (see `_new_study`)."""
     try:
-        return Protocol.model_validate(data)
+        return Protocol.model_validate(data, context={"new_study": new_study})
     except ValidationError as err:
         raise ConfigError(_one_line(Path(source), err)) from None
 
 
-def load_protocol(path: str | Path) -> Protocol:
-    """Read and validate a protocol TOML file; raises ConfigError (one line) naming file and key."""
+def load_protocol(path: str | Path, new_study: bool = True) -> Protocol:
+    """Read and validate a protocol TOML file; raises ConfigError (one line) naming file and key.
+    `new_study=False` for the copy inside an existing study (`open_study`)."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -388,7 +404,7 @@ def load_protocol(path: str | Path) -> Protocol:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"protocol {path}: invalid TOML: {e}".replace("\n", " ")) from None
-    return parse_protocol(data, path)
+    return parse_protocol(data, path, new_study)
 
 
 def protocol_dict(p: Protocol) -> dict:

@@ -112,3 +112,20 @@ def test_non_finite_floats_are_refused_as_not_finite(tmp_path, old, key, bad):
     p = _derive(tmp_path, "user_study.toml", (old, f"{old.split(' = ')[0]} = {bad}"))
     msg = _refused(p, rf"key '{key}': Input should be a finite number \(got {bad}\)")
     assert "3600" not in msg and "less than" not in msg
+
+
+def test_an_existing_studys_protocol_that_predates_the_new_rules_still_opens(tmp_path):
+    """A study made before a rule was added stays usable: `open_study` reads its copy with
+    `new_study=False`, while `init` (and `load_protocol` by default) refuses it."""
+    from study.management import init_study, open_study
+
+    good = _derive(tmp_path, "user_study.toml")
+    d = tmp_path / "s"
+    init_study(d, good, make_base_model=lambda task, out: out.write_bytes(b"unused"))
+    old = (d / "protocol.toml").read_text()
+    lax = old.replace("slots = 40", "slots = 42", 1).replace('update_variant = "ilsa"', 'update_variant = "static"', 1)
+    assert lax != old and "slots = 42" in lax
+    (d / "protocol.toml").write_text(lax)  # as an older version of the project accepted it
+    _refused(d / "protocol.toml", "must be a multiple of allocation.block_size|never updates the model")
+    study = open_study(d)
+    assert study.protocol.allocation.slots == 42
