@@ -114,8 +114,8 @@ def _torn_tail(f) -> int:
     last = _last_line(f) or b""
     try:
         json.loads(last)
-        return 0  # a complete event whose newline did not make it: kept
-    except json.JSONDecodeError:
+        return 0  # a complete event whose newline did not make it: kept (`append` ends its line)
+    except ValueError:  # JSONDecodeError, or UnicodeDecodeError for a cut inside a multi-byte character
         return len(last)
 
 
@@ -133,11 +133,12 @@ class AuditLog:
             fcntl.flock(f.fileno(), fcntl.LOCK_EX)
             try:
                 recovered = self._move_torn_tail(f)
+                self._end_last_line(f)
                 last = _last_line(f)
                 if last:
                     try:
                         prev_ev = json.loads(last)
-                    except json.JSONDecodeError:
+                    except ValueError:
                         raise DataError(f"{self.path}: last line is not JSON (a damaged event, not a cut append); "
                                         "run `ilsa-study verify`") from None
                     seq, prev = int(prev_ev["seq"]) + 1, str(prev_ev["hash"])
@@ -159,6 +160,19 @@ class AuditLog:
         f.flush()
         os.fsync(f.fileno())
         return event
+
+    @staticmethod
+    def _end_last_line(f) -> None:
+        """A complete last event whose newline was lost gets it back, so the next event starts
+        a line of its own (written straight after it, both would form one line that is no JSON)."""
+        f.seek(0, os.SEEK_END)
+        if f.tell():
+            f.seek(-1, os.SEEK_END)
+            if f.read(1) != b"\n":
+                f.seek(0, os.SEEK_END)
+                f.write(b"\n")
+                f.flush()
+                os.fsync(f.fileno())
 
     def _move_torn_tail(self, f) -> dict | None:
         """Under the lock: an append cut by a crash (bytes after the last newline, no JSON event)
@@ -210,7 +224,7 @@ class AuditLog:
             for n, line in enumerate(f):
                 try:
                     ev = json.loads(line)
-                except json.JSONDecodeError:
+                except ValueError:  # not JSON (or not UTF-8: a cut inside a multi-byte character)
                     if not line.endswith(b"\n"):  # an append cut by a crash: no event; the next append moves it aside
                         break
                     raise DataError(f"{self.path}: line {n + 1} is not JSON") from None
@@ -228,7 +242,7 @@ class AuditLog:
             for n, line in enumerate(f):
                 try:
                     ev = json.loads(line)
-                except json.JSONDecodeError:
+                except ValueError:  # not JSON, or not UTF-8
                     if not line.endswith(b"\n"):
                         problems.append(f"{self.path.name} line {n + 1}: an incomplete append ({len(line)} bytes, cut by a "
                                         f"crash); the next recorded event, e.g. `ilsa-study deviation DIR --kind technical --note ...`, "

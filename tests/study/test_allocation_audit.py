@@ -84,6 +84,20 @@ def test_an_append_cut_by_a_crash_is_moved_aside_and_the_chain_goes_on(tmp_path)
         log.append(EventType.DEVIATION, {"kind": "other", "note": "x"})
 
 
+def test_a_cut_inside_a_multibyte_character_and_a_lost_newline_are_repaired_too(tmp_path):
+    log = AuditLog(tmp_path / "audit.jsonl")
+    log.append(EventType.DEVIATION, {"kind": "other", "note": "Teilnehmerin fühlte sich unwohl §"})
+    whole = log.path.read_bytes()
+    log.path.write_bytes(whole + whole[: whole.index("ü".encode()) + 1])  # cut after the first byte of ü
+    assert len(log.events()) == 1 and "an incomplete append" in log.verify()[0]
+    log.append(EventType.DEVIATION, {"kind": "technical", "note": "after the crash"})
+    assert log.verify() == [] and [e["type"] for e in log.events()] == ["deviation", "audit_tail_recovered", "deviation"]
+    log.path.write_bytes(log.path.read_bytes().rstrip(b"\n"))  # a complete event that lost its newline
+    assert log.verify() == []
+    log.append(EventType.DEVIATION, {"kind": "other", "note": "next"})
+    assert log.verify() == [] and len(log.events()) == 4  # not glued onto the last line
+
+
 def test_a_correction_is_a_new_event_pointing_at_the_old_one(tmp_path):
     log = AuditLog(tmp_path / "audit.jsonl")
     e0 = log.append(EventType.CONSENT, {"participant": "PAAAAAA", "staff": "XX"})
