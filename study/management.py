@@ -20,7 +20,7 @@ import numpy as np
 from ilsa.exceptions import DataError, StudyError
 from study import allocation as alloc
 from ilsa.atomic import sha256_file, write_bytes_atomic, write_json_atomic
-from study.audit import AuditLog, EventType, utc_now
+from study.audit import AuditLog, DeviationKind, EventType, utc_now
 from study.manifest import add_file, verify_manifest
 from study.paths import PARTICIPANT_ID_RE, StudyPaths, study_paths
 from study.protocol import Protocol, load_protocol
@@ -310,12 +310,14 @@ def _state_problem(state: Any, pid: str) -> str | None:
     return None
 
 
-def read_participant_state(paths: StudyPaths, pid: str, enrolled: bool | None = None) -> dict:
+def read_participant_state(paths: StudyPaths, pid: str, enrolled: bool | None = None, rebuild: bool = True) -> dict:
     """Participant `pid`'s state file, checked; a one-line StudyError/DataError naming the file if it
     is missing, unreadable, not JSON or lacks a key the session needs.
 
     `enrolled`: whether the audit trail records the participant's enrolment (None: read it here), so
     a missing file of an enrolled participant is told apart from an unknown participant.
+    `rebuild`: a missing file whose enrolment was cut by a crash before it was written (no session
+    began) is rebuilt (`_rebuild_unstarted_state`); `verify` only reports it.
     """
     p = paths.state(pid)
     if not p.exists():
@@ -325,6 +327,12 @@ def read_participant_state(paths: StudyPaths, pid: str, enrolled: bool | None = 
             except (DataError, AttributeError, KeyError, TypeError):
                 enrolled = False
         if enrolled:
+            rebuilt = _rebuild_unstarted_state(paths, pid, write=rebuild)
+            if rebuilt is not None and rebuild:
+                return rebuilt
+            if rebuilt is not None:
+                raise DataError(f"{p} is missing: the enrolment of {pid} was cut by a crash before its state file "
+                                "was written (no session began); `ilsa-study status` rebuilds it")
             raise DataError(f"{p} is missing, although the audit trail records the enrolment of "
                             f"{pid}; restore the state file from a backup (its session cannot run without it)")
         raise StudyError(f"unknown participant {pid!r} (no {p.relative_to(paths.root)}); enrol with `ilsa-study enroll`")
@@ -337,6 +345,38 @@ def read_participant_state(paths: StudyPaths, pid: str, enrolled: bool | None = 
     problem = _state_problem(state, pid)
     if problem is not None:
         raise DataError(f"{p} is damaged: it {problem}")
+    return state
+
+
+def _rebuild_unstarted_state(paths: StudyPaths, pid: str, write: bool = True) -> dict | None:
+    """The state file of a participant whose enrolment was cut by a crash after its audit events
+    and before its state file: rebuilt, exactly as `enroll` would have written it, from the
+    allocation draw and the study seed (the plan is deterministic), saved (with `write`) and
+    returned. Only while the trail holds the whole enrolment and no session event of the
+    participant (a session's progress lives in the state file alone); otherwise None."""
+    from study.allocation import Slot
+    from study.session import initial_state, save_state
+
+    study = open_study(paths.root)
+    with study_lock(paths):
+        if paths.state(pid).exists():  # an enrolment still running has just written it
+            return read_participant_state(paths, pid, enrolled=True)
+        mine = [e for e in study.audit.events() if (e.get("data") or {}).get("participant") == pid]
+        kinds = {e["type"] for e in mine}
+        if not {EventType.ENROLMENT.value, EventType.CONSENT.value, EventType.ALLOCATION_DRAW.value} <= kinds:
+            return None
+        if kinds & {EventType.SESSION_START.value, EventType.SESSION_RESUME.value, EventType.TRIAL_START.value}:
+            return None
+        enrolment = next(e["data"] for e in mine if e["type"] == EventType.ENROLMENT.value)
+        draw = next(e["data"] for e in mine if e["type"] == EventType.ALLOCATION_DRAW.value)
+        slot = Slot(int(draw["index"]), int(draw["block"]), str(draw["group"]), tuple(draw["order"]))
+        state = initial_state(study, pid, slot, participant_seed(study.seed, slot.index),
+                              simulated=bool(enrolment.get("simulated", False)), experiments=enrolment.get("experiments"))
+        if not write:
+            return state
+        save_state(paths, state)
+        study.audit.deviation(DeviationKind.TECHNICAL, "state file rebuilt: the enrolment was cut by a crash "
+                              "after its audit events, before its state file", participant=pid)
     return state
 
 
@@ -457,7 +497,7 @@ def _state_file_problems(study: Study, events: list[dict]) -> list[str]:
             problems.append(f"{study.paths.audit.name}: an enrolment names participant {pid!r}, not an ID")
             continue
         try:
-            read_participant_state(study.paths, pid, enrolled=enrolled)
+            read_participant_state(study.paths, pid, enrolled=enrolled, rebuild=False)
         except (DataError, StudyError) as e:
             problems.append(str(e))
     return problems

@@ -56,8 +56,26 @@ def test_a_cut_state_file_is_shown_as_damaged_and_the_others_are_listed(three):
     assert f"FAIL {f} is damaged (not JSON" in r.output and "1 problem(s)" in r.output
 
 
+def test_an_enrolment_cut_before_its_state_file_is_rebuilt_as_enroll_wrote_it(three):
+    d, (a, b, c) = three
+    original = json.loads(state_file(d, b).read_text())
+    state_file(d, b).unlink()  # as a crash between the enrolment's audit events and its state file
+    r = invoke("verify", d)
+    assert r.exit_code == 1 and "was cut by a crash before its state file was written" in r.output
+    assert not state_file(d, b).exists()  # verify only reports
+    r = invoke("status", d)
+    assert r.exit_code == 0 and "missing" not in r.output, r.output
+    rebuilt = json.loads(state_file(d, b).read_text())
+    assert {k: v for k, v in rebuilt.items() if k != "enrolled_utc"} == {k: v for k, v in original.items() if k != "enrolled_utc"}
+    assert invoke("verify", d).exit_code == 0
+    events = [json.loads(x) for x in (d / "audit.jsonl").read_text().splitlines()]
+    assert events[-1]["type"] == "deviation" and "state file rebuilt" in events[-1]["data"]["note"]
+
+
 def test_a_deleted_state_file_of_an_enrolled_participant_is_missing_not_unknown(three):
     d, (a, b, c) = three
+    r = invoke("session", d, "--participant", b, "--operator", "sim", "--max-trials", "1")
+    assert r.exit_code == 0, r.output  # a session began: its progress lived in the state file alone
     state_file(d, b).unlink()
     r = invoke("status", d)
     assert r.exit_code == 0, r.output
