@@ -95,8 +95,11 @@ def analyze(
 
     loaded = load_study(study_dir, jobs=jobs)
     if log is not None:
-        for e in loaded.exclusions:
-            print(f"excluded: {e.path}: {e.reason}", file=log)
+        for e in loaded.exclusions:  # "missing: ..." reasons are printed under that word, not "excluded"
+            if e.reason.startswith("missing: "):
+                print(f"missing: {e.path}: {e.reason[len('missing: '):]}", file=log)
+            else:
+                print(f"excluded: {e.path}: {e.reason}", file=log)
         for p in loaded.recovered:
             print(f"recovered: {p} (footer/index lost or damaged, read by a scan; included)", file=log)
     if loaded.trials.empty:

@@ -557,10 +557,15 @@ def missing_data(trials: pd.DataFrame, likert: pd.DataFrame, exclusions: Iterabl
     reason says what is present."""
     from ilsa.questionnaire import LIKERT_ITEMS
 
-    if trials.empty:
-        return []
     excluded = {e.path for e in exclusions}
     out: list[Exclusion] = []
+    with_trials = set(trials["participant"]) if not trials.empty else set()
+    for pid in sorted(set(likert["participant"]) - with_trials) if not likert.empty else []:
+        folder = f"participants/{pid}"
+        if not any(p.startswith(folder + "/") or p == folder for p in excluded):
+            out.append(Exclusion(folder, f"missing: no trial log of participant {pid}, whose Likert answers are present"))
+    if trials.empty:
+        return out
     unit_cols = ["study_kind", "group", "participant", "experiment"]
     cell_cols = ["condition", "variant", "task"]
     rows = [{k: _plain_value(v) for k, v in r.items()} for r in trials[unit_cols + cell_cols + ["trial", "file"]].to_dict("records")]
@@ -581,9 +586,9 @@ def missing_data(trials: pd.DataFrame, likert: pd.DataFrame, exclusions: Iterabl
         folder = str(Path(next(iter(next(iter(cells.values())).values()))).parents[-3])  # participants/<pid>
         own = {(c, v, t) for c, v, _ in cells for t in tasks[kind]}  # each condition it ran, on every task
         for cell in sorted((peers[unit[:2]] | own) - set(cells), key=str):
-            where = f"/{cell[1] if kind == ABLATION else cell[0]}/{cell[2]}/"
-            if any(p.startswith(folder + "/") and where in p for p in excluded):
-                continue
+            where = f"/exp{exp}/{cell[1]}/{cell[2]}" if kind == ABLATION else f"/{cell[0]}/{cell[2]}"
+            if any(p.startswith(folder + "/") and (where + "/" in p or p.endswith(where)) for p in excluded):
+                continue  # already reported: a file in it excluded, or the folder itself unlistable
             why = others if cell in peers[unit[:2]] - own else f"it ran {_cell_label(*cell).split('/')[0]} on the other tasks"
             out.append(Exclusion(folder, f"missing: no trial log of {_cell_label(*cell)} for {who} ({why})"))
         for cell, found in sorted(cells.items(), key=lambda kv: str(kv[0])):

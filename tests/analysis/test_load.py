@@ -292,3 +292,10 @@ def test_a_stray_copy_loses_to_the_log_at_its_trial_name(study):
     shutil.copy(src, src.with_name("trial9.mcap"))  # sorts after trial2.mcap
     [exc] = load_study(study).exclusions
     assert exc.path.endswith("trial9.mcap") and exc.reason.startswith("duplicate of participants/P000000/trials/ilsa/cereal/trial2.mcap")
+
+
+def test_a_participant_with_answers_but_no_trial_log_is_reported(study):
+    shutil.rmtree(study / "participants" / "P000001" / "trials")
+    loaded = load_study(study)
+    reasons = {e.path: e.reason for e in loaded.exclusions}
+    assert reasons["participants/P000001"] == "missing: no trial log of participant P000001, whose Likert answers are present"
