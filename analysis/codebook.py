@@ -75,7 +75,7 @@ TRIALS_CODEBOOK: dict[str, dict] = {
     "experiment": {"Description": "ablation experiment number (empty for the user study)"},
     "layout": {"Description": "the trial's layout as sorted JSON: object and obstacle positions [m], start pose, parameters and the layout's seed"},
     "seed": {"Description": "seed the layout was sampled from"},
-    "model_hash": {"Description": "SHA-256 of the model the trial ran with: its config, weights and state normaliser (ilsa.checkpoint.model_sha256; the checkpoint's metadata such as its creation time left out, so the same seed gives the same hash); empty for teleoperation"},
+    "model_hash": {"Description": "SHA-256 of the model the trial ran with: its config, weights and state normaliser (ilsa.checkpoint.model_sha256; the checkpoint's metadata such as its creation time left out, so the same seed gives the same hash); trials run by versions before 0.1.0's content hash (git 5823924) hold the SHA-256 of the checkpoint file instead; empty for teleoperation"},
     "software_version": {"Description": "ilsa-study version that ran the trial"},
     "operator_kind": {"Description": "who operated the robot", "Levels": {"simulated": "simulated participant", "keyboard": "human, keyboard", "gamepad": "human, gamepad"}},
     "simulated": {"Description": "the trial was run by the simulated participant", "Levels": {"True": "simulated", "False": "human"}},

@@ -8,8 +8,9 @@ override (user) or without input (idle), split by where the tool centre point wa
 - `target`: within `--near` of the phase target (the final approach: grasps, the pour);
 - `transit`: anywhere else.
 
-Reads only the MCAP trial logs (`study.logs.mcap_log`), so it works on any finished study. Logs
-cut by a crash, damaged or aborted are skipped (as `analyze` excludes them) and named on stderr.
+Reads only the MCAP trial logs (`study.logs.mcap_log`), so it works on any finished study. A log
+that had to be recovered (cut by a crash or damaged) is skipped and named on stderr: its steps may
+be incomplete (`analyze` still counts one whose summary survived).
 The time is the sum of the logged steps' intervals: within a step or two of `completion_time_s`.
 
     python bench/study_time_budget.py STUDY [--tasks cereal,pill] [--conditions static,ilsa]
@@ -58,8 +59,8 @@ def budget(study: str | Path, tasks: list[str], conditions: list[str], trials: l
         except DataError as e:
             print(f"skipped: {e}", file=sys.stderr)
             continue
-        if log.recovered or log.aborted or log.summary is None:  # as `analyze` excludes them
-            print(f"skipped: {path} (cut, damaged or aborted: not a whole trial)", file=sys.stderr)
+        if log.recovered or log.summary is None:  # its steps may be incomplete
+            print(f"skipped: {path} (cut or damaged: its steps may be incomplete)", file=sys.stderr)
             continue
         m = log.metadata
         if (m["task"] not in tasks or m["condition"] not in conditions or m["trial"] not in trials
