@@ -173,16 +173,18 @@ def replay(
     """Open a trial's Rerun recording in the viewer, or save it (rebuilt from the MCAP if needed)."""
     from study.logs.replay import recording_for
 
+    exe = None
+    if save is None:  # the viewer's needs checked before any recording is rebuilt
+        exe = shutil.which("rerun")
+        if exe is None:
+            raise StudyError("the rerun viewer is not on PATH; use --save FILE.rrd and open it elsewhere")
+        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise StudyError("no display to open the Rerun viewer on (DISPLAY and WAYLAND_DISPLAY unset); "
+                             "use --save FILE.rrd and open it elsewhere")
     rrd = recording_for(trial, save, warn=lambda text: typer.echo(text, err=True))
     if save is not None:
         typer.echo(f"saved {rrd}")
         return
-    exe = shutil.which("rerun")
-    if exe is None:
-        raise StudyError("the rerun viewer is not on PATH; use --save FILE.rrd and open it elsewhere")
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise StudyError("no display to open the Rerun viewer on (DISPLAY and WAYLAND_DISPLAY unset); "
-                         "use --save FILE.rrd and open it elsewhere")
     sys.exit(subprocess.call([exe, str(rrd)]))
 
 

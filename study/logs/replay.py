@@ -69,16 +69,27 @@ def recording_for(trial: Path, save: Path | None = None, warn: Callable[[str], N
     elif trial.suffix == ".mcap":
         src = rrd_for(trial)
         if not src.exists():
-            if save is not None:
-                _check_save(save, None)
-                save.parent.mkdir(parents=True, exist_ok=True)
-            out = save if save is not None else Path(tempfile.mkdtemp(prefix="ilsa-replay-")) / (trial.stem + ".rrd")
-            return rebuild_rrd(trial, out, warn)
+            if save is None:  # for the viewer: a temporary file (the viewer reads it whole at start)
+                return rebuild_rrd(trial, Path(tempfile.mkdtemp(prefix="ilsa-replay-")) / (trial.stem + ".rrd"), warn)
+            _check_save(save, None)
+            save.parent.mkdir(parents=True, exist_ok=True)
+            part = save.with_name(f".{save.name}.part")  # an interrupted rebuild leaves no half file at --save
+            try:
+                rebuild_rrd(trial, part, warn)
+                part.replace(save)
+            finally:
+                part.unlink(missing_ok=True)
+            return save
     else:
         raise DataError(f"{trial} is neither a .mcap trial log nor a .rrd recording")
     if save is None:
         return src
     _check_save(save, src)
     save.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, save)
+    part = save.with_name(f".{save.name}.part")
+    try:
+        shutil.copyfile(src, part)
+        part.replace(save)
+    finally:
+        part.unlink(missing_ok=True)
     return save

@@ -150,9 +150,11 @@ def test_session_status_verify_and_replay_on_a_teleop_study(tmp_path):
     from ilsa.exceptions import ConfigError
     from study.logs.replay import recording_for
 
-    for bad, why in ((tmp_path, "is a folder|must name a .rrd file"), (tmp_path / "x.txt", "must name a .rrd file"),
+    (tmp_path / "folder.rrd").mkdir()
+    for bad, why in ((tmp_path / "folder.rrd", "is a folder; give a .rrd file name"),
+                     (tmp_path / "x.txt", "must name a .rrd file"),
                      (out2 / "x.rrd", "is a file, not a folder"), (out2, "is the recording itself"),
-                     (out, "exists; give a new file name"), (trial.with_name("trial2.rrd"), "exists|is inside the study"),
+                     (out, "exists; give a new file name"), (trial.with_name("trial2.rrd"), "exists; give a new file name"),
                      (trial.with_name("new.rrd"), "is inside the study")):
         with pytest.raises(ConfigError, match=why):
             recording_for(out2 if bad == out2 else trial, bad)
@@ -161,6 +163,7 @@ def test_session_status_verify_and_replay_on_a_teleop_study(tmp_path):
     said: list[str] = []
     recording_for(cut, tmp_path / "cut.rrd", warn=said.append)
     assert len(said) == 1 and "is cut or damaged: the recording holds its" in said[0] and "no summary" in said[0]
+    assert not list(tmp_path.glob(".*.part"))  # written under a temporary name, then moved into place
     from study.logs.mcap_log import read_questionnaires
 
     q = read_questionnaires(d)
