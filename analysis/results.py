@@ -248,6 +248,9 @@ def key_findings(res: StudyResults) -> pd.DataFrame:
                 sig = lk.loc[(lk["p_value"] < SIGNIFICANCE) & (lk["effect_size"] > 0), "item"].tolist()
                 holm_sig = lk.loc[(lk["p_holm"] < SIGNIFICANCE) & (lk["effect_size"] > 0), "item"].tolist()
                 v = ("all 7" if len(sig) == len(LIKERT_ITEMS) else (", ".join(sig) or "none")) + f" (after Holm: {len(holm_sig)} of {len(lk)})"
+                worse = lk.loc[(lk["p_value"] < SIGNIFICANCE) & (lk["effect_size"] < 0), "item"].tolist()
+                if worse:  # the paper's claim is one-sided in wording; the other side is reported, not hidden
+                    v += f"; ILSA rated lower, p < 0.05: {', '.join(worse)}"
         else:  # lowest-mean variant per late trial
             rk = res.ablation_ranking
             best = rk.loc[(rk["task"] == task) & (rk["trial"] >= ABLATION_FIRST_LATE_TRIAL) & (rk["rank"] == 1)]

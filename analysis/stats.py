@@ -108,6 +108,13 @@ def _empty_row(test: str, comparison: str, statistic_name: str, effect_size_name
 # ---------------------------------------------------------------------------------------------
 
 
+DIFF_DECIMALS = 9
+"""Paired differences are rounded to 1e-9 before ranking. Completion times are sums of control
+steps and carry float noise of about 1e-11 s (50.150000000015325): two differences of the same
+number of steps then differ in their last bits, so ties (and the choice of the tie-corrected
+method) would be missed. No measured quantity here has meaningful digits below 1e-9."""
+
+
 def signed_rank_sums(d: np.ndarray) -> tuple[float, float, int]:
     """R+ and R- of the differences d (n,), zeros dropped, average ranks for ties; and the
     number of non-zero differences."""
@@ -172,7 +179,8 @@ def signed_rank_exact_conditional_p(d: np.ndarray, alternative: str = "two-sided
 def wilcoxon_arrays(
     a: np.ndarray, b: np.ndarray, *, alternative: str = "two-sided", comparison: str = "a vs b"
 ) -> dict:
-    """Wilcoxon signed-rank test of paired samples a (n,), b (n,) (d = a - b); one test row.
+    """Wilcoxon signed-rank test of paired samples a (n,), b (n,) (d = a - b, rounded to
+    `DIFF_DECIMALS`); one test row.
 
     Method (recorded in `method`): zero differences are dropped (zero_method='wilcox'); then the
     exact null distribution when the n non-zero |d| have no ties and n <= WILCOXON_EXACT_MAX_N;
@@ -187,7 +195,7 @@ def wilcoxon_arrays(
         raise DataError(f"paired samples differ in length: {a.size} vs {b.size}")
     keep = ~(np.isnan(a) | np.isnan(b))
     a, b = a[keep], b[keep]
-    d = a - b
+    d = np.round(a - b, DIFF_DECIMALS)  # float noise must not hide tied (or zero) differences
     r_plus, r_minus, n_nonzero = signed_rank_sums(d)
     n_zero = int(d.size - n_nonzero)
     row.update(n=int(d.size), n_a=int(a.size), n_b=int(b.size))
@@ -226,7 +234,7 @@ def wilcoxon_arrays(
             method=(
                 f"exact conditional signed-rank test (ties present): all 2**{n_nonzero} sign assignments of the "
                 f"average ranks enumerated, zero_method='wilcox', alternative='{alternative}'; equals "
-                f"scipy.stats.wilcoxon(a, b, method=PermutationMethod(n_resamples={PERMUTATION_RESAMPLES}), zero_method='wilcox')"
+                f"scipy.stats.wilcoxon(d, method=PermutationMethod(n_resamples={PERMUTATION_RESAMPLES}), zero_method='wilcox')"
             ),
             note="; ".join(notes),
         )
@@ -234,12 +242,12 @@ def wilcoxon_arrays(
     else:
         method_arg = "asymptotic"
         method_txt = "method='asymptotic' (normal approximation, tie-corrected)"
-    res = ss.wilcoxon(a, b, zero_method="wilcox", correction=False, alternative=alternative, method=method_arg)
+    res = ss.wilcoxon(d, zero_method="wilcox", correction=False, alternative=alternative, method=method_arg)
     row.update(
         statistic=float(min(r_plus, r_minus)) if alternative == "two-sided" else float(r_plus),
         p_value=float(res.pvalue),
         effect_size=(r_plus - r_minus) / (r_plus + r_minus),
-        method=f"scipy.stats.wilcoxon(a, b, {method_txt}, zero_method='wilcox', correction=False, alternative='{alternative}')",
+        method=f"scipy.stats.wilcoxon(d = round(a - b, 9), {method_txt}, zero_method='wilcox', correction=False, alternative='{alternative}')",
         note="; ".join(notes),
     )
     return row

@@ -40,6 +40,16 @@ def test_wilcoxon_with_tied_ranks_notes_its_smallest_attainable_p_too():
     assert "smallest attainable" not in many["note"]
 
 
+def test_wilcoxon_sees_ties_that_float_noise_in_summed_times_would_hide():
+    # times summed from 0.05 s steps carry ~1e-11 s noise: 10.0 s and -10.0 s differences must tie
+    clean_a = np.array([50.15, 60.0, 45.5, 70.25, 33.0])
+    b = clean_a - np.array([10.0, -10.0, 3.0, 4.5, 2.0])
+    noisy_a = clean_a + np.array([1.5e-11, -9.6e-12, 0.0, 2e-12, 0.0])
+    clean, noisy = stats.wilcoxon_arrays(clean_a, b), stats.wilcoxon_arrays(noisy_a, b)
+    assert "ties present" in clean["method"] and noisy["method"] == clean["method"]
+    assert (noisy["statistic"], noisy["p_value"]) == (clean["statistic"], clean["p_value"])
+
+
 def test_wilcoxon_mixed_signs_matches_hand_counted_exact_distribution():
     # d = -1, 2, 3, -4, 5, 6 -> ranks 1..6; R+ = 16, R- = 5, W = 5.
     # Subsets of {1..6} with sum <= 5: {}, 1, 2, 3, 4, 5, 12, 13, 14, 23 -> 10 of 64; p = 20/64.
