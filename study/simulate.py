@@ -10,11 +10,15 @@ from __future__ import annotations
 
 import multiprocessing as mp
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import numpy as np
 
+from ilsa.exceptions import ConfigError
+from study.audit import EventType
 from study.management import enroll, enrolled_ids, open_study, participant_states
+from study.session import SessionInterrupted
 
 SIM_STAFF = "SIM"
 """Staff initials recorded for simulated enrolments."""
@@ -34,10 +38,16 @@ def _run_one(root: str, pid: str, resume: bool, rerun: bool | None) -> str:
 def simulate_study(root: str | Path, participants: int, jobs: int = 1, rerun: bool | None = None) -> list[str]:
     """Enrol `participants` simulated participants and run their sessions; returns their IDs.
 
-    Participants already enrolled and unfinished (e.g. after a killed `simulate`) are resumed too.
+    Participants already enrolled and unfinished (e.g. after a killed `simulate`) are resumed too;
+    `participants=0` only finishes those. An interruption stops every session (none queued starts)
+    and raises one `SessionInterrupted` naming all that did not finish.
     """
     study = open_study(root)
     before = len(enrolled_ids(study))
+    left = len(study.table()) - len(study.audit.events(EventType.ALLOCATION_DRAW))
+    if participants > left:  # checked before anyone is enrolled
+        raise ConfigError(f"--participants {participants}: only {left} allocation slots are left in {root}; "
+                          "enrol fewer (--participants 0 finishes the unfinished sessions)")
     new_ids = []
     for i in range(participants):
         rng = np.random.default_rng(np.random.SeedSequence([study.seed, SEED_DOMAIN_IDS, before + i]))
@@ -51,15 +61,32 @@ def simulate_study(root: str | Path, participants: int, jobs: int = 1, rerun: bo
 def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, rerun: bool | None = None) -> None:
     """Run the simulated sessions `todo` = [(participant, resume)], `jobs` processes at a time."""
     if jobs < 1:
-        from ilsa.exceptions import ConfigError
-
         raise ConfigError(f"--jobs must be >= 1, got {jobs}")
+    stopped: list[str] = []
     if jobs == 1 or len(todo) <= 1:
-        for pid, resume in todo:
-            _run_one(str(root), pid, resume, rerun)
+        for i, (pid, resume) in enumerate(todo):
+            try:
+                _run_one(str(root), pid, resume, rerun)
+            except (SessionInterrupted, KeyboardInterrupt):
+                stopped += [p for p, _ in todo[i:]]  # this one and every one not started
+                break
     else:
         ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as ex:
-            futures = [ex.submit(_run_one, str(root), pid, resume, rerun) for pid, resume in todo]
-            for f in futures:
-                f.result()
+        ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+        futures = [(pid, ex.submit(_run_one, str(root), pid, resume, rerun)) for pid, resume in todo]
+        try:
+            for pid, f in futures:
+                try:
+                    f.result()
+                except (SessionInterrupted, BrokenProcessPool):
+                    stopped.append(pid)
+                    raise KeyboardInterrupt from None  # the others stop too
+        except KeyboardInterrupt:  # Ctrl-C (the workers got it too): running sessions end, queued ones never start
+            ex.shutdown(wait=True, cancel_futures=True)
+            stopped += [pid for pid, f in futures if pid not in stopped and (f.cancelled() or f.exception() is not None)]
+        finally:
+            ex.shutdown(wait=True, cancel_futures=True)
+    if stopped:
+        raise SessionInterrupted(f"{len(stopped)} of {len(todo)} sessions did not finish "
+                                 f"({', '.join(sorted(set(stopped)))}); finish them with "
+                                 f"`ilsa-study simulate {root} --participants 0 --jobs {jobs}`")

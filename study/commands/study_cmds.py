@@ -191,18 +191,24 @@ def replay(
 @app.command()
 def simulate(
     directory: Annotated[Path, typer.Argument(help="study directory (initialised with `init`)")],
-    participants: Annotated[int, typer.Option(help="number of simulated participants to enrol and run")],
+    participants: Annotated[int, typer.Option(help="number of simulated participants to enrol and run; 0: only finish the unfinished sessions (after a kill or Ctrl-C)")],
     jobs: Annotated[int, typer.Option(help="parallel processes")] = 1,
     rerun: Annotated[Optional[bool], typer.Option("--rerun/--no-rerun", help="write Rerun recordings (default: protocol)")] = None,
 ) -> None:
     """A whole simulated study: enrolment and sessions of simulated participants, in parallel."""
     from study.simulate import simulate_study
 
-    if participants < 1:
-        raise ConfigError(f"--participants must be >= 1, got {participants}")
+    from study.session import SessionInterrupted
+
+    if participants < 0:
+        raise ConfigError(f"--participants must be >= 0 (0: finish the unfinished sessions only), got {participants}")
     if jobs < 1:
         raise ConfigError(f"--jobs must be >= 1, got {jobs}")
-    ids = simulate_study(directory, participants, jobs=jobs, rerun=rerun)
+    try:
+        ids = simulate_study(directory, participants, jobs=jobs, rerun=rerun)
+    except SessionInterrupted as e:
+        typer.echo(f"{'interrupted' if e.exit_code == 130 else 'error'}: {e}", err=True)
+        raise typer.Exit(e.exit_code) from None
     typer.echo(f"simulated {len(ids)} participants")
     for pid in ids:
         typer.echo(pid)
