@@ -76,6 +76,31 @@ def utc_now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="microseconds")
 
 
+def check_text(value: str | None, what: str) -> None:
+    """Refuse, in one line (ConfigError), text that cannot be stored as UTF-8: a terminal in another
+    encoding hands over undecodable bytes as lone surrogates ('J\\udce9' for latin-1 'Jé')."""
+    if value is None:
+        return
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError:
+        shown = value.encode("utf-8", "backslashreplace").decode("ascii", "backslashreplace")
+        raise ConfigError(f"{what} '{shown}' holds bytes that are not UTF-8 text (is the terminal set to "
+                          "another encoding?); type it again as UTF-8") from None
+
+
+def _check_texts(obj: Any, what: str) -> None:
+    if isinstance(obj, str):
+        check_text(obj, what)
+    elif isinstance(obj, dict):
+        for k, v in obj.items():
+            _check_texts(k, what)
+            _check_texts(v, what)
+    elif isinstance(obj, (list, tuple)):
+        for v in obj:
+            _check_texts(v, what)
+
+
 def event_hash(event: dict) -> str:
     """SHA-256 of the canonical JSON of `event` without its `hash` key."""
     body = {k: v for k, v in event.items() if k != "hash"}
@@ -128,6 +153,7 @@ class AuditLog:
     def append(self, type: EventType | str, data: dict[str, Any] | None = None) -> dict:
         """Append one event (locked, fsynced) and return it (with seq, prev and hash)."""
         etype = EventType(type).value
+        _check_texts(data or {}, f"the {etype} event's text")  # before anything is written
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with open(self.path, "a+b") as f:
             fcntl.flock(f.fileno(), fcntl.LOCK_EX)

@@ -20,7 +20,7 @@ import numpy as np
 from ilsa.exceptions import DataError, StudyError
 from study import allocation as alloc
 from ilsa.atomic import sha256_file, write_bytes_atomic, write_json_atomic
-from study.audit import AuditLog, DeviationKind, EventType, utc_now
+from study.audit import AuditLog, DeviationKind, EventType, check_text, utc_now
 from study.manifest import add_file, verify_manifest
 from study.paths import PARTICIPANT_ID_RE, StudyPaths, study_paths
 from study.protocol import Protocol, load_protocol
@@ -234,6 +234,9 @@ def enroll(root: str | Path, staff: str, consent_form_version: str | None = None
 
     if not staff.strip():
         raise StudyError("enrolment needs the staff member's initials (--staff)")
+    check_text(staff, "--staff")  # every text of the enrolment's events checked before the first is written
+    check_text(consent_form_version, "--consent-form")
+    check_text(participant_id, "--id")
     study = open_study(root)
     with study_lock(study.paths):
         ids = enrolled_ids(study)

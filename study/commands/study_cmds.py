@@ -59,6 +59,9 @@ def enroll(
     from study.management import enroll as do_enroll
     from study.management import open_study
 
+    from study.audit import check_text
+
+    check_text(identity, "--identity")  # before the enrolment is recorded
     state = do_enroll(directory, staff=staff, consent_form_version=consent_form, participant_id=participant_id)
     pid = state["participant"]
     if identity:

@@ -98,6 +98,16 @@ def test_a_cut_inside_a_multibyte_character_and_a_lost_newline_are_repaired_too(
     assert log.verify() == [] and len(log.events()) == 4  # not glued onto the last line
 
 
+def test_text_that_is_not_utf8_is_refused_before_anything_is_written(tmp_path):
+    log = AuditLog(tmp_path / "audit.jsonl")
+    log.append(EventType.DEVIATION, {"kind": "other", "note": "café"})  # real UTF-8 text is fine
+    before = log.path.read_bytes()
+    latin1 = b"caf\xe9".decode("utf-8", "surrogateescape")  # what a latin-1 terminal hands over
+    with pytest.raises(ConfigError, match=r"the deviation event's text 'caf\\udce9' holds bytes that are not UTF-8"):
+        log.append(EventType.DEVIATION, {"kind": "other", "note": latin1})
+    assert log.path.read_bytes() == before and log.verify() == []
+
+
 def test_a_correction_is_a_new_event_pointing_at_the_old_one(tmp_path):
     log = AuditLog(tmp_path / "audit.jsonl")
     e0 = log.append(EventType.CONSENT, {"participant": "PAAAAAA", "staff": "XX"})

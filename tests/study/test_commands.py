@@ -288,3 +288,14 @@ def test_a_correction_command_appends_an_event_pointing_at_the_old_one(tmp_path)
     assert c["type"] == "correction" and c["data"]["corrects_seq"] == consent["seq"]
     assert c["data"]["corrects_hash"] == consent["hash"] and c["data"]["changes"] == {"staff": "XY"}
     assert invoke("verify", d).exit_code == 0
+
+
+def test_an_enrolment_with_non_utf8_staff_text_records_nothing(tmp_path):
+    from ilsa.exceptions import ConfigError
+    from study.management import enroll
+
+    d = init_teleop_study(tmp_path)
+    before = (d / "audit.jsonl").read_bytes()
+    with pytest.raises(ConfigError, match="--staff 'J\\\\udce9' holds bytes that are not UTF-8"):
+        enroll(d, staff=b"J\xe9".decode("utf-8", "surrogateescape"))
+    assert (d / "audit.jsonl").read_bytes() == before and not (d / "participants").exists()
