@@ -57,13 +57,28 @@ class Study:
         return alloc.load_table(self.paths.allocation, self.record["allocation_sha256"])
 
 
+STUDY_RECORD_KEYS: dict[str, type | tuple[type, ...]] = {
+    "seed": int, "allocation_sha256": str, "protocol_sha256": str, "kind": str}
+"""Keys of study.json that every command reads, with their types."""
+
+
+def _record_problem(record: Any) -> str | None:
+    if not isinstance(record, dict):
+        return f"holds {json.dumps(record)[:40]}, not a JSON object"
+    return _keys_problem(record, STUDY_RECORD_KEYS, "")
+
+
 def open_study(root: str | Path) -> Study:
     """Open an initialised study directory (StudyError if it is not one)."""
     paths = study_paths(root)
     try:
         record = json.loads(paths.study.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as e:
+    except (OSError, ValueError) as e:  # ValueError: not JSON, or not UTF-8
         raise DataError(f"cannot read {paths.study}: {e}") from None
+    problem = _record_problem(record)
+    if problem is not None:
+        raise DataError(f"{paths.study} is damaged: it {problem}; restore it from a backup (its seed and hashes "
+                        "are also in audit.jsonl's study_created and allocation_generated events)")
     protocol = load_protocol(paths.protocol, new_study=False)  # valid when the study was made: it must still open
     return Study(paths, protocol, record, AuditLog(paths.audit))
 
@@ -476,6 +491,11 @@ def verify_study(root: str | Path) -> VerifyReport:
         problems.append(str(e))
     if sha256_file(study.paths.protocol) != study.record["protocol_sha256"]:
         problems.append("protocol.toml does not match the SHA-256 recorded in study.json")
+    made = [e["data"] for e in events if e["type"] == EventType.STUDY_CREATED.value]
+    for key in ("seed", "protocol_sha256", "kind"):
+        if made and key in made[0] and made[0][key] != study.record.get(key):
+            problems.append(f"study.json's {key} {study.record.get(key)!r} differs from the audit trail's "
+                            f"{made[0][key]!r} (study_created)")
     created = [e for e in events if e["type"] == EventType.ALLOCATION_GENERATED.value]
     if created and created[0]["data"]["sha256"] != study.record["allocation_sha256"]:
         problems.append("study.json's allocation SHA-256 differs from the audit trail's")

@@ -117,5 +117,9 @@ def study_paths(root: str | Path, must_exist: bool = True) -> StudyPaths:
     """`StudyPaths` for `root`; with `must_exist`, a directory without study.json is an error."""
     p = StudyPaths(Path(root))
     if must_exist and not p.study.exists():
+        if p.audit.exists() or p.participants.is_dir():
+            raise StudyError(f"{root} holds a study whose study.json is missing (audit.jsonl or participants/ are there); "
+                             "restore it from a backup: its seed and hashes are also in audit.jsonl's study_created "
+                             "and allocation_generated events")
         raise StudyError(f"{root} is not a study directory (no study.json); create one with `ilsa-study init`")
     return p

@@ -208,3 +208,27 @@ def test_next_step_names_an_unfinished_model_update():
     assert next_step(state, proto) == "ilsa/cereal model update after trial 1"
     block["updates_done"] = 1
     assert next_step(state, proto) == "ilsa/cereal trial 2"
+
+
+@pytest.mark.parametrize("content, why", [
+    ("{}", "is damaged: it has no 'seed' key"),
+    ("null", "is damaged: it holds null, not a JSON object"),
+    ('{"seed": "x", "allocation_sha256": "a", "protocol_sha256": "b", "kind": "user_study"}', "has a 'seed' of type str"),
+])
+def test_a_damaged_study_json_is_one_line_for_every_command(tmp_path, content, why):
+    d = init_teleop_study(tmp_path)
+    (d / "study.json").write_text(content)
+    for cmd in ("status", "verify", "enroll"):
+        r = invoke(cmd, d)
+        assert r.exit_code != 0 and isinstance(r.exception, DataError) and why in str(r.exception), (cmd, r.output)
+
+
+def test_verify_compares_study_json_with_the_audit_trail_and_a_lost_one_is_named(tmp_path):
+    d = init_teleop_study(tmp_path)
+    rec = json.loads((d / "study.json").read_text())
+    (d / "study.json").write_text(json.dumps({**rec, "seed": rec["seed"] + 1}))
+    r = invoke("verify", d)
+    assert r.exit_code == 1 and f"study.json's seed {rec['seed'] + 1} differs from the audit trail's {rec['seed']}" in r.output
+    (d / "study.json").unlink()
+    r = invoke("status", d)
+    assert isinstance(r.exception, StudyError) and "holds a study whose study.json is missing" in str(r.exception)
