@@ -515,6 +515,10 @@ def _state_file_problems(study: Study, events: list[dict]) -> list[str]:
         ids = sorted(d.name for d in root.iterdir() if PARTICIPANT_ID_RE.match(d.name)) if root.is_dir() else []
         enrolled = None
     problems = []
+    root = study.paths.participants
+    if events and root.is_dir():  # a participant folder no enrolment accounts for (copied in from elsewhere?)
+        problems += [f"participants/{d.name}: a participant folder without an enrolment in the audit trail"
+                     for d in sorted(root.iterdir()) if d.is_dir() and d.name not in ids]
     for pid in ids:
         if not isinstance(pid, str) or not PARTICIPANT_ID_RE.match(pid):
             problems.append(f"{study.paths.audit.name}: an enrolment names participant {pid!r}, not an ID")

@@ -294,9 +294,14 @@ def run_session(root: str | Path, pid: str, opts: SessionOptions | None = None) 
     time per participant (`participant_lock`)."""
     from study.management import open_study
 
+    from study.management import enrolled_ids
+
     opts = opts or SessionOptions()
     study = open_study(root)
     load_state(study.paths, pid)  # an unknown participant: one line, before any lock file is made
+    if pid not in enrolled_ids(study):  # a folder copied in from elsewhere: not this study's participant
+        raise StudyError(f"{pid} has a folder in {study.paths.root} but the audit trail records no enrolment "
+                         "of it in this study; enrol participants with `ilsa-study enroll`")
     with participant_lock(study.paths, pid):
         return _run_session(study, pid, opts)
 

@@ -232,3 +232,17 @@ def test_verify_compares_study_json_with_the_audit_trail_and_a_lost_one_is_named
     (d / "study.json").unlink()
     r = invoke("status", d)
     assert isinstance(r.exception, StudyError) and "holds a study whose study.json is missing" in str(r.exception)
+
+
+def test_a_participant_folder_copied_in_from_another_study_is_refused_and_reported(tmp_path, three):
+    import shutil
+
+    d, (a, b, c) = three
+    (tmp_path / "other").mkdir()
+    other = init_teleop_study(tmp_path / "other")
+    (stranger,) = enrol(other, 1)
+    shutil.copytree(other / "participants" / stranger, d / "participants" / stranger)
+    r = invoke("session", d, "--participant", stranger, "--operator", "sim")
+    assert isinstance(r.exception, StudyError) and "records no enrolment of it in this study" in str(r.exception)
+    r = invoke("verify", d)
+    assert r.exit_code == 1 and f"participants/{stranger}: a participant folder without an enrolment" in r.output
