@@ -49,6 +49,20 @@ def derive_protocol(proto: Protocol, **changes: dict) -> Protocol:
     return parse_protocol({k: v for k, v in d.items() if v is not None}, "<derived protocol>")
 
 
+def _holds_what(path: Path) -> str:
+    """' (it already holds ...)' for a folder with a study.json, with how to finish an unfinished one."""
+    import json
+
+    try:
+        kind = json.loads((path / "study.json").read_text(encoding="utf-8")).get("kind")
+    except (OSError, ValueError, AttributeError):
+        kind = None
+    if kind == "ablation":
+        return (f" (it already holds an ablation: an interrupted one is finished with "
+                f"`ilsa-study simulate {path} --participants 0`)")
+    return " (it already holds a study)"
+
+
 def check_folder_arg(path: Path, what: str, new_study: bool = False) -> None:
     """Refuse, in one line (ConfigError, exit 2), a folder argument that the work would only fail on
     at its end: a file, a path through a file, a folder this user may not write in, or (with
@@ -60,7 +74,7 @@ def check_folder_arg(path: Path, what: str, new_study: bool = False) -> None:
         raise ConfigError(f"{what} {path} is a file; give a folder")
     if new_study and path.is_dir() and any(p for p in path.iterdir() if p.name != ".study.lock"):
         raise ConfigError(f"{what} {path} is not empty"
-                          + (" (it already holds a study)" if (path / "study.json").exists() else "")
+                          + (_holds_what(path) if (path / "study.json").exists() else "")
                           + "; give a new or empty folder")
     near = path
     while not near.exists() and near != near.parent:
