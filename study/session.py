@@ -232,6 +232,10 @@ def _input_ask(item: str, prompt: str) -> str:
 
 
 # --------------------------------------------------------------------------------------- runner
+PACE_RANGE = (0.01, 1000.0)
+"""`--pace` bounds: from 100 x slower than real time (a 60 s trial in under 2 hours) to 1000 x faster."""
+
+
 @dataclass
 class SessionOptions:
     """How `run_session` behaves (the CLI fills these)."""
@@ -246,8 +250,9 @@ class SessionOptions:
     pace: float | None = None  # simulated seconds per wall second (None: as fast as possible)
 
     def __post_init__(self) -> None:
-        if self.pace is not None and not self.pace > 0:
-            raise ConfigError(f"--pace must be > 0 (simulated seconds per wall second), got {self.pace}")
+        if self.pace is not None and not PACE_RANGE[0] <= self.pace <= PACE_RANGE[1]:
+            raise ConfigError(f"--pace must be within {PACE_RANGE[0]:g}..{PACE_RANGE[1]:g} (simulated seconds per "
+                              f"wall second; leave it out to run as fast as possible), got {self.pace}")
 
 
 class _Console:
