@@ -153,6 +153,49 @@ def status(directory: Annotated[Path, typer.Argument(help="study directory")]) -
     typer.echo(f"{len(records)} enrolled, {slots - len(records)} allocation slots left")
 
 
+AUDIT_SHOWN_KEYS = ("kind", "note", "reason", "block", "trial", "status", "after_trial", "task", "staff", "corrects_seq")
+"""Data keys `audit` shows in its summary column, in this order (the rest is in audit.jsonl)."""
+
+
+@app.command()
+def audit(
+    directory: Annotated[Path, typer.Argument(help="study directory")],
+    participant: Annotated[Optional[str], typer.Option(help="only this participant's events")] = None,
+    type_: Annotated[Optional[str], typer.Option("--type", help="only events of this type, e.g. deviation, correction")] = None,
+    last: Annotated[Optional[int], typer.Option(help="only the last N of the events selected", min=1)] = None,
+) -> None:
+    """The audit trail, readable: seq, time, type, participant and a summary (deviations, corrections,
+    sessions, trials, updates...). It reads audit.jsonl and changes nothing."""
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    from study.audit import EventType
+    from study.management import enrolled_ids, open_study
+
+    if type_ is not None and type_ not in {t.value for t in EventType}:
+        raise ConfigError(f"--type {type_!r} is not an event type; valid: {', '.join(t.value for t in EventType)}")
+    study = open_study(directory)
+    if participant is not None and participant not in enrolled_ids(study):
+        raise ConfigError(f"--participant {participant!r} is not enrolled in {directory}")
+    events = [e for e in study.audit.events(type_)
+              if participant is None or (e.get("data") or {}).get("participant") == participant]
+    if last is not None:
+        events = events[-last:]
+    table = Table(title=f"audit trail of {study.paths.root} ({len(events)} event{'' if len(events) == 1 else 's'})")
+    for col in ("seq", "time (UTC)", "type", "participant", "summary"):
+        table.add_column(col, overflow="fold")
+    for e in events:
+        data = e.get("data") or {}
+        summary = "; ".join(f"{k}={data[k]}" for k in AUDIT_SHOWN_KEYS if data.get(k) not in (None, ""))
+        if e["type"] == EventType.CORRECTION.value:
+            summary += f"; changes={data.get('changes')}"
+        shown = summary.encode("unicode_escape").decode("ascii") if any(ord(c) < 32 for c in summary) else summary
+        table.add_row(str(e["seq"]), str(e.get("time_utc", ""))[:19], e["type"], str(data.get("participant") or "-"),
+                      escape(shown[:300] + ("..." if len(shown) > 300 else "")))
+    Console().print(table)
+
+
 @app.command()
 def verify(directory: Annotated[Path, typer.Argument(help="study directory")]) -> None:
     """Check the audit chain and every manifest hash; exit code 1 on any problem."""

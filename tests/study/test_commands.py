@@ -299,3 +299,21 @@ def test_an_enrolment_with_non_utf8_staff_text_records_nothing(tmp_path):
     with pytest.raises(ConfigError, match="--staff 'J\\\\udce9' holds bytes that are not UTF-8"):
         enroll(d, staff=b"J\xe9".decode("utf-8", "surrogateescape"))
     assert (d / "audit.jsonl").read_bytes() == before and not (d / "participants").exists()
+
+
+def test_audit_lists_the_trail_readably_and_filters_it(tmp_path):
+    from ilsa.exceptions import ConfigError
+
+    d = init_teleop_study(tmp_path)
+    pid = invoke("enroll", d, "--staff", "AB").output.strip().splitlines()[-1]
+    invoke("deviation", d, "--participant", pid, "--kind", "technical", "--note", "cable loose")
+    r = runner.invoke(app, ["audit", str(d), "--type", "deviation"], env={"COLUMNS": "200"}, catch_exceptions=False)
+    flat = " ".join(r.output.split())
+    assert r.exit_code == 0 and "(1 event)" in flat and "kind=technical; note=cable loose" in r.output
+    r = runner.invoke(app, ["audit", str(d), "--participant", pid], env={"COLUMNS": "200"}, catch_exceptions=False)
+    assert all(t in r.output for t in ("enrolment", "consent", "allocation_draw", "deviation"))
+    assert "study_created" not in r.output
+    before = (d / "audit.jsonl").read_bytes()
+    with pytest.raises(ConfigError, match="--type 'bogus' is not an event type; valid: study_created"):
+        runner.invoke(app, ["audit", str(d), "--type", "bogus"], catch_exceptions=False)
+    assert (d / "audit.jsonl").read_bytes() == before  # it only reads
