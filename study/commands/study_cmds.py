@@ -269,11 +269,13 @@ def correction(
     staff: Annotated[Optional[str], typer.Option(help="initials of the staff member")] = None,
 ) -> None:
     """Correct an audit event: a new `correction` event pointing at the old one (never a rewrite)."""
-    from study.management import open_study
+    from study.audit import deviation_kind
+    from study.management import enrolled_ids, open_study
 
     if not reason.strip():
         raise ConfigError("a correction needs a non-empty --reason")
-    audit = open_study(directory).audit
+    study = open_study(directory)
+    audit = study.audit
     events = audit.events()
     if not 0 <= event < len(events):
         raise ConfigError(f"no audit event {event}; valid: 0..{len(events) - 1}")
@@ -294,9 +296,40 @@ def correction(
                               f"allowed: {allowed} (a nested key as KEY.SUBKEY)")
         if k in changes:
             raise ConfigError(f"--set {k}=... is given twice; give each key once")
-        changes[k] = v
+        value = _typed_like(_get_key(data, k), v, item)
+        if k == "kind" and events[event].get("type") == "deviation":
+            value = deviation_kind(str(value)).value
+        if k == "participant" and value not in enrolled_ids(study):
+            raise ConfigError(f"--set {item!r}: {value!r} is not an enrolled participant")
+        if k == "group" and study.protocol.study.kind == "user_study" and value not in study.protocol.groups:
+            raise ConfigError(f"--set {item!r}: {value!r} is not a group of the protocol; valid: {', '.join(study.protocol.groups)}")
+        changes[k] = value
     ev = audit.correction(event, reason, changes, staff=staff)
     typer.echo(f"correction recorded (audit event {ev['seq']} corrects {event})")
+
+
+def _get_key(data: dict, key: str):
+    """The value at a dotted key of `data` (present: `_has_key`)."""
+    for part in key.split("."):
+        data = data[part]
+    return data
+
+
+def _typed_like(old, text: str, item: str):
+    """`text` as the type of the value it corrects (a number stays a number), or a one-line error."""
+    if isinstance(old, bool):
+        if text.strip().lower() not in ("true", "false"):
+            raise ConfigError(f"--set {item!r}: the value corrected is true/false; give true or false")
+        return text.strip().lower() == "true"
+    for kind, name in ((int, "an integer"), (float, "a number")):
+        if isinstance(old, kind):
+            try:
+                return kind(text)
+            except ValueError:
+                raise ConfigError(f"--set {item!r}: the value corrected is {name} ({old!r}); got {text!r}") from None
+    if isinstance(old, (dict, list)):
+        raise ConfigError(f"--set {item!r}: the value corrected is a {type(old).__name__}; correct its keys as KEY.SUBKEY")
+    return text
 
 
 def _has_key(data: dict, key: str) -> bool:

@@ -152,3 +152,25 @@ def test_correction_accepts_a_nested_key_and_refuses_an_unknown_event(tmp_path, 
     d = init_teleop_study(tmp_path)
     code, _, err = run_cli(monkeypatch, capsys, "correction", d, "--event", "999", "--reason", "r", "--set", "a=b")
     assert code == 2 and one_line_error(err).startswith("error: no audit event 999; valid: 0..")
+
+
+def test_correction_checks_the_value_against_what_it_corrects(tmp_path):
+    from typer.testing import CliRunner
+
+    from ilsa.exceptions import ConfigError
+    from study.cli import app
+
+    run = CliRunner()
+    d = init_teleop_study(tmp_path)
+    pid = run.invoke(app, ["enroll", str(d)]).output.strip().splitlines()[-1]
+    run.invoke(app, ["deviation", str(d), "--participant", pid, "--kind", "technical", "--note", "n"])
+    seq = len((d / "audit.jsonl").read_text().splitlines()) - 1
+    for item, why in (("kind=bogus", "unknown deviation kind 'bogus'; valid: protocol"),
+                      ("participant=PZZZZZZ", "'PZZZZZZ' is not an enrolled participant")):
+        with pytest.raises(ConfigError, match=why):
+            run.invoke(app, ["correction", str(d), "--event", str(seq), "--reason", "r", "--set", item], catch_exceptions=False)
+    r = run.invoke(app, ["correction", str(d), "--event", str(seq), "--reason", "r", "--set", "kind=protocol"], catch_exceptions=False)
+    assert r.exit_code == 0
+    draw = next(i for i, line in enumerate((d / "audit.jsonl").read_text().splitlines()) if '"allocation_draw"' in line)
+    with pytest.raises(ConfigError, match="the value corrected is an integer"):
+        run.invoke(app, ["correction", str(d), "--event", str(draw), "--reason", "r", "--set", "index=x"], catch_exceptions=False)
