@@ -298,6 +298,18 @@ class Protocol(_Model):
                              f"this is an ablation (got groups {', '.join(v)})")
         return v
 
+    @field_validator("allocation")
+    @classmethod
+    def _whole_blocks(cls, v: AllocationSection, info: ValidationInfo) -> AllocationSection:
+        study, groups = info.data.get("study"), info.data.get("groups") or {}
+        cells = sum(2 if len(g.conditions) > 1 and g.conditions[::-1] != g.conditions else 1 for g in groups.values())
+        if cells and v.block_size % cells:
+            return v  # the block size itself is wrong: `_consistent` says so
+        if study is not None and study.kind == "user_study" and v.slots % v.block_size and _new_study(info):
+            raise ValueError(f"allocation.slots {v.slots} must be a multiple of allocation.block_size {v.block_size} "
+                             "(whole permuted blocks; a cut block leaves some group x order cells short)")
+        return v
+
     @model_validator(mode="after")
     def _consistent(self, info: ValidationInfo) -> Protocol:
         if self.study.kind == "user_study":
@@ -308,11 +320,6 @@ class Protocol(_Model):
                 raise ValueError(
                     f"allocation.block_size {self.allocation.block_size} must be a multiple of the "
                     f"{cells} group x order cells")
-            if self.allocation.slots % self.allocation.block_size and _new_study(info):
-                raise ValueError(
-                    f"allocation.slots {self.allocation.slots} must be a multiple of allocation.block_size "
-                    f"{self.allocation.block_size} (whole permuted blocks; a cut block leaves some of the "
-                    f"{cells} group x order cells short)")
             if self.questionnaire.after_trial > self.tasks.trials_per_block:
                 raise ValueError(
                     f"questionnaire.after_trial {self.questionnaire.after_trial} exceeds "
