@@ -22,7 +22,7 @@ from study import allocation as alloc
 from ilsa.atomic import sha256_file, write_bytes_atomic, write_json_atomic
 from study.audit import AuditLog, DeviationKind, EventType, check_text, utc_now
 from study.manifest import add_file, verify_manifest
-from study.paths import PARTICIPANT_ID_RE, StudyPaths, study_paths
+from study.paths import PARTICIPANT_ID_RE, StudyPaths, half_made_note, study_paths
 from study.protocol import Protocol, load_protocol
 
 ID_ALPHABET = "0123456789ABCDEFGHJKLMNPQRSTUVWXYZ"
@@ -114,7 +114,7 @@ def init_study(root: str | Path, protocol_path: str | Path, seed: int | None = N
     if paths.study.exists():
         raise StudyError(f"{root} already holds a study (study.json exists); choose a new directory")
     if paths.root.exists() and any(p for p in paths.root.iterdir() if p.name != ".study.lock"):
-        raise StudyError(f"{root} is not empty; a new study needs a new or empty directory")
+        raise StudyError(f"{root} is not empty{half_made_note(root)}; a new study needs a new or empty directory")
     protocol = load_protocol(protocol_path)
     seed = protocol.seeds.study if seed is None else int(seed)
     if seed < 0:

@@ -117,9 +117,27 @@ def study_paths(root: str | Path, must_exist: bool = True) -> StudyPaths:
     """`StudyPaths` for `root`; with `must_exist`, a directory without study.json is an error."""
     p = StudyPaths(Path(root))
     if must_exist and not p.study.exists():
+        if half_made_note(root):
+            raise StudyError(f"{root} is not a study yet{half_made_note(root)}")
         if p.audit.exists() or p.participants.is_dir():
             raise StudyError(f"{root} holds a study whose study.json is missing (audit.jsonl or participants/ are there); "
                              "restore it from a backup: its seed and hashes are also in audit.jsonl's study_created "
                              "and allocation_generated events")
         raise StudyError(f"{root} is not a study directory (no study.json); create one with `ilsa-study init`")
     return p
+
+
+INIT_FILES = frozenset({"protocol.toml", "allocation.json", "audit.jsonl", "manifest.jsonl", "models", ".study.lock"})
+"""What `init` writes before study.json, its last file."""
+
+
+def half_made_note(root: str | Path) -> str:
+    """' (...)' explaining a folder that holds only what an init killed before its end wrote (no
+    study.json, no participant), or '' for any other folder."""
+    p = Path(root)
+    names = {c.name for c in p.iterdir()} if p.is_dir() else set()
+    if names and not (p / "study.json").exists() and names <= INIT_FILES:
+        return (" (it holds only the start of a study: an init or ablation killed before it wrote study.json; "
+                "no participant data are in it, so it can be deleted and the command run again)")
+    return ""
+

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ilsa.exceptions import ConfigError
+from study.paths import half_made_note
 from study.protocol import Protocol, load_protocol, parse_protocol, protocol_dict, protocol_toml
 
 PROTOCOLS_DIR = Path(__file__).resolve().parents[1] / "protocols"
@@ -74,7 +75,7 @@ def check_folder_arg(path: Path, what: str, new_study: bool = False) -> None:
         raise ConfigError(f"{what} {path} is a file; give a folder")
     if new_study and path.is_dir() and any(p for p in path.iterdir() if p.name != ".study.lock"):
         raise ConfigError(f"{what} {path} is not empty"
-                          + (_holds_what(path) if (path / "study.json").exists() else "")
+                          + (_holds_what(path) if (path / "study.json").exists() else half_made_note(path))
                           + "; give a new or empty folder")
     near = path
     while not near.exists() and near != near.parent:

@@ -317,3 +317,17 @@ def test_audit_lists_the_trail_readably_and_filters_it(tmp_path):
     with pytest.raises(ConfigError, match="--type 'bogus' is not an event type; valid: study_created"):
         runner.invoke(app, ["audit", str(d), "--type", "bogus"], catch_exceptions=False)
     assert (d / "audit.jsonl").read_bytes() == before  # it only reads
+
+
+def test_a_folder_left_by_a_killed_init_is_explained(tmp_path):
+    from ilsa.exceptions import StudyError
+    from study.management import init_study
+
+    d = tmp_path / "half"
+    (d / "models" / "base").mkdir(parents=True)
+    for name in ("protocol.toml", "allocation.json", "audit.jsonl", "manifest.jsonl"):
+        (d / name).write_text("")  # what init writes before study.json, its last file
+    with pytest.raises(StudyError, match="holds only the start of a study: an init or ablation killed before"):
+        init_study(d, teleop_protocol(tmp_path), base_dir=tmp_path)
+    with pytest.raises(StudyError, match="is not a study yet .it holds only the start of a study"):
+        runner.invoke(app, ["status", str(d)], catch_exceptions=False)
