@@ -137,7 +137,8 @@ def half_made_note(root: str | Path) -> str:
     p = Path(root)
     names = {c.name for c in p.iterdir()} if p.is_dir() else set()
     if names and not (p / "study.json").exists() and names <= INIT_FILES:
-        return (" (it holds only the start of a study: an init or ablation killed before it wrote study.json; "
-                "no participant data are in it, so it can be deleted and the command run again)")
+        return (" (it holds only the start of a study, what init writes before study.json: an init or ablation "
+                "killed before its end, or a study without participants that lost its study.json; no participant "
+                "data are in it, so it can be deleted and the command run again)")
     return ""
 

@@ -225,6 +225,7 @@ def test_a_damaged_study_json_is_one_line_for_every_command(tmp_path, content, w
 
 def test_verify_compares_study_json_with_the_audit_trail_and_a_lost_one_is_named(tmp_path):
     d = init_teleop_study(tmp_path)
+    enrol(d, 1)  # a study with participant data (without, the folder is only the start of a study)
     rec = json.loads((d / "study.json").read_text())
     (d / "study.json").write_text(json.dumps({**rec, "seed": rec["seed"] + 1}))
     r = invoke("verify", d)
