@@ -327,7 +327,7 @@ def test_a_folder_left_by_a_killed_init_is_explained(tmp_path):
     (d / "models" / "base").mkdir(parents=True)
     for name in ("protocol.toml", "allocation.json", "audit.jsonl", "manifest.jsonl"):
         (d / name).write_text("")  # what init writes before study.json, its last file
-    with pytest.raises(StudyError, match="holds only the start of a study: an init or ablation killed before"):
+    with pytest.raises(StudyError, match="holds only the start of a study, what init writes before study.json: an init or ablation killed"):
         init_study(d, teleop_protocol(tmp_path), base_dir=tmp_path)
     with pytest.raises(StudyError, match="is not a study yet .it holds only the start of a study"):
         runner.invoke(app, ["status", str(d)], catch_exceptions=False)
