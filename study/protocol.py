@@ -252,6 +252,18 @@ def _variant_names(updating: bool = False) -> list[str]:
         return [n for n in ABLATION_VARIANTS if not updating or n != "static"]
 
 
+def _group_order_cells(groups: dict[str, GroupSection]) -> list[tuple[str, tuple[str, ...]]]:
+    """(group, condition order) per group: its listed order and, for two or more conditions, the
+    reverse (counterbalancing)."""
+    cells: list[tuple[str, tuple[str, ...]]] = []
+    for g, sec in groups.items():
+        order = tuple(sec.conditions)
+        cells.append((g, order))
+        if len(order) > 1 and order[::-1] != order:
+            cells.append((g, order[::-1]))
+    return cells
+
+
 class Protocol(_Model):
     """A whole study protocol."""
 
@@ -302,7 +314,7 @@ class Protocol(_Model):
     @classmethod
     def _whole_blocks(cls, v: AllocationSection, info: ValidationInfo) -> AllocationSection:
         study, groups = info.data.get("study"), info.data.get("groups") or {}
-        cells = sum(2 if len(g.conditions) > 1 and g.conditions[::-1] != g.conditions else 1 for g in groups.values())
+        cells = len(_group_order_cells(groups))
         if cells and v.block_size % cells:
             return v  # the block size itself is wrong: `_consistent` says so
         if study is not None and study.kind == "user_study" and v.slots % v.block_size and _new_study(info):
@@ -338,13 +350,7 @@ class Protocol(_Model):
         if self.study.kind == "ablation":
             assert self.ablation is not None
             return [("ablation", tuple(self.ablation.variants))]
-        cells: list[tuple[str, tuple[str, ...]]] = []
-        for g, sec in self.groups.items():
-            order = tuple(sec.conditions)
-            cells.append((g, order))
-            if len(order) > 1 and order[::-1] != order:
-                cells.append((g, order[::-1]))
-        return cells
+        return _group_order_cells(self.groups)
 
 
 def _loc(loc: tuple[Any, ...]) -> str:
