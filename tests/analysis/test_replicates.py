@@ -1,0 +1,76 @@
+"""bench/replicates.py: the checks and key findings of several analysed studies side by side."""
+
+from __future__ import annotations
+
+import importlib.util
+import io
+import json
+from contextlib import redirect_stdout
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from analysis import analyze
+from analysis.synthetic import write_synthetic_ablation, write_synthetic_study
+
+
+def _module():
+    path = Path(__file__).parents[2] / "bench" / "replicates.py"
+    spec = importlib.util.spec_from_file_location("replicates", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def studies(tmp_path_factory):
+    dirs = []
+    for seed in (5, 6):
+        root = tmp_path_factory.mktemp(f"study{seed}")
+        write_synthetic_study(root, participants=4, steps_per_trial=6, seed=seed)
+        write_synthetic_ablation(root, experiments=2, variants=("ilsa", "A", "C2"), steps_per_trial=6, seed=seed)
+        (root / "study.json").write_text(json.dumps({"seed": 1000 + seed}))
+        analyze(root, root / "analysis", log=io.StringIO())
+        dirs.append(root)
+    return dirs
+
+
+def test_each_check_is_shown_per_study_and_counted(studies):
+    mod = _module()
+    outs = {mod.label(d, d / "analysis"): d / "analysis" for d in studies}
+    assert list(outs) == [f"{d.name} (seed {1000 + s})" for d, s in zip(studies, (5, 6))]
+    table = mod.checks_table(outs)
+    for i, (name, out) in enumerate(outs.items()):
+        c = pd.read_csv(out / "checks.csv", dtype=str, keep_default_na=False)
+        assert list(table[name]) == [f"{v} ({'met' if m == 'True' else 'not met'})" for v, m in zip(c["value"], c["met"])]
+    both = [pd.read_csv(o / "checks.csv", dtype=str)["met"].eq("True") for o in outs.values()]
+    assert list(table["met"]) == [f"{int(a) + int(b)} of 2" for a, b in zip(*both)]
+
+
+def test_ablation_ranks_ilsa_among_the_variants_from_trial_2(studies):
+    mod = _module()
+    outs = {d.name: d / "analysis" for d in studies}
+    table = mod.ablation_table(outs)
+    assert sorted(set(table["trial"])) == [2, 3, 4]
+    for name, out in outs.items():
+        s = pd.read_csv(out / "summary_ablation.csv")
+        for trial in (2, 3, 4):
+            g = s[s["trial"] == trial].sort_values("mean")
+            row = table[(table["study"] == name) & (table["trial"] == trial)].iloc[0]
+            assert row["ilsa rank"] == f"{list(g['variant']).index('ilsa') + 1} of 3"
+            assert row["fastest"].startswith(g["variant"].iloc[0])
+
+
+def test_main_prints_the_tables_and_refuses_a_folder_without_an_analysis(studies, tmp_path, capsys):
+    mod = _module()
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        mod.main([str(d) for d in studies] + ["--ablation"])
+    text = buf.getvalue()
+    assert "ILSA reduction trial 1 to last" in text and "ilsa rank" in text
+    with pytest.raises(SystemExit) as e:
+        mod.main([str(tmp_path)])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(tmp_path) in err[0]
