@@ -7,6 +7,7 @@ to the library. Every `IlsaError` becomes a one-line message on stderr with exit
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import typer
 
@@ -20,19 +21,31 @@ app = typer.Typer(
     add_completion=False,
 )
 
+
+
+def nonempty_path(value: str | Path) -> Path:
+    """Typer parser of every path argument and option: an empty string (an unset shell variable,
+    `--out "$OUT"`) is refused instead of read as the current directory."""
+    if isinstance(value, Path):
+        return value
+    if value == "":
+        raise typer.BadParameter("an empty path; give a file or folder name")
+    return Path(value)
+
+
 # Registration happens on import; keep these imports below `app`.
 from study.commands import analysis_cmds, learning, pipeline_cmds, study_cmds  # noqa: E402,F401
 
 
-def _given_value(opts: list[str], argv: list[str]) -> str | None:
-    """The value given on the command line for an option spelled any of `opts` (the last wins)."""
+def _given_value(opts: list[str], argv: list[str]) -> tuple[str, str] | None:
+    """(spelling, value) given on the command line for an option spelled any of `opts` (the last wins)."""
     found = None
     for i, tok in enumerate(argv):
         for o in opts:
             if tok == o and i + 1 < len(argv):
-                found = argv[i + 1]
+                found = (o, argv[i + 1])
             elif tok.startswith(o + "="):
-                found = tok[len(o) + 1:]
+                found = (o, tok[len(o) + 1:])
     return found
 
 
@@ -42,9 +55,9 @@ def usage_line(e: Exception, argv: list[str]) -> str:
     where = f" (see `{ctx.command_path} --help`)" if ctx is not None else ""
     param = getattr(e, "param", None)
     opts = list(getattr(param, "opts", None) or [])
-    value = _given_value(opts, argv) if opts and getattr(param, "param_type_name", "") == "option" else None
-    if value is not None and hasattr(e, "message"):
-        return f"error: invalid value {value!r} for {opts[-1]}: {e.message}{where}"
+    given = _given_value(opts, argv) if opts and getattr(param, "param_type_name", "") == "option" else None
+    if given is not None and hasattr(e, "message"):
+        return f"error: invalid value {given[1]!r} for {given[0]}: {e.message}{where}"
     return f"error: {e.format_message()}{where}"  # type: ignore[attr-defined]
 
 

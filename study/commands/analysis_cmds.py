@@ -9,13 +9,13 @@ from typing import Annotated
 import typer
 
 from ilsa.exceptions import IlsaError
-from study.cli import app
+from study.cli import app, nonempty_path
 
 
 @app.command()
 def analyze(
-    study_dir: Annotated[Path, typer.Argument(help="Study directory whose MCAP trial logs are analysed.")],
-    out: Annotated[Path, typer.Option("--out", "-o", help="Output directory (created if missing).")],
+    study_dir: Annotated[Path, typer.Argument(parser=nonempty_path, help="Study directory whose MCAP trial logs are analysed.")],
+    out: Annotated[Path, typer.Option("--out", "-o", parser=nonempty_path, help="Output directory (created if missing).")],
     jobs: Annotated[int, typer.Option(help="Worker processes for reading logs (1: in this process).", min=1)] = 1,
 ) -> None:
     """Analyse a study from its MCAP logs alone: CSVs with codebooks, tests, report, tables, figures.

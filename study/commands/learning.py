@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from study.cli import app
+from study.cli import app, nonempty_path
 
 
 def check_output_file(path: Path, flag: str, example: str = "out.file") -> None:
@@ -34,14 +34,14 @@ def check_output_file(path: Path, flag: str, example: str = "out.file") -> None:
 @app.command()
 def pretrain(
     task: Annotated[str, typer.Option(help="Task to pretrain: cereal or pill.")],
-    out: Annotated[Path, typer.Option(help="Checkpoint file to write (atomically).")],
+    out: Annotated[Path, typer.Option(parser=nonempty_path, help="Checkpoint file to write (atomically).")],
     config: Annotated[str, typer.Option(help="Model config: paper, released, default or test.")] = "default",
     seed: Annotated[int, typer.Option(help="Seed of the kinematic data and of the training.")] = 0,
     steps: Annotated[int | None, typer.Option(help="Gradient steps (default: the train recipe's).")] = None,
     epochs: Annotated[int | None, typer.Option(help="Released-style epochs of 100 steps (overrides --steps).")] = None,
     recipe: Annotated[str, typer.Option(help="Training recipe: default, released or test.")] = "default",
-    data: Annotated[Path | None, typer.Option(help="Load kinematic trajectories from this .npz instead of generating them.")] = None,
-    save_data: Annotated[Path | None, typer.Option(help="Also write the kinematic trajectories to this .npz.")] = None,
+    data: Annotated[Path | None, typer.Option(parser=nonempty_path, help="Load kinematic trajectories from this .npz instead of generating them.")] = None,
+    save_data: Annotated[Path | None, typer.Option(parser=nonempty_path, help="Also write the kinematic trajectories to this .npz.")] = None,
 ) -> None:
     """Pretrain the ILSA action model on kinematic trajectories and write a checkpoint."""
     from ilsa.checkpoint import save_checkpoint

@@ -9,19 +9,19 @@ from typing import Annotated, Optional
 
 import typer
 
-from study.cli import app
+from study.cli import app, nonempty_path
 from study.commands.progress import pretrain_with_bar
 
 
 @app.command()
 def ablation(
-    directory: Annotated[Path, typer.Argument(help="new study directory for the ablation")],
+    directory: Annotated[Path, typer.Argument(parser=nonempty_path, help="new study directory for the ablation")],
     task: Annotated[str, typer.Option(help="task of the ablation (paper: cereal)")] = "cereal",
     experiments: Annotated[int, typer.Option(help="experiments per variant (paper: 5)", min=1, max=100)] = 5,
     jobs: Annotated[int, typer.Option(help="experiments run in parallel processes", min=1)] = 1,
-    protocol: Annotated[Optional[Path], typer.Option(help="ablation protocol (default: protocols/ablation.toml)")] = None,
+    protocol: Annotated[Optional[Path], typer.Option(parser=nonempty_path, help="ablation protocol (default: protocols/ablation.toml)")] = None,
     seed: Annotated[Optional[int], typer.Option(help="study seed (default: the protocol's)")] = None,
-    base: Annotated[Optional[Path], typer.Option(help="reuse base checkpoints DIR/<task>.pt")] = None,
+    base: Annotated[Optional[Path], typer.Option(parser=nonempty_path, help="reuse base checkpoints DIR/<task>.pt")] = None,
 ) -> None:
     """The ablation study of paper §IV-B in simulation: every variant, 4 trials per experiment, the
     same layout sequence for every variant within an experiment, one simulated researcher."""
@@ -36,10 +36,10 @@ def ablation(
 
 @app.command()
 def demo(
-    directory: Annotated[Optional[Path], typer.Argument(help="new directory for the demo study (default: data/demo-<time>)")] = None,
+    directory: Annotated[Optional[Path], typer.Argument(parser=nonempty_path, help="new directory for the demo study (default: data/demo-<time>)")] = None,
     participants: Annotated[int, typer.Option(help="simulated participants (4 = each group x order once)", min=1)] = 4,
     jobs: Annotated[int, typer.Option(help="sessions run in parallel processes", min=1)] = 2,
-    cache: Annotated[Path, typer.Option(help="where pretrained base models are cached between demos")] = Path("data/cache"),
+    cache: Annotated[Path, typer.Option(parser=nonempty_path, help="where pretrained base models are cached between demos")] = Path("data/cache"),
     seed: Annotated[Optional[int], typer.Option(help="study seed (default: the protocol's)")] = None,
 ) -> None:
     """The main job, on embedded defaults: pretrain (or reuse cached) base models, run a small

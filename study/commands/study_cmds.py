@@ -15,17 +15,17 @@ from typing import Annotated, Optional
 import typer
 
 from ilsa.exceptions import ConfigError, StudyError
-from study.cli import app
+from study.cli import app, nonempty_path
 
 
 @app.command()
 def init(
-    directory: Annotated[Path, typer.Argument(help="new study directory")],
-    protocol: Annotated[Path, typer.Option(help="protocol TOML (protocols/user_study.toml, protocols/ablation.toml)")],
+    directory: Annotated[Path, typer.Argument(parser=nonempty_path, help="new study directory")],
+    protocol: Annotated[Path, typer.Option(parser=nonempty_path, help="protocol TOML (protocols/user_study.toml, protocols/ablation.toml)")],
     seed: Annotated[Optional[int], typer.Option(help="study seed (default: the protocol's seeds.study)")] = None,
-    checkpoint_cereal: Annotated[Optional[Path], typer.Option(help="reuse this base checkpoint for the cereal task")] = None,
-    checkpoint_pill: Annotated[Optional[Path], typer.Option(help="reuse this base checkpoint for the pill task")] = None,
-    base: Annotated[Optional[Path], typer.Option(help="reuse base checkpoints DIR/<task>.pt (e.g. another study's models/base)")] = None,
+    checkpoint_cereal: Annotated[Optional[Path], typer.Option(parser=nonempty_path, help="reuse this base checkpoint for the cereal task")] = None,
+    checkpoint_pill: Annotated[Optional[Path], typer.Option(parser=nonempty_path, help="reuse this base checkpoint for the pill task")] = None,
+    base: Annotated[Optional[Path], typer.Option(parser=nonempty_path, help="reuse base checkpoints DIR/<task>.pt (e.g. another study's models/base)")] = None,
 ) -> None:
     """Create a study directory: protocol copy, seeded allocation table (SHA-256 recorded), base models."""
     from study.commands.progress import pretrain_with_bar
@@ -44,7 +44,7 @@ def init(
 
 @app.command()
 def enroll(
-    directory: Annotated[Path, typer.Argument(help="study directory")],
+    directory: Annotated[Path, typer.Argument(parser=nonempty_path, help="study directory")],
     staff: Annotated[str, typer.Option(help="initials of the staff member taking consent")] = "NA",
     consent_form: Annotated[Optional[str], typer.Option(help="consent form version (default: the protocol's)")] = None,
     participant_id: Annotated[Optional[str], typer.Option("--id", help="use this pre-assigned pseudonymous ID (P + 6 characters)")] = None,
@@ -74,7 +74,7 @@ def enroll(
 
 @app.command()
 def session(
-    directory: Annotated[Path, typer.Argument(help="study directory")],
+    directory: Annotated[Path, typer.Argument(parser=nonempty_path, help="study directory")],
     participant: Annotated[str, typer.Option(help="participant ID (from `enroll`)")],
     operator: Annotated[str, typer.Option(help="sim, keyboard or gamepad")] = "sim",
     resume: Annotated[bool, typer.Option("--resume", help="continue at the first trial not completed")] = False,
@@ -104,7 +104,7 @@ def session(
 
 @app.command()
 def deviation(
-    directory: Annotated[Path, typer.Argument(help="study directory")],
+    directory: Annotated[Path, typer.Argument(parser=nonempty_path, help="study directory")],
     note: Annotated[str, typer.Option(help="what happened")],
     participant: Annotated[Optional[str], typer.Option(help="participant ID, if it concerns one")] = None,
     kind: Annotated[str, typer.Option(help="protocol, technical, participant, withdrawal, adverse_event, other")] = "other",
@@ -118,7 +118,7 @@ def deviation(
 
 
 @app.command()
-def status(directory: Annotated[Path, typer.Argument(help="study directory")]) -> None:
+def status(directory: Annotated[Path, typer.Argument(parser=nonempty_path, help="study directory")]) -> None:
     """Participants, groups, condition orders and progress."""
     from rich.console import Console
     from rich.table import Table
@@ -159,7 +159,7 @@ AUDIT_SHOWN_KEYS = ("kind", "note", "reason", "block", "trial", "status", "after
 
 @app.command()
 def audit(
-    directory: Annotated[Path, typer.Argument(help="study directory")],
+    directory: Annotated[Path, typer.Argument(parser=nonempty_path, help="study directory")],
     participant: Annotated[Optional[str], typer.Option(help="only this participant's events")] = None,
     type_: Annotated[Optional[str], typer.Option("--type", help="only events of this type, e.g. deviation, correction")] = None,
     last: Annotated[Optional[int], typer.Option(help="only the last N of the events selected", min=1)] = None,
@@ -197,7 +197,7 @@ def audit(
 
 
 @app.command()
-def verify(directory: Annotated[Path, typer.Argument(help="study directory")]) -> None:
+def verify(directory: Annotated[Path, typer.Argument(parser=nonempty_path, help="study directory")]) -> None:
     """Check the audit chain and every manifest hash; exit code 1 on any problem."""
     from study.management import verify_study
 
@@ -213,8 +213,8 @@ def verify(directory: Annotated[Path, typer.Argument(help="study directory")]) -
 
 @app.command()
 def replay(
-    trial: Annotated[Path, typer.Argument(help="a trial's .mcap or .rrd")],
-    save: Annotated[Optional[Path], typer.Option(help="write the recording here instead of opening the viewer")] = None,
+    trial: Annotated[Path, typer.Argument(parser=nonempty_path, help="a trial's .mcap or .rrd")],
+    save: Annotated[Optional[Path], typer.Option(parser=nonempty_path, help="write the recording here instead of opening the viewer")] = None,
 ) -> None:
     """Open a trial's Rerun recording in the viewer, or save it (rebuilt from the MCAP if needed)."""
     from study.logs.replay import recording_for
@@ -236,7 +236,7 @@ def replay(
 
 @app.command()
 def simulate(
-    directory: Annotated[Path, typer.Argument(help="study directory (initialised with `init`)")],
+    directory: Annotated[Path, typer.Argument(parser=nonempty_path, help="study directory (initialised with `init`)")],
     participants: Annotated[int, typer.Option(help="number of simulated participants to enrol and run; 0: only finish the unfinished sessions (after a kill or Ctrl-C)")],
     jobs: Annotated[int, typer.Option(help="parallel processes")] = 1,
     rerun: Annotated[Optional[bool], typer.Option("--rerun/--no-rerun", help="write Rerun recordings (default: protocol)")] = None,
@@ -262,7 +262,7 @@ def simulate(
 
 @app.command()
 def correction(
-    directory: Annotated[Path, typer.Argument(help="study directory")],
+    directory: Annotated[Path, typer.Argument(parser=nonempty_path, help="study directory")],
     event: Annotated[int, typer.Option(help="seq number of the audit event to correct")],
     reason: Annotated[str, typer.Option(help="why the event is corrected")],
     set_: Annotated[list[str], typer.Option("--set", help="KEY=VALUE: the corrected value (repeatable)")],

@@ -16,6 +16,11 @@ CLI = [sys.executable, "-c", "from study.cli import main; main()"]
     (["init", "x", "--seed=abc"], "error: invalid value 'abc' for --seed: Input should be a valid integer"),
     (["analyze", "x", "--bogus"], "error: No such option: --bogus"),
     (["nosuchcmd"], "error: No such command 'nosuchcmd'."),
+    # an empty path (an unset shell variable) is refused, not read as the current directory
+    (["analyze", "x", "-o", ""], "error: invalid value '' for -o: an empty path; give a file or folder name"),
+    (["analyze", "x", "--out="], "error: invalid value '' for --out: an empty path"),
+    (["status", ""], "error: Invalid value for 'directory': an empty path"),
+    (["init", "x", "--protocol", ""], "error: invalid value '' for --protocol: an empty path"),
 ])
 def test_a_usage_error_is_one_line_naming_the_value_with_exit_code_2(args, line):
     r = subprocess.run(CLI + args, capture_output=True, text=True, timeout=120)
