@@ -114,9 +114,10 @@ class CerealTask(TaskSpec):
         return (layout.obj("bowl"), POUR_XY_TOL) if phase == 2 else None
 
     def obstacles(self, layout: Layout, drawer_opening: float | None = None) -> list[Box]:
+        """The shelf's board and back panel; none on a layout without a shelf (a pretraining-style
+        open table, `sample_pretraining_layout`: the cup and the bowl only)."""
         if "shelf" not in layout.objects:
-            raise ConfigError(f"cereal layout {layout.seed} has no shelf (a pretraining layout: "
-                              "`sample_pretraining_layout` places no obstacle)")
+            return []
         sx, sy, sz = layout.objects["shelf"]
         top = layout.params["shelf_top"]
         back_half = (0.01, SHELF_HALF[1], (top - 2 * SHELF_HALF[2]) / 2)
@@ -126,6 +127,8 @@ class CerealTask(TaskSpec):
         ]
 
     def safe_route(self, layout: Layout, phase: int, start: np.ndarray) -> list[np.ndarray]:
+        if "shelf" not in layout.objects:  # an open table: the straight way is clear
+            return []
         sx, sy, _ = layout.objects["shelf"]
         top = layout.params["shelf_top"]
         front = sx - SHELF_HALF[0]

@@ -2,25 +2,20 @@
 
 from __future__ import annotations
 
-import importlib.util
 import io
 import json
 from contextlib import redirect_stdout
-from pathlib import Path
 
 import pandas as pd
 import pytest
 
 from analysis import analyze
 from analysis.synthetic import write_synthetic_ablation, write_synthetic_study
+from tests.bench_scripts import load_bench
 
 
 def _module():
-    path = Path(__file__).parents[2] / "bench" / "replicates.py"
-    spec = importlib.util.spec_from_file_location("replicates", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_bench("replicates")
 
 
 @pytest.fixture(scope="module")

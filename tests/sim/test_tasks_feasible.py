@@ -65,3 +65,24 @@ def test_pouring_counts_only_over_the_bowl():
     done = [i for i, e in enumerate(evs + evs2) if e.success]
     assert len(done) == 1
     assert robot.held == "cup"
+
+
+def test_cereal_runs_on_an_open_table_without_a_shelf(monkeypatch):
+    # the pretraining scene (bench/ablation_transfer.py's `open` layouts): no obstacle, a straight way
+    from pathlib import Path
+
+    monkeypatch.syspath_prepend(str(Path(__file__).parents[2] / "bench"))
+    from ablation_transfer import held_out_layouts
+
+    task = get_task("cereal")
+    layouts = held_out_layouts("cereal", "open", 31, 3)
+    assert layouts == held_out_layouts("cereal", "open", 31, 3)  # the seed decides
+    robot = MujocoRobot(task)
+    for layout in layouts:
+        assert "shelf" not in layout.objects and task.obstacles(layout) == []
+        assert layout.obj("bowl")[2] == cereal.BOWL_HALF_HEIGHT  # stands on the table
+        cup, bowl = layout.obj("cup"), layout.obj("bowl")
+        assert np.hypot(*(bowl - cup)[:2]) >= cereal.CUP_RADIUS + cereal.BOWL_RADIUS
+        assert all(task.safe_route(layout, k, np.asarray(layout.start_pos)) == [] for k in range(3))
+        log = run_route(robot, layout)
+        assert log.success and log.contacts == set(), (layout.seed, log.max_phase, log.contacts)

@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 from study.cli import app
 from study.logs.mcap_log import iter_trial_logs, read_questionnaires, read_trial
 from study.protocol import load_protocol
+from tests.bench_scripts import load_bench
 from tests.study.test_resume import kill_and_resume
 
 pytest.importorskip("ilsa.checkpoint")
@@ -226,13 +227,7 @@ def test_a_study_replayed_with_its_stored_models_gives_the_logged_times(tmp_path
 
 
 def _bench_module(name: str):
-    import importlib.util
-
-    path = Path(__file__).parents[2] / "bench" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_bench(name)
 
 
 @pytest.mark.slow
