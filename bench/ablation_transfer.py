@@ -9,8 +9,9 @@ variant of an ablation it loads the model the variant ran trial 4 with (the upda
 `static` and trial-1 share the base model) and runs the experiment's simulated researcher on `--n`
 held-out layouts of one family, without updating:
 
-- `open`: an open table, no shelf (the pretraining scene: cup and bowl anywhere on the table), the
-  kind of layout the base model was trained on and the fine-tuning never saw;
+- `open`: an open table, no shelf (the pretraining scene: cup and bowl anywhere on the table, the
+  bowl clear of the straight way), the kind of layout the base model was trained on and the
+  fine-tuning never saw;
 - `scene`: new layouts of the study scene (the cup under a shelf), as in the ablation's own trials.
 
 Layout j and its trial seed are the same for every variant of an experiment (common random
@@ -18,8 +19,9 @@ numbers), so the variants are compared pairwise on the same trials.
 
     python bench/ablation_transfer.py ABLATION [--family open|scene] [--n 4] [--seed 7100] [--json OUT]
 
-Prints per variant the mean completion time (± SD over all trials), the successes and time-outs,
-and the paired difference to ILSA (mean, Wilcoxon signed-rank p over the experiment x layout pairs).
+Prints per variant the mean (± SD over all trials) and median completion time, the successes and
+time-outs (a time-out counts its 300 s), and the paired difference to ILSA (mean, median, Wilcoxon
+signed-rank p over the experiment x layout pairs).
 """
 
 from __future__ import annotations
@@ -35,6 +37,7 @@ from scipy.stats import wilcoxon
 
 from ilsa.arbitration import Arbiter
 from ilsa.exceptions import IlsaError
+from ilsa.geometry import Box
 from ilsa.policy import Policy
 from ilsa.tasks import cereal, get_task
 from ilsa.tasks.base import Layout
@@ -43,26 +46,36 @@ from study.management import open_study, participant_states
 from study.session import make_operator, make_robot, model_dir_name, updates_model
 
 FAMILIES = ("open", "scene")
+HAND = 0.07
+"""[m] how far the hand and a held cup reach around the tool point: the margin by which the straight
+reach and carry of an `open` layout must miss the bowl (the participant's route keeps the shelf's
+board at the same distance, `ilsa.tasks.cereal`)."""
 
 
 def held_out_layouts(task_name: str, family: str, seed: int, n: int) -> list[Layout]:
     """`n` layouts of `family` from `seed`: `scene` = the task's study scene; `open` = the pretraining
-    sampler with the bowl stood on the table (a pretraining layout may hold it in mid-air, where a
-    real bowl cannot stand; on the table it is the open-table pour the kinematic data teach)."""
+    sampler's cup and bowl with the bowl stood on the table (a pretraining layout may hold it in
+    mid-air, where a real bowl cannot stand), kept only where the straight reach from the start to
+    the cup and the straight carry from the cup to the pour point clear the bowl by the hand's
+    `HAND` (on the table the bowl is an obstacle; the kinematic data go straight through it)."""
     task = get_task(task_name)
     if family == "scene":
         return task.sample_layouts(seed, n)
     if task_name != "cereal":
         raise IlsaError(f"--family open is defined for the cereal task only; got {task_name!r}")
     out = []
-    for lay in task.sample_layouts(seed, 4 * n, pretraining=True):
-        bowl = np.array(lay.objects["bowl"])
+    for lay in task.sample_layouts(seed, 50 * n, pretraining=True):
+        bowl, cup = np.array(lay.objects["bowl"]), np.array(lay.objects["cup"])
         bowl[2] = cereal.BOWL_HALF_HEIGHT  # on the table
-        gap = np.hypot(*(bowl - np.array(lay.objects["cup"]))[:2])
-        if gap < cereal.CUP_RADIUS + cereal.BOWL_RADIUS + cereal.PRETRAIN_GAP:  # they would overlap
+        if np.hypot(*(bowl - cup)[:2]) < cereal.CUP_RADIUS + cereal.BOWL_RADIUS + cereal.PRETRAIN_GAP:
+            continue  # they would overlap
+        lay = Layout(task=lay.task, seed=lay.seed, start_pos=lay.start_pos,
+                     objects={**lay.objects, "bowl": tuple(map(float, bowl))}, params=dict(lay.params))
+        r, h = cereal.BOWL_RADIUS, cereal.BOWL_HALF_HEIGHT
+        keep_out = Box("bowl", tuple(bowl), (r, r, h)).inflated(HAND)
+        if keep_out.segment_hits(np.array(lay.start_pos), cup) or keep_out.segment_hits(cup, task.pour_pos(lay)):
             continue
-        out.append(Layout(task=lay.task, seed=lay.seed, start_pos=lay.start_pos,
-                          objects={**lay.objects, "bowl": tuple(map(float, bowl))}, params=dict(lay.params)))
+        out.append(lay)
         if len(out) == n:
             return out
     raise IlsaError(f"could not draw {n} open-table layouts from seed {seed}")
@@ -112,8 +125,8 @@ def report(rows: list[dict]) -> list[str]:
     for r in rows:
         by[r["variant"]][(r["experiment"], r["layout"])] = r
     ref = by.get("ilsa", {})
-    lines = ["| variant | mean ± SD [s] | successes | time-outs | pauses | - ILSA, paired [s] | Wilcoxon p | n |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| variant | mean ± SD [s] | median [s] | successes | time-outs | pauses | - ILSA, paired: mean, median [s] | Wilcoxon p | n |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for v in sorted(by, key=lambda v: np.mean([r["completion_time_s"] for r in by[v].values()])):
         rs = list(by[v].values())
         t = np.array([r["completion_time_s"] for r in rs])
@@ -122,9 +135,9 @@ def report(rows: list[dict]) -> list[str]:
         if v == "ilsa" or not len(d):
             diff, p = "", ""
         else:
-            diff = f"{d.mean():+.1f}"
+            diff = f"{d.mean():+.1f}, {np.median(d):+.1f}"
             p = f"{wilcoxon(np.round(d, 9)).pvalue:.3g}" if np.any(np.round(d, 9) != 0) else "1"
-        lines.append(f"| {v} | {t.mean():.1f} ± {t.std(ddof=1) if len(t) > 1 else 0:.1f} | "
+        lines.append(f"| {v} | {t.mean():.1f} ± {t.std(ddof=1) if len(t) > 1 else 0:.1f} | {np.median(t):.1f} | "
                      f"{sum(r['success'] for r in rs)} of {len(rs)} | {sum(r['timed_out'] for r in rs)} | "
                      f"{np.mean([r['pauses'] for r in rs]):.1f} | {diff} | {p} | {len(rs)} |")
     return lines

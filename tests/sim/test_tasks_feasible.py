@@ -68,21 +68,28 @@ def test_pouring_counts_only_over_the_bowl():
 
 
 def test_cereal_runs_on_an_open_table_without_a_shelf(monkeypatch):
-    # the pretraining scene (bench/ablation_transfer.py's `open` layouts): no obstacle, a straight way
+    # the pretraining scene (bench/ablation_transfer.py's `open` layouts): no obstacle but the bowl,
+    # which the straight reach and carry clear; the simulated participant completes it by hand
     from pathlib import Path
 
+    from ilsa.geometry import Box
+    from ilsa.trial import run_trial
+    from study.session import make_operator
+
     monkeypatch.syspath_prepend(str(Path(__file__).parents[2] / "bench"))
-    from ablation_transfer import held_out_layouts
+    from ablation_transfer import HAND, held_out_layouts
 
     task = get_task("cereal")
     layouts = held_out_layouts("cereal", "open", 31, 3)
     assert layouts == held_out_layouts("cereal", "open", 31, 3)  # the seed decides
-    robot = MujocoRobot(task)
-    for layout in layouts:
+    robot, operator = MujocoRobot(task), make_operator("sim", 4)
+    for k, layout in enumerate(layouts):
         assert "shelf" not in layout.objects and task.obstacles(layout) == []
-        assert layout.obj("bowl")[2] == cereal.BOWL_HALF_HEIGHT  # stands on the table
+        assert all(task.safe_route(layout, p, np.asarray(layout.start_pos)) == [] for p in range(3))
         cup, bowl = layout.obj("cup"), layout.obj("bowl")
-        assert np.hypot(*(bowl - cup)[:2]) >= cereal.CUP_RADIUS + cereal.BOWL_RADIUS
-        assert all(task.safe_route(layout, k, np.asarray(layout.start_pos)) == [] for k in range(3))
-        log = run_route(robot, layout)
-        assert log.success and log.contacts == set(), (layout.seed, log.max_phase, log.contacts)
+        assert bowl[2] == cereal.BOWL_HALF_HEIGHT  # stands on the table
+        keep_out = Box("bowl", tuple(bowl), (cereal.BOWL_RADIUS, cereal.BOWL_RADIUS, cereal.BOWL_HALF_HEIGHT)).inflated(HAND)
+        assert not keep_out.segment_hits(np.asarray(layout.start_pos), cup)
+        assert not keep_out.segment_hits(cup, task.pour_pos(layout))
+        res = run_trial(robot, task, layout, "teleop", operator, seed=k, max_time_s=120.0)
+        assert res.summary.success, (layout.seed, res.summary.completion_time_s)

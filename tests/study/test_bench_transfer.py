@@ -50,7 +50,7 @@ def test_the_report_pairs_each_variant_with_ilsa_on_the_same_layout(mod):
              "timed_out": False, "pauses": 0, "overrides": 0}
             for e in (1, 2) for j in (0, 1) for v, t in (("ilsa", 10.0 + e + j), ("C1", 13.0 + e + 2 * j))]
     line = next(x for x in mod.report(rows) if x.startswith("| C1 |"))
-    assert "| +3.5 |" in line  # differences 3, 4, 3, 4 over the four pairs
+    assert "| +3.5, +3.5 |" in line  # differences 3, 4, 3, 4 over the four pairs
 
 
 def test_a_user_study_is_refused(tmp_path, mod):
