@@ -14,7 +14,13 @@ the pretraining data's distribution:
   input, agrees with the kinematic action a_r by the arbitration's rule and moves (cos(a_f, a_r)
   >= 0.5 over xyz and |a_f[:3]| >= 0.25, `_common.drives`, as in `bench/update_proxy.py`): the
   robot would drive it for a user who pushes along a_r;
-- `mse`: a_f's mean squared error against a_r over xyz (normalised units, 1 = full speed).
+- `mse`: a_f's mean squared error against a_r over xyz (normalised units, 1 = full speed);
+- `follows`: with the user input replaced by a push in a random direction (uniform on the sphere,
+  magnitude `PUSH`, seeded from the held-out seed), the share of moving steps on which a_f goes
+  along that push by the same rule: the robot would drive wherever the user pushes;
+- `follows_against`: the same share over the steps whose random push points against the kinematic
+  action (cos(push, a_r) < 0), the way the task does not go. A model that obeys any push there has
+  turned into an echo of the user's stick (docs/bench/e2e.md, round 14).
 
     python bench/ablation_retention.py ABLATION_DIR [--task T] [--heldout-seed 1000] [--n 50] [--json OUT.json]
 
@@ -41,13 +47,24 @@ from study.management import open_study, participant_states
 from study.session import model_dir_name, updates_model
 
 
-def heldout_arrays(trajs: list, context: int, normalizer) -> tuple:
-    """Windows, user input and a_r of the moving steps of the held-out kinematic trajectories."""
+PUSH = 0.75
+"""Magnitude of the random pushes of `follows` (the simulated participant's stick: 0.55-0.95)."""
+
+
+def random_pushes(n: int, seed: int) -> np.ndarray:
+    """(n, 3) float32 pushes of magnitude `PUSH` in directions uniform on the sphere."""
+    u = np.random.default_rng(seed).normal(size=(n, 3))
+    return (PUSH * u / np.linalg.norm(u, axis=1, keepdims=True)).astype(np.float32)
+
+
+def heldout_arrays(trajs: list, context: int, normalizer, seed: int = 0) -> tuple:
+    """Windows, user input, a_r and random pushes (`random_pushes(., seed)`) of the moving steps of
+    the held-out kinematic trajectories."""
     states = build_windows(trajs, normalizer, context)  # windows never cross a trajectory's start
     user = torch.from_numpy(np.concatenate([t.user for t in trajs]))
     a_r = np.concatenate([t.actions for t in trajs])
     moving = np.linalg.norm(a_r[:, :3], axis=1) > 1e-6
-    return states[moving], user[moving], a_r[moving]
+    return states[moving], user[moving], a_r[moving], torch.from_numpy(random_pushes(int(moving.sum()), seed))
 
 
 def score(path, data: dict) -> dict:
@@ -56,12 +73,20 @@ def score(path, data: dict) -> dict:
     ck = load_checkpoint(path)
     key = (ck.model.config.context, ck.normalizer.center.tobytes(), ck.normalizer.half_range.tobytes())
     if key not in data["cache"]:
-        data["cache"][key] = heldout_arrays(data["trajs"], key[0], ck.normalizer)
-    states, user, a_r = data["cache"][key]
+        data["cache"][key] = heldout_arrays(data["trajs"], key[0], ck.normalizer, data.get("seed", 0))
+    states, user, a_r, push = data["cache"][key]
     with torch.no_grad():
-        a_f = ck.model.eval()(states, user)[1].numpy()
+        model = ck.model.eval()
+        a_f, a_p = model(states, user)[1].numpy(), model(states, push)[1].numpy()
+    along = drives(a_p, push.numpy())
+    against = (push.numpy() * a_r[:, :3]).sum(1) < 0
     return {"drives": float(drives(a_f, a_r).mean()),
-            "mse": float(np.mean((a_f[:, :3] - a_r[:, :3]) ** 2))}
+            "mse": float(np.mean((a_f[:, :3] - a_r[:, :3]) ** 2)),
+            "follows": float(along.mean()),
+            "follows_against": float(along[against].mean()) if against.any() else float("nan")}
+
+
+METRICS = ("drives", "mse", "follows", "follows_against")
 
 
 def retention(root: str, heldout_seed: int = 1000, n: int = 50, task: str | None = None) -> tuple[str, dict, list[dict]]:
@@ -77,7 +102,7 @@ def retention(root: str, heldout_seed: int = 1000, n: int = 50, task: str | None
     if task not in names:
         raise ConfigError(f"task {task!r} is not one of the study's: {', '.join(names)}")
     trajs = list(generate_kinematic(get_task(task), n=n, seed=heldout_seed))
-    data = {"trajs": trajs, "cache": {}}
+    data = {"trajs": trajs, "cache": {}, "seed": heldout_seed}
     base = score(study.paths.base_model(task), data)
     rows = []
     for state in participant_states(study):
@@ -112,13 +137,15 @@ def main() -> None:
     by = defaultdict(list)
     for r in rows:
         by[(r["variant"], r["update"])].append(r)
-    print(f"{task}: held-out kinematic trajectories (seed {args.heldout_seed}, n {args.n}); "
-          f"base model drives {base['drives']:.3f}, mse {base['mse']:.3f}")
-    print("| variant | update | n | drives | mse |\n|---|---|---|---|---|")
+    print(f"{task}: held-out kinematic trajectories (seed {args.heldout_seed}, n {args.n}); base model "
+          + ", ".join(f"{m} {base[m]:.3f}" for m in METRICS))
+    print("| variant | update | n | " + " | ".join(METRICS) + " |\n|---|---|---|" + "---|" * len(METRICS))
     for (v, k), rs in sorted(by.items()):
-        d, m = np.array([r["drives"] for r in rs]), np.array([r["mse"] for r in rs])
-        print(f"| {v} | {k} | {len(rs)} | {d.mean():.3f} ± {d.std(ddof=1) if len(rs) > 1 else 0:.3f} "
-              f"| {m.mean():.3f} ± {m.std(ddof=1) if len(rs) > 1 else 0:.3f} |")
+        cells = []
+        for m in METRICS:
+            x = np.array([r[m] for r in rs])
+            cells.append(f"{x.mean():.3f} ± {x.std(ddof=1) if len(rs) > 1 else 0:.3f}")
+        print(f"| {v} | {k} | {len(rs)} | " + " | ".join(cells) + " |")
     if out is not None:
         with out:
             json.dump({"task": task, "heldout_seed": args.heldout_seed, "n": args.n, "base": base, "rows": rows}, out, indent=1)

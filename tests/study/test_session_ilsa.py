@@ -281,18 +281,32 @@ def test_the_retention_probe_scores_every_update_as_the_session_policy_would_act
     task, base, rows = mod.retention(str(d), heldout_seed=5, n=2)
     assert task == "cereal" and [r["update"] for r in rows] == [1, 2, 3]  # one after every trial
     path = d / "participants" / pid / "models" / "ilsa-cereal" / "update2.pt"
-    pol, f, r = Policy.from_checkpoint(path), [], []
-    for traj in generate_kinematic(get_task("cereal"), n=2, seed=5):
+    trajs = generate_kinematic(get_task("cereal"), n=2, seed=5)
+    n_moving = sum(int((np.linalg.norm(t.actions[:, :3], axis=1) > 1e-6).sum()) for t in trajs)
+    pushes = iter(mod.random_pushes(n_moving, 5))
+    pol, pol_p = Policy.from_checkpoint(path), Policy.from_checkpoint(path)  # fed the same states
+    f, r, p, f_p = [], [], [], []
+    for traj in trajs:
         pol.reset()
+        pol_p.reset()
         for s, u, a_r in zip(traj.states, traj.user, traj.actions):
             a_f = pol.act(s, u)[1]
             if np.linalg.norm(a_r[:3]) > 1e-6:
+                push = next(pushes)
+                f_p.append(pol_p.act(s, push)[1])  # the context holds states only
                 f.append(a_f)
                 r.append(a_r)
-    f, r = np.array(f), np.array(r)
+                p.append(push)
+            else:
+                pol_p.act(s, u)
+    f, r, p, f_p = map(np.array, (f, r, p, f_p))
     assert rows[1]["mse"] == pytest.approx(float(np.mean((f[:, :3] - r[:, :3]) ** 2)), rel=1e-4)
     cos = (f[:, :3] * r[:, :3]).sum(1) / (np.linalg.norm(f[:, :3], axis=1) * np.linalg.norm(r[:, :3], axis=1))
     assert rows[1]["drives"] == pytest.approx(float(np.mean((cos >= 0.5) & (np.linalg.norm(f[:, :3], axis=1) >= 0.25))))
+    cos_p = (f_p[:, :3] * p).sum(1) / (np.linalg.norm(f_p[:, :3], axis=1) * np.linalg.norm(p, axis=1))
+    along = (cos_p >= 0.5) & (np.linalg.norm(f_p[:, :3], axis=1) >= 0.25)
+    assert rows[1]["follows"] == pytest.approx(float(along.mean()))
+    assert rows[1]["follows_against"] == pytest.approx(float(along[(p * r[:, :3]).sum(1) < 0].mean()))
     assert base["mse"] > 0
     with pytest.raises(mod.ConfigError, match="pretraining seed"):
         mod.retention(str(d), heldout_seed=0, n=2)
