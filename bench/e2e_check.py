@@ -20,8 +20,10 @@ policy (`driven_speeds`). `--json OUT` writes every trial's numbers.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -31,6 +33,7 @@ import torch
 
 from ilsa.arbitration import POLICY_STILL
 from ilsa.checkpoint import load_checkpoint, save_checkpoint
+from ilsa.exceptions import IlsaError
 from ilsa.kinematic import generate_kinematic
 from ilsa.model import model_config_from_spec
 from ilsa.operators.simulated import ParticipantProfile, SimulatedParticipant
@@ -56,6 +59,28 @@ def participant_trials(task, p: int) -> tuple[ParticipantProfile, list]:
 def trial_operator(profile: ParticipantProfile, k: int) -> SimulatedParticipant:
     """The participant for trial k (0-based) of the e2e benchmarks: operator noise from seed 7 + k."""
     return SimulatedParticipant(profile, np.random.default_rng(7 + k))
+
+
+def parse_profile_over(text: str) -> dict[str, float]:
+    """`--profile` "field=value,..." -> {field: float}; exits 2 with one line naming a bad entry."""
+    names = {f.name for f in dataclasses.fields(ParticipantProfile)}
+    out = {}
+    for item in filter(None, (x.strip() for x in text.split(","))):
+        key, _, value = item.partition("=")
+        try:
+            if key not in names:
+                raise ValueError
+            out[key] = float(value)
+        except ValueError:
+            print(f"error: --profile entry {item!r}: expected FIELD=NUMBER with FIELD one of {', '.join(sorted(names))}",
+                  file=sys.stderr)
+            sys.exit(2)
+    try:
+        dataclasses.replace(ParticipantProfile(), **out)
+    except IlsaError as e:
+        print(f"error: --profile: {e}", file=sys.stderr)
+        sys.exit(2)
+    return out
 
 
 def add_common_args(ap: argparse.ArgumentParser, participants: int) -> None:
@@ -84,7 +109,7 @@ def pretrained(task_name: str, cache: Path, model_name: str = "default"):
 
 def run_task(task_name: str, participants: int, cache: Path, verbose: bool, conditions=CONDITIONS,
              variant: str = "ilsa", model_name: str = "default", epochs: int | None = None,
-             finetune_lr: float | None = None) -> list[dict]:
+             finetune_lr: float | None = None, profile_over: dict | None = None) -> list[dict]:
     task = get_task(task_name)
     kin = generate_kinematic(task, seed=0)
     tcfg = get_train_config("default")
@@ -95,6 +120,8 @@ def run_task(task_name: str, participants: int, cache: Path, verbose: bool, cond
     rows = []
     for p in range(participants):
         profile, layouts = participant_trials(task, p)
+        if profile_over:
+            profile = dataclasses.replace(profile, **profile_over)
         for cond in conditions:
             m, new = model, []
             for k, layout in enumerate(layouts):
@@ -173,14 +200,17 @@ def main() -> None:
     ap.add_argument("--epochs", type=int, default=None, help="update epochs (default: the train config's)")
     ap.add_argument("--finetune-lr", type=float, default=None,
                     help="update learning rate (default: the train config's, 1e-4)")
+    ap.add_argument("--profile", default="", help="override every participant's profile fields, e.g. "
+                    "mapping_error=0.5,mapping_error_s=0.8 (ilsa.operators.simulated.ParticipantProfile)")
     args = ap.parse_args()
+    over = parse_profile_over(args.profile)
     torch.set_num_threads(1)
     t0 = time.perf_counter()
     rows = []
     for name in args.tasks.split(","):
         rows += run_task(name, args.participants, Path(args.cache), not args.quiet,
                          tuple(args.conditions.split(",")), args.variant, args.model, args.epochs,
-                         args.finetune_lr)
+                         args.finetune_lr, over)
     report(rows)
     print(f"\nwall {time.perf_counter() - t0:.0f} s, torch threads 1, load {os.getloadavg()[0]:.1f}")
     if args.json:

@@ -95,6 +95,12 @@ the way the paper's users did, through the same 3-D stick input a person produce
   the disagreement visible to the arbitration; when the robot's motion agrees with its route it
   just keeps pushing toward the waypoint and lets the robot drive.
 
+- **Mapping errors** (off by default). With probability `mapping_error` the first push of a route
+  segment has the x-y axes confused, a quarter turn either way, for `mapping_error_s`; then the
+  participant sees the hand go wrong and pushes the right way. `sample` leaves it at 0: it exists
+  to measure what an assistance that obeys every push costs a user who is sometimes wrong
+  (docs/bench/e2e.md, round 14).
+
 `ParticipantProfile.sample(rng)` draws the parameters of one simulated person; the ranges are stated
 next to each field. Every record the participant makes carries `kind = "simulated"`.
 """
@@ -244,6 +250,8 @@ class ParticipantProfile:
     persistence: float = 0.8  # probability of pushing through a pause at once; sampled 0.5-1.0
     hesitation_s: float = 0.6  # [s] released stick after a pause when not persisting; 0.3-1.0
     deviation_tol: float = 0.03  # [m] off-route drift it tolerates when the way back is blocked
+    mapping_error: float = 0.0  # probability that a route segment's first push has the x-y axes confused; not sampled (0)
+    mapping_error_s: float = 0.8  # [s] how long such a push lasts before the participant sees the hand go wrong
     leniency: float = 0.0  # questionnaire bias in scale points; sampled N(0, 0.5)
     likert_noise: float = 0.5  # std of the answer noise in scale points
 
@@ -254,9 +262,11 @@ class ParticipantProfile:
                 raise ConfigError(f"ParticipantProfile.{f.name} must be finite, got {v!r}")
         if not 0.0 < self.speed <= 1.0:
             raise ConfigError(f"ParticipantProfile.speed must be in (0, 1], got {self.speed}")
-        if not 0.0 <= self.persistence <= 1.0:
-            raise ConfigError(f"ParticipantProfile.persistence must be in [0, 1], got {self.persistence}")
-        for name in ("perception", "depth_factor", "noise", "reaction_s", "mode_switch_s", "decision_s", "hesitation_s", "likert_noise"):
+        for name in ("persistence", "mapping_error"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"ParticipantProfile.{name} must be in [0, 1], got {getattr(self, name)}")
+        for name in ("perception", "depth_factor", "noise", "reaction_s", "mode_switch_s", "decision_s", "hesitation_s",
+                     "mapping_error_s", "likert_noise"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"ParticipantProfile.{name} must be >= 0, got {getattr(self, name)}")
         for name in ("slow_radius", "steer_width", "align_tol", "rot_tol", "deviation_tol"):
@@ -396,6 +406,9 @@ class SimulatedParticipant:
         self._sub_best: tuple[float, float] | None = None  # (nearest distance to the aim, when) this submovement
         self._await_until: float | None = None  # waiting for the phase to advance after a toggle
         self._hesitated = False
+        self._mapping_drawn = False  # this segment's mapping-error draw done
+        self._confused_until = -1.0  # pushing with the x-y axes confused until then
+        self._confusion = np.eye(2)
         self._was_paused = False
         self._aim: np.ndarray | None = None  # perception error (3,) [m] of the current submovement
         self._subs = 0  # submovements started on this phase's final approach
@@ -451,6 +464,7 @@ class SimulatedParticipant:
         self._grip_on_push = False
         self._await_until = None
         self._hesitated = False
+        self._mapping_drawn = False
         self._start_approach()
 
     def _start_approach(self) -> None:
@@ -582,6 +596,7 @@ class SimulatedParticipant:
             if np.linalg.norm(self._route[self._idx] - pos) < VIA_TOL:
                 self._idx += 1
                 self._hesitated = False
+                self._mapping_drawn = False
             elif self._idx + 1 < len(self._route) - 1 and self._clear(pos, self._route[self._idx + 1], self._obstacles(obs)):
                 self._idx += 1  # the straight line to the next via point is clear: skip this one
             else:
@@ -849,6 +864,7 @@ class SimulatedParticipant:
             stick[2] = m * np.sign(dz)
         if dist <= tol / 2 and not np.any(stick):
             return self._hold()
+        stick[:2] = self._mapped(t, stick[:2])
         if paused:  # pushing through a pause means pushing firmly, the way it meant to go
             stick *= max(1.0, prof.speed / max(float(np.linalg.norm(stick[:2])), abs(float(stick[2]))))
         if last is not None and last.executed == Executed.ROBOT and np.any(stick):
@@ -860,6 +876,21 @@ class SimulatedParticipant:
             if np.linalg.norm(drift) > DRIFT_TOL:
                 stick = np.clip(stick - COUNTER_GAIN * drift, -1.0, 1.0)
         return UserInput(translation=self._noisy(stick))
+
+    def _mapped(self, t: float, xy: np.ndarray) -> np.ndarray:
+        """The x-y push as the participant's hand makes it. With probability `mapping_error` the first
+        push of a route segment has the axes confused: the stick is turned a quarter turn either way
+        (forward taken for sideways, as from a seat beside the robot) for `mapping_error_s`, then the
+        participant sees the hand go wrong and pushes right. No draw is made at probability 0, so
+        profiles without the error give the same trials as before it existed."""
+        prof = self.profile
+        if prof.mapping_error > 0 and not self._mapping_drawn and np.any(xy):
+            self._mapping_drawn = True
+            if self._trial_rng.uniform() < prof.mapping_error:
+                sign = 1.0 if self._trial_rng.uniform() < 0.5 else -1.0
+                self._confusion = np.array([[0.0, -sign], [sign, 0.0]])
+                self._confused_until = t + prof.mapping_error_s
+        return self._confusion @ xy if t < self._confused_until else xy
 
     @staticmethod
     def _in_grip(pos: np.ndarray, rot: np.ndarray, obj: np.ndarray) -> bool:

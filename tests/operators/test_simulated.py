@@ -739,3 +739,27 @@ def test_a_submovement_that_gets_no_nearer_its_aim_ends_and_the_participant_look
     held = [a for s, a in aims if s < SUBMOVE_STALL_S - 1e-9]
     assert all(a is not None and np.allclose(a, [0.07, 0, 0]) for a in held)  # the belief holds for a second ...
     assert aims[-1][1] is not None and np.linalg.norm(aims[-1][1]) < 1e-9  # ... then it looked again
+
+
+def test_a_mapping_error_turns_a_segments_first_push_a_quarter_turn_until_the_participant_sees_it():
+    with pytest.raises(ConfigError, match="ParticipantProfile.mapping_error must be in \\[0, 1\\], got 1.5"):
+        ParticipantProfile(mapping_error=1.5)
+    assert ParticipantProfile.sample(np.random.default_rng(3)).mapping_error == 0.0  # off unless set
+    task = get_task("cereal")
+    op = SimulatedParticipant(ParticipantProfile(mapping_error=1.0, mapping_error_s=0.5), np.random.default_rng(1))
+    op.reset(task, task.sample_layouts(21, 1)[0], "teleop", 0.05)
+    push = np.array([0.6, 0.0])
+    first = op._mapped(1.0, push)
+    assert abs(first[0]) < 1e-12 and abs(abs(first[1]) - 0.6) < 1e-12  # forward taken for sideways
+    np.testing.assert_allclose(op._mapped(1.4, push), first)  # still confused within mapping_error_s
+    np.testing.assert_allclose(op._mapped(1.6, push), push)  # then it sees the hand go wrong
+    op._mapping_drawn = False  # a new segment: drawn again
+    assert not np.allclose(op._mapped(2.0, push), push)
+
+
+def test_mapping_errors_cost_a_teleoperation_trial_time_and_none_leaves_it_as_it_was():
+    base = _trial("teleop", seed=3)
+    again = _trial("teleop", seed=3, profile=ParticipantProfile(mapping_error=0.0, mapping_error_s=2.0))
+    assert again.summary == base.summary  # probability 0 draws nothing: the same trial
+    wrong = _trial("teleop", seed=3, profile=ParticipantProfile(mapping_error=1.0))
+    assert wrong.summary.success and wrong.summary.completion_time_s > base.summary.completion_time_s
