@@ -28,9 +28,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 from scipy.stats import wilcoxon
@@ -81,8 +83,9 @@ def held_out_layouts(task_name: str, family: str, seed: int, n: int) -> list[Lay
     raise IlsaError(f"could not draw {n} open-table layouts from seed {seed}")
 
 
-def transfer(root: str, family: str, n: int, seed: int) -> list[dict]:
-    """One row per (experiment, variant, held-out layout) trial."""
+def transfer(root: str, family: str, n: int, seed: int, max_time_s: float | None = None) -> list[dict]:
+    """One row per (experiment, variant, held-out layout) trial; `max_time_s`: the time-out of each
+    trial (default: the protocol's)."""
     study = open_study(root)
     protocol, paths = study.protocol, study.paths
     if protocol.study.kind != "ablation":
@@ -103,15 +106,17 @@ def transfer(root: str, family: str, n: int, seed: int) -> list[dict]:
             else:
                 path = paths.base_model(tname)
             policy = Policy.from_checkpoint(path)
-            robot = robots.setdefault(tname, make_robot(protocol, tname))
-            task = get_task(tname)
-            layouts = held_out_layouts(tname, family, seed + 1000 * int(block["experiment"]), n)
-            for j, lay in enumerate(layouts):
-                res = run_trial(robot, task, lay, block["condition"], operator, policy=policy,
-                                seed=seed + 1000 * int(block["experiment"]) + j, max_time_s=protocol.tasks.timeout_s,
+            if tname not in robots:
+                robots[tname] = make_robot(protocol, tname)
+            robot, task = robots[tname], get_task(tname)
+            base_seed = seed + 1000 * int(block["experiment"])
+            for j, lay in enumerate(held_out_layouts(tname, family, base_seed, n)):
+                res = run_trial(robot, task, lay, block["condition"], operator, policy=policy, seed=base_seed + j,
+                                max_time_s=protocol.tasks.timeout_s if max_time_s is None else max_time_s,
                                 arbiter=Arbiter(None, float(robot.control_dt)))
                 s = res.summary
                 rows.append({"experiment": int(block["experiment"]), "variant": block["variant"], "layout": j,
+                             "layout_seed": int(lay.seed), "trial_seed": base_seed + j,
                              "model": str(path.relative_to(paths.root)), "completion_time_s": float(s.completion_time_s),
                              "success": bool(s.success), "timed_out": bool(s.timed_out),
                              "pauses": int(s.pauses), "overrides": int(s.overrides)})
@@ -154,20 +159,20 @@ def main() -> None:
     if not 1 <= a.n <= 100:
         print(f"error: --n must be in 1..100; got {a.n}", file=sys.stderr)
         sys.exit(2)
-    try:
-        out = open(a.json, "w") if a.json else None  # before the trials, which take a while
-    except OSError as e:
-        print(f"error: cannot write --json {a.json!r}: {e.strerror}", file=sys.stderr)
-        sys.exit(2)
+    if a.json:  # checked before the trials, which take a while, but written (truncated) only after them
+        target = Path(a.json)
+        where = target if target.exists() else (target.parent if str(target.parent) else Path("."))
+        if target.is_dir() or not os.access(where, os.W_OK):
+            print(f"error: cannot write --json {a.json!r} (a folder, or not writable)", file=sys.stderr)
+            sys.exit(2)
     t0 = time.perf_counter()
     try:
         rows = transfer(a.ablation, a.family, a.n, a.seed)
     except IlsaError as e:  # not an ablation, a damaged state or checkpoint: one line
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
-    if out is not None:
-        json.dump(rows, out, indent=1)
-        out.close()
+    if a.json:
+        Path(a.json).write_text(json.dumps(rows, indent=1))
     print("\n".join(report(rows)))
     print(f"{len(rows)} trials ({a.family}, {a.n} per experiment and variant) in {time.perf_counter() - t0:.0f} s")
 

@@ -26,6 +26,11 @@ def usage_error(msg: str) -> None:
     sys.exit(2)
 
 
+NEEDED = {"checks.csv": ("check", "task", "value", "met"), "key_findings.csv": ("finding", "task", "paper", "study", "unit")}
+"""The files of an analysis this script reads, with the columns it needs."""
+ABLATION = ("summary_ablation.csv", ("task", "variant", "trial", "mean"))
+
+
 def analysis_dir(path: Path) -> Path:
     """`path/analysis` when it holds one, else `path` itself; a usage error when neither has checks.csv."""
     for cand in (path / "analysis", path):
@@ -33,6 +38,18 @@ def analysis_dir(path: Path) -> Path:
             return cand
     usage_error(f"no checks.csv in {str(path)!r} or its analysis/ (run `ilsa-study analyze` on the study first)")
     raise AssertionError("unreachable")
+
+
+def check_files(out: Path, needed: dict[str, tuple[str, ...]]) -> None:
+    """A usage error naming the first file of `needed` that is missing, unreadable or lacks a column."""
+    for name, columns in needed.items():
+        try:
+            header = pd.read_csv(out / name, nrows=0).columns
+        except (OSError, ValueError) as e:
+            usage_error(f"cannot read {str(out / name)!r}: {e}")
+        missing = [c for c in columns if c not in header]
+        if missing:
+            usage_error(f"{str(out / name)!r} lacks the column(s) {', '.join(missing)} (written by another version?)")
 
 
 def label(path: Path, out: Path) -> str:
@@ -106,6 +123,9 @@ def main(argv: list[str] | None = None) -> None:
     outs: dict[str, Path] = {}
     for p in args.studies:
         out = analysis_dir(p)
+        if args.ablation and not (out / ABLATION[0]).is_file():
+            usage_error(f"--ablation: no {ABLATION[0]} in {str(out)!r} (not ablation data)")
+        check_files(out, {**NEEDED, **(dict([ABLATION]) if args.ablation else {})})  # before printing anything
         name = label(p, out)
         while name in outs:
             name += "'"
@@ -114,9 +134,6 @@ def main(argv: list[str] | None = None) -> None:
     print()
     print(findings_table(outs).to_markdown(index=False))
     if args.ablation:
-        missing = [str(o) for o in outs.values() if not (o / "summary_ablation.csv").is_file()]
-        if missing:
-            usage_error(f"--ablation: no summary_ablation.csv in {', '.join(map(repr, missing))} (not ablation data)")
         print()
         print(ablation_table(outs).to_markdown(index=False))
 

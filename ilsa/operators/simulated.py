@@ -499,6 +499,7 @@ class SimulatedParticipant:
         self._route = [pos.copy()] + [np.asarray(v, float) for v in vias] + [self._route[-1]]
         self._idx = 1
         self._line_up = None
+        self._mapping_drawn = False  # a new route: its first segment gets a mapping-error draw
 
     def _hold(self) -> UserInput:
         return UserInput(rotation_mode=self._mode)
@@ -599,6 +600,7 @@ class SimulatedParticipant:
                 self._mapping_drawn = False
             elif self._idx + 1 < len(self._route) - 1 and self._clear(pos, self._route[self._idx + 1], self._obstacles(obs)):
                 self._idx += 1  # the straight line to the next via point is clear: skip this one
+                self._mapping_drawn = False  # a new segment for the mapping-error draw
             else:
                 break
         last_leg = self._idx == len(self._route) - 1

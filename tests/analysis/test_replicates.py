@@ -57,6 +57,19 @@ def test_ablation_ranks_ilsa_among_the_variants_from_trial_2(studies):
             assert row["fastest"].startswith(g["variant"].iloc[0])
 
 
+def test_the_fastest_variant_is_named_when_it_is_not_ilsa(tmp_path):
+    mod = _module()
+    out = tmp_path / "analysis"
+    out.mkdir()
+    rows = [("cereal", v, k, m) for k in (1, 2, 3, 4)
+            for v, m in (("ilsa", 40.0 - k), ("C2", 41.0 - 3 * k), ("A", 45.0 - k))]
+    pd.DataFrame(rows, columns=["task", "variant", "trial", "mean"]).to_csv(out / "summary_ablation.csv", index=False)
+    table = mod.ablation_table({"x": out})
+    assert list(table["trial"]) == [2, 3, 4]  # trial 1: the same base model for every variant
+    assert list(table["ilsa rank"]) == ["2 of 3"] * 3 and list(table["fastest"]) == ["C2 (35.0 s)", "C2 (32.0 s)", "C2 (29.0 s)"]
+    assert list(table["ilsa mean [s]"]) == [38.0, 37.0, 36.0]
+
+
 def test_main_prints_the_tables_and_refuses_a_folder_without_an_analysis(studies, tmp_path, capsys):
     mod = _module()
     buf = io.StringIO()
@@ -69,3 +82,16 @@ def test_main_prints_the_tables_and_refuses_a_folder_without_an_analysis(studies
     assert e.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(tmp_path) in err[0]
+    # an analysis without key_findings.csv, or a user study under --ablation: one line, nothing printed
+    (tmp_path / "checks.csv").write_text((studies[0] / "analysis" / "checks.csv").read_text())
+    full = tmp_path / "no_ablation"
+    full.mkdir()
+    for name in ("checks.csv", "key_findings.csv"):
+        (full / name).write_text((studies[0] / "analysis" / name).read_text())
+    for argv, words in (([str(tmp_path)], "key_findings.csv"), ([str(full), "--ablation"], "summary_ablation.csv")):
+        buf = io.StringIO()
+        with redirect_stdout(buf), pytest.raises(SystemExit) as e:
+            mod.main(argv)
+        assert e.value.code == 2 and buf.getvalue() == ""
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0], err
