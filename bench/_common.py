@@ -36,3 +36,17 @@ def predict_a_f(model, normalizer, traj) -> np.ndarray:
     windows = build_windows([traj], normalizer, model.config.context)
     with torch.no_grad():
         return model.eval()(windows, torch.from_numpy(traj.user))[1].numpy()
+
+
+def simulated_sessions(study):
+    """(participant state, operator) for every participant of `study` (`study.management.open_study`)
+    run by the simulated participant, the operator built as its session built it: in an ablation
+    the one simulated researcher of the study seed, in a user study the participant's own seed."""
+    from study.management import participant_states
+    from study.session import make_operator
+
+    ablation = study.protocol.study.kind == "ablation"
+    for state in participant_states(study):
+        if state.get("operator") == "sim":
+            yield state, make_operator("sim", study.seed if ablation else state["seed"])
+

@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import wilcoxon
 
+from _common import simulated_sessions
 from ilsa.arbitration import Arbiter
 from ilsa.exceptions import IlsaError
 from ilsa.geometry import Box
@@ -44,8 +45,8 @@ from ilsa.policy import Policy
 from ilsa.tasks import cereal, get_task
 from ilsa.tasks.base import Layout
 from ilsa.trial import run_trial
-from study.management import open_study, participant_states
-from study.session import make_operator, make_robot, model_dir_name, updates_model
+from study.management import open_study
+from study.session import make_robot, model_dir_name, updates_model
 
 FAMILIES = ("open", "scene")
 HAND = 0.07
@@ -92,11 +93,8 @@ def transfer(root: str, family: str, n: int, seed: int, max_time_s: float | None
         raise IlsaError(f"{root!r} is a {protocol.study.kind} study; this probe reads an ablation")
     robots: dict = {}
     rows = []
-    for state in participant_states(study):
-        if state.get("operator") != "sim":
-            continue
+    for state, operator in simulated_sessions(study):
         pid = state["participant"]
-        operator = make_operator("sim", study.seed)
         for block in state["blocks"]:
             if max(block["completed"], default=0) < block["trials"]:
                 continue  # an unfinished experiment has no trial-4 model yet

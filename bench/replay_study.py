@@ -37,9 +37,9 @@ from ilsa.exceptions import IlsaError
 from ilsa.policy import Policy
 from ilsa.tasks import get_task
 from ilsa.trial import run_trial
-from study.management import open_study, participant_states
+from _common import simulated_sessions
+from study.management import open_study
 from study.session import (
-    make_operator,
     make_robot,
     model_dir_name,
     trial_seed_of,
@@ -56,20 +56,18 @@ def replay(root: str, tasks: set[str], conditions: set[str]) -> list[dict]:
     completion time, success and `COUNTS`."""
     study = open_study(root)
     protocol, paths = study.protocol, study.paths
-    ablation = protocol.study.kind == "ablation"
     robots: dict = {}
     rows = []
-    for state in participant_states(study):
-        if state.get("operator") != "sim":
-            continue
+    for state, operator in simulated_sessions(study):
         pid = state["participant"]
-        operator = make_operator("sim", study.seed if ablation else state["seed"])
         for bi, block in enumerate(state["blocks"]):
             if block["condition"] not in conditions or block["task"] not in tasks:
                 continue
             task = get_task(block["task"])
             layouts = task.sample_layouts(block["layout_seed"], block["trials"])
-            robot = robots.setdefault(block["task"], make_robot(protocol, block["task"]))
+            if block["task"] not in robots:
+                robots[block["task"]] = make_robot(protocol, block["task"])
+            robot = robots[block["task"]]
             for k in sorted(block["completed"]):
                 if updates_model(block) and k > 1:  # the update after trial k - 1
                     path = paths.update_checkpoint(pid, model_dir_name(block), block["task"], k - 1)

@@ -208,12 +208,7 @@ def test_the_ablation_plan_shares_layouts_within_an_experiment_and_shuffles_vari
 def test_a_study_replayed_with_its_stored_models_gives_the_logged_times(tmp_path, base_dir):
     # bench/replay_study.py measures a participant or arbitration change on a study's own models;
     # that only means something if the unchanged code gives back exactly what the study logged
-    import importlib.util
-
-    path = Path(__file__).parents[2] / "bench" / "replay_study.py"
-    spec = importlib.util.spec_from_file_location("replay_study", path)
-    replay_study = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(replay_study)
+    replay_study = load_bench("replay_study")
     d = ilsa_study(tmp_path, base_dir, trials=3, timeout=8.0)
     pid = _invoke("enroll", d).output.strip().splitlines()[-1]
     _invoke("session", d, "--participant", pid, "--operator", "sim")
