@@ -97,7 +97,9 @@ def study_lock(paths: StudyPaths) -> Iterator[None]:
 
 # ------------------------------------------------------------------------------------------- init
 BaseModelMaker = Callable[[str, Path], None]
-"""make(task, out_path): write a base checkpoint for `task` to `out_path` atomically."""
+"""make(task, out_path): write a base checkpoint for `task` to `out_path` atomically. A maker with a
+`make_all([(task, out_path), ...])` method is handed every task to pretrain at once instead (the
+CLI's, which pretrains them in parallel processes: `study.pretraining`)."""
 
 
 def init_study(root: str | Path, protocol_path: str | Path, seed: int | None = None,
@@ -196,6 +198,12 @@ def _write_new_study(paths: StudyPaths, protocol: Any, protocol_path: str | Path
     add_file(paths, paths.protocol, "protocol", audit)
     add_file(paths, paths.allocation, "allocation", audit)
     base: dict[str, dict] = {}
+    todo = [(task, paths.base_model(task)) for task in protocol.tasks.names if sources[task] is None]
+    for _, out in todo:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    make_all = getattr(make_base_model, "make_all", None)
+    if todo and make_all is not None:  # a maker that pretrains several tasks at once (study.pretraining)
+        make_all(todo)
     for task in protocol.tasks.names:
         out = paths.base_model(task)
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -205,7 +213,8 @@ def _write_new_study(paths: StudyPaths, protocol: Any, protocol_path: str | Path
             how = f"copied from {src.name}"
         else:
             assert make_base_model is not None  # checked by init_study
-            make_base_model(task, out)
+            if make_all is None:
+                make_base_model(task, out)
             how = "pretrained"
         sha = sha256_file(out)
         base[task] = {"path": paths.rel(out), "sha256": sha, "how": how}

@@ -29,7 +29,7 @@ def ablation(
 
     t0 = time.monotonic()
     ids = run_ablation(directory, protocol, task=task, experiments=experiments, jobs=jobs, seed=seed,
-                       base=base, make_base_model=pretrain_with_bar())
+                       base=base, make_base_model=pretrain_with_bar(jobs))
     typer.echo(f"ablation done: {len(ids)} experiments in {time.monotonic() - t0:.0f} s; "
                f"analyse with: ilsa-study analyze {directory} --out {directory}/analysis")
 
@@ -38,7 +38,7 @@ def ablation(
 def demo(
     directory: Annotated[Optional[Path], typer.Argument(parser=nonempty_path, help="new directory for the demo study (default: data/demo-<time>)")] = None,
     participants: Annotated[int, typer.Option(help="simulated participants (4 = each group x order once)", min=1)] = 4,
-    jobs: Annotated[int, typer.Option(help="sessions run in parallel processes", min=1)] = 2,
+    jobs: Annotated[int, typer.Option(help="sessions, and the pretraining of the tasks, run in parallel processes", min=1)] = 2,
     cache: Annotated[Path, typer.Option(parser=nonempty_path, help="where pretrained base models are cached between demos")] = Path("data/cache"),
     seed: Annotated[Optional[int], typer.Option(help="study seed (default: the protocol's)")] = None,
 ) -> None:
@@ -50,7 +50,7 @@ def demo(
         directory = Path("data") / f"demo-{datetime.now(timezone.utc):%Y%m%d-%H%M%S}"
     t0 = time.monotonic()
     result = run_demo(directory, cache, participants=participants, jobs=jobs, seed=seed,
-                      make_base_model=pretrain_with_bar())
+                      make_base_model=pretrain_with_bar(jobs))
     typer.echo(result.summary_text())
     typer.echo(f"\ndemo done in {time.monotonic() - t0:.0f} s")
     typer.echo(f"study:   {directory}   (ilsa-study status {directory}; ilsa-study verify {directory})")

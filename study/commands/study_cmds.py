@@ -26,6 +26,7 @@ def init(
     checkpoint_cereal: Annotated[Optional[Path], typer.Option(parser=nonempty_path, help="reuse this base checkpoint for the cereal task")] = None,
     checkpoint_pill: Annotated[Optional[Path], typer.Option(parser=nonempty_path, help="reuse this base checkpoint for the pill task")] = None,
     base: Annotated[Optional[Path], typer.Option(parser=nonempty_path, help="reuse base checkpoints DIR/<task>.pt (e.g. another study's models/base)")] = None,
+    jobs: Annotated[int, typer.Option(help="tasks pretrained in parallel processes (the same models as one at a time)", min=1)] = 2,
 ) -> None:
     """Create a study directory: protocol copy, seeded allocation table (SHA-256 recorded), base models."""
     from study.commands.progress import pretrain_with_bar
@@ -37,7 +38,8 @@ def init(
     for task in checkpoints:
         if task not in proto.tasks.names:
             raise ConfigError(f"--checkpoint-{task} given, but the protocol's tasks are {', '.join(proto.tasks.names)}")
-    study = init_study(directory, protocol, seed=seed, checkpoints=checkpoints, base_dir=base, make_base_model=pretrain_with_bar())
+    study = init_study(directory, protocol, seed=seed, checkpoints=checkpoints, base_dir=base,
+                       make_base_model=pretrain_with_bar(jobs))
     typer.echo(f"study initialised at {directory} (seed {study.seed}, allocation sha256 "
                f"{study.record['allocation_sha256'][:12]}...)")
 

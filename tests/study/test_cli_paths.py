@@ -45,7 +45,7 @@ def no_training(monkeypatch):
 
     monkeypatch.setattr(ilsa.training, "pretrain", boom)
     monkeypatch.setattr(ilsa.kinematic, "generate_kinematic", boom)
-    monkeypatch.setattr(pc, "pretrain_with_bar", lambda: boom)
+    monkeypatch.setattr(pc, "pretrain_with_bar", lambda jobs=1: boom)
 
 
 PRETRAIN = ("pretrain", "--task", "cereal", "--config", "test", "--recipe", "test", "--steps", "1")
