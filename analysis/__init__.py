@@ -120,7 +120,8 @@ def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_lab
     res = compute_results(loaded.trials, loaded.likert)
     files: dict[str, Path] = {}
 
-    files["trials"], files["trials_codebook"] = codebook.write_csv_with_sidecar(loaded.trials, out / "trials.csv", codebook.TRIALS_CODEBOOK)
+    trials_codebook = codebook.with_variant_levels(codebook.TRIALS_CODEBOOK, loaded.variant_descriptions)
+    files["trials"], files["trials_codebook"] = codebook.write_csv_with_sidecar(loaded.trials, out / "trials.csv", trials_codebook)
     files["likert"], files["likert_codebook"] = codebook.write_csv_with_sidecar(loaded.likert, out / "likert.csv", codebook.LIKERT_CODEBOOK)
     files["tests"], files["tests_codebook"] = codebook.write_csv_with_sidecar(res.tests, out / "tests.csv", codebook.TESTS_CODEBOOK)
     files["key_findings"], files["key_findings_codebook"] = codebook.write_csv_with_sidecar(res.key_findings, out / "key_findings.csv", codebook.KEY_FINDINGS_CODEBOOK)

@@ -178,6 +178,16 @@ def sidecar_path(csv_path: str | Path) -> Path:
     return Path(csv_path).with_suffix(".json")
 
 
+def with_variant_levels(book: dict[str, dict], own: dict[str, str]) -> dict[str, dict]:
+    """`book` with a protocol's own variants (name -> description, from the trials' logs) added to
+    the Levels of its `variant` column."""
+    if not own or "variant" not in book:
+        return book
+    entry = dict(book["variant"])
+    entry["Levels"] = {**entry["Levels"], **{n: f"the protocol's own variant: {d}" for n, d in sorted(own.items())}}
+    return {**book, "variant": entry}
+
+
 def sidecar_for(frame: pd.DataFrame, codebook: dict[str, dict]) -> dict[str, dict]:
     """The sidecar for `frame`'s columns, in column order. Columns the codebook lacks get a
     Description saying so (never silently missing); observed categorical values that the

@@ -88,6 +88,7 @@ class LoadedStudy:
     exclusions: list[Exclusion] = field(default_factory=list)
     recovered: list[str] = field(default_factory=list)  # included files whose index was lost or damaged (read by a scan)
     n_files: int = 0  # trial log files found
+    variant_descriptions: dict[str, str] = field(default_factory=dict)  # a protocol's own variants, from their logs
 
 
 def _rel(path: Path, root: Path) -> str:
@@ -166,6 +167,7 @@ def trial_row(log: Any, path: str) -> dict:
         "timed_out": bool(summary.get("timed_out", False)),
         "study_kind": study_kind,
         "variant": None if variant is None else str(variant),
+        "variant_definition": meta.get("variant_definition"),  # not a column: read into LoadedStudy
         "experiment": None if experiment is None else int(experiment),
         "layout": _layout_text(layout),
         "seed": meta.get("seed"),
@@ -528,7 +530,10 @@ def load_study(study_dir: str | os.PathLike, *, jobs: int | None = None) -> Load
         )
     likert = likert.loc[~dup].reset_index(drop=True)
     exclusions += missing_data(trials, likert, exclusions)
-    return LoadedStudy(trials=trials, likert=likert, exclusions=exclusions, recovered=recovered, n_files=len(paths))
+    own = {str(r["variant"]): str(r["variant_definition"].get("description") or "") for r in rows
+           if isinstance(r.get("variant_definition"), dict) and r.get("variant")}
+    return LoadedStudy(trials=trials, likert=likert, exclusions=exclusions, recovered=recovered, n_files=len(paths),
+                       variant_descriptions=own)
 
 
 def _cell_label(condition: str, variant: Any, task: str) -> str:

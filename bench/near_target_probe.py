@@ -100,9 +100,8 @@ def probe(root: str, task_name: str | None = None, trial: int | None = None, rad
     base = load_checkpoint(study.paths.base_model(task_name))
     kinematic = kinematic_data(study.protocol, task_name) if replay else None
     if replay:
-        from study.session import protocol_train_config
+        from study.session import block_variant, protocol_train_config
         from ilsa.training import incremental_update
-        from ilsa.variants import get_variant
 
         train_config = protocol_train_config(study.protocol)
     acc: dict[tuple, list] = defaultdict(list)
@@ -140,13 +139,13 @@ def probe(root: str, task_name: str | None = None, trial: int | None = None, rad
                 raise DataError(f"{path} does not give back the a_f that {pid}'s trial {n} logged "
                                 f"(largest difference {diff:.2g}); the checkpoint is not the one the trial ran")
             if replay:
-                variant = get_variant(block["variant"])
+                variant, epochs = block_variant(study.protocol, block["variant"])
                 model, new = base.model, []
                 for j in range(1, n):
                     log = logs[j - 1]
                     new.append(variant.prepare(records_from_dicts(log.steps), task, Layout.from_dict(log.metadata["layout"])))
                     model, _ = incremental_update(model, base.normalizer, kinematic, new, variant,
-                                                  seed=update_seed_of(state, bi, j), epochs=study.protocol.finetune.epochs,
+                                                  seed=update_seed_of(state, bi, j), epochs=epochs,
                                                   train_config=train_config)
                 models["replayed"] = predict_a_f(model, base.normalizer, logged_trial)
                 replay_diff[block["variant"]] = max(replay_diff[block["variant"]],

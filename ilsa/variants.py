@@ -71,3 +71,25 @@ for _v in (
 def get_variant(name: str) -> Variant:
     """A variant by name; an unknown name raises `UnknownNameError` listing the valid ones."""
     return VARIANTS.get(name)
+
+
+def derive_variant(name: str, base: str, description: str = "", **changes) -> Variant:
+    """A new variant: the updating variant `base` with some design choices changed (the fields of
+    `Variant` other than name, description and updates), e.g. `derive_variant("ilsa_b2", "ilsa",
+    kinematic_supervises_f=True)`. Not registered: a study protocol's own variants live in its
+    `[variants.NAME]` tables (`study.session.block_variant`)."""
+    from dataclasses import fields, replace
+
+    from ilsa.exceptions import ConfigError
+
+    start = get_variant(base)
+    if not start.updates:
+        raise ConfigError(f"variant {name!r}: base {base!r} never updates; derive from an updating variant")
+    allowed = {f.name for f in fields(Variant)} - {"name", "description", "updates"}
+    unknown = sorted(set(changes) - allowed)
+    if unknown:
+        raise ConfigError(f"variant {name!r}: unknown design choice(s) {', '.join(unknown)}; allowed: "
+                          f"{', '.join(sorted(allowed))}")
+    what = description or ", ".join(f"{k}={v}" for k, v in changes.items()) or "unchanged"
+    return replace(start, name=name, description=f"{base} with {what}" if not description else description,
+                   **changes)

@@ -156,10 +156,12 @@ class ModelSection(_Model):
     @field_validator("update_variant")
     @classmethod
     def _known_variant(cls, v: str, info: ValidationInfo) -> str:
-        allowed = _variant_names()
+        if v in _custom_variants(info):
+            return v  # a protocol's own variant always updates (its base does)
+        allowed = _variant_names() + _custom_variants(info)
         if v not in allowed:
             raise ValueError(f"unknown variant {v!r}; allowed: {', '.join(allowed)}")
-        updating = _variant_names(updating=True)
+        updating = _variant_names(updating=True) + _custom_variants(info)
         if v not in updating and _new_study(info):
             raise ValueError(f"variant {v!r} never updates the model; allowed: {', '.join(updating)} "
                              "(for no updates use the `static` condition)")
@@ -190,6 +192,43 @@ class FinetuneSection(_Model):
     """[finetune]: the budget of each incremental update."""
 
     epochs: int = Field(default=10, ge=0, le=10_000, description="epochs per update (paper: 10)")
+
+
+VARIANT_NAME = r"^[A-Za-z][A-Za-z0-9_-]{0,31}$"
+"""What a protocol's own variant may be called (it names folders of the ablation's logs)."""
+
+
+class VariantSpec(_Model):
+    """[variants.NAME]: a protocol's own learning variant: a built-in updating variant (`base`) with
+    some of its design choices changed (`ilsa.variants.Variant`), and optionally its own epochs."""
+
+    base: str = Field(description="the updating variant of ilsa.variants it starts from")
+    description: str = Field(default="", description="what it changes, recorded with the study")
+    uses_corrected: bool | None = Field(default=None, description="learn from corrected (true) or raw trajectories")
+    kinematic: Literal["all", "none", "subset"] | None = Field(default=None, description="pretraining data used")
+    kinematic_supervises_f: bool | None = Field(default=None, description="pretraining data also supervise a_f")
+    reweight: bool | None = Field(default=None, description="B4's data-point-count weights")
+    trainable: Literal["transformer", "all", "rest"] | None = Field(default=None, description="what the update trains")
+    epochs: int | None = Field(default=None, ge=1, le=10_000,
+                               description="epochs per update (unset: [finetune] epochs)")
+
+    @field_validator("base")
+    @classmethod
+    def _updating_base(cls, v: str) -> str:
+        updating = _variant_names(updating=True)
+        if v not in updating:
+            raise ValueError(f"base {v!r} is not a built-in variant that updates; allowed: {', '.join(updating)}")
+        return v
+
+    def changes(self) -> dict[str, Any]:
+        """The design choices it changes (set keys other than base, description and epochs)."""
+        return {k: v for k, v in self.model_dump().items()
+                if v is not None and k not in ("base", "description", "epochs")}
+
+
+def _custom_variants(info: ValidationInfo) -> list[str]:
+    """The names of the protocol's own variants ([variants.NAME]), put in the context by parse_protocol."""
+    return list((info.context or {}).get("custom_variants", ()))
 
 
 class SimSection(_Model):
@@ -232,8 +271,8 @@ class AblationSection(_Model):
 
     @field_validator("variants")
     @classmethod
-    def _known_variants(cls, v: list[str]) -> list[str]:
-        allowed = _variant_names()
+    def _known_variants(cls, v: list[str], info: ValidationInfo) -> list[str]:
+        allowed = _variant_names() + _custom_variants(info)
         for n in v:
             if n not in allowed:
                 raise ValueError(f"unknown variant {n!r}; allowed: {', '.join(allowed)}")
@@ -280,6 +319,17 @@ class Protocol(_Model):
     sim: SimSection = SimSection()
     logging: LoggingSection = LoggingSection()
     ablation: AblationSection | None = None
+    variants: dict[Annotated[str, Field(pattern=VARIANT_NAME)], VariantSpec] = Field(default_factory=dict)
+
+    @field_validator("variants")
+    @classmethod
+    def _new_names(cls, v: dict[str, VariantSpec]) -> dict[str, VariantSpec]:
+        builtin = _variant_names()
+        for name in v:
+            if name in builtin:
+                raise ValueError(f"variant {name!r} is built in (ilsa.variants); give the protocol's own "
+                                 f"variant another name (built in: {', '.join(builtin)})")
+        return v
 
     @field_validator("groups")
     @classmethod
@@ -367,8 +417,8 @@ def _allowed_keys(loc: tuple[Any, ...]) -> list[str]:
         if field is None:
             return []
         ann = field.annotation
-        if get_origin(ann) is dict:  # [groups.NAME]: skip the name
-            model, i = GroupSection, i + 2
+        if get_origin(ann) is dict:  # [groups.NAME], [variants.NAME]: skip the name
+            model, i = get_args(ann)[1], i + 2
             continue
         model = next((a for a in (ann, *get_args(ann)) if isinstance(a, type) and issubclass(a, BaseModel)), None)
         if model is None:
@@ -397,8 +447,10 @@ def parse_protocol(data: dict, source: str | Path = "<protocol>", new_study: boo
     """Validate an already-parsed TOML mapping; raises ConfigError (one line) on any problem.
     `new_study=False` (an existing study's copy) skips the rules added for new studies since it
     may have been made (see `_new_study`)."""
+    own = data.get("variants") if isinstance(data, dict) else None
+    custom = [n for n in own if isinstance(n, str)] if isinstance(own, dict) else []
     try:
-        return Protocol.model_validate(data, context={"new_study": new_study})
+        return Protocol.model_validate(data, context={"new_study": new_study, "custom_variants": custom})
     except ValidationError as err:
         raise ConfigError(_one_line(Path(source), err)) from None
 
@@ -455,9 +507,9 @@ def protocol_toml(p: Protocol, header: str = "") -> str:
     for name, d in protocol_dict(p).items():
         if d is None:
             continue
-        if name == "groups":
+        if name in ("groups", "variants"):
             for g, sec in d.items():
-                table(f"groups.{g}", sec)
+                table(f"{name}.{g}", sec)
             continue
         table(name, d)
     return "\n".join(lines).lstrip("\n") + "\n"

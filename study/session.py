@@ -452,12 +452,34 @@ def _input_prompt(text: str) -> str:
 
 
 def updates_model(block: dict) -> bool:
-    """Whether a block's model is updated after its trials (ILSA and the updating ablation variants)."""
+    """Whether a block's model is updated after its trials (ILSA and the updating ablation variants;
+    a name that is not built in is a protocol's own variant, which always updates)."""
     if block["condition"] == "teleop" or block["variant"] in (None, "static"):
         return False
-    from ilsa.variants import get_variant
+    from ilsa.variants import VARIANTS
 
-    return get_variant(block["variant"]).updates
+    return VARIANTS.get(block["variant"]).updates if block["variant"] in VARIANTS else True
+
+
+def variant_definition(protocol: Any, name: str) -> dict:
+    """A protocol's own variant as recorded in its trials' logs: base, description, the design
+    choices it changes and its epochs per update."""
+    spec = protocol.variants[name]
+    variant, epochs = block_variant(protocol, name)
+    return {"base": spec.base, "description": variant.description, "changes": spec.changes(), "epochs": epochs}
+
+
+def block_variant(protocol: Any, name: str) -> tuple[Any, int]:
+    """The variant called `name` in a study with this protocol and its epochs per update: a
+    built-in one (`ilsa.variants`) with `[finetune] epochs`, or the protocol's own
+    `[variants.NAME]`, derived from its base, with its own epochs when it sets them."""
+    from ilsa.variants import derive_variant, get_variant
+
+    spec = protocol.variants.get(name)
+    if spec is None:
+        return get_variant(name), protocol.finetune.epochs
+    variant = derive_variant(name, spec.base, spec.description, **spec.changes())
+    return variant, spec.epochs if spec.epochs is not None else protocol.finetune.epochs
 
 
 def _trial_path(paths: StudyPaths, pid: str, block: dict, k: int) -> Path:
@@ -545,6 +567,8 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
             "experiment": block["experiment"], "operator_kind": getattr(operator, "kind", state["operator"]),
             "simulated": getattr(operator, "kind", "") == "simulated", "started_utc": utc_now(),
             "protocol_sha256": study.record["protocol_sha256"]}
+    if block["variant"] in protocol.variants:  # a protocol's own variant: its definition travels with the log
+        meta["variant_definition"] = variant_definition(protocol, block["variant"])
     path = _trial_path(paths, pid, block, k)
     obstacles = task.obstacles(layout)
     logger = TrialLogger(path, meta, obstacles=obstacles, flush_interval_s=protocol.logging.flush_interval_s,
@@ -645,13 +669,12 @@ def _update_model(study: Any, state: dict, bi: int, k: int, kinematic: dict, con
     from ilsa.checkpoint import load_checkpoint, save_checkpoint
     from ilsa.tasks import get_task
     from ilsa.training import incremental_update
-    from ilsa.variants import get_variant
 
     paths, protocol, audit = study.paths, study.protocol, study.audit
     block = state["blocks"][bi]
     pid = state["participant"]
     task = get_task(block["task"])
-    variant = get_variant(block["variant"])
+    variant, epochs = block_variant(protocol, block["variant"])
     prev = paths.root / block["checkpoint"] if block["checkpoint"] else paths.base_model(block["task"])
     ck = load_checkpoint(prev)
     if block["task"] not in kinematic:
@@ -668,7 +691,7 @@ def _update_model(study: Any, state: dict, bi: int, k: int, kinematic: dict, con
             bar.update(tid, completed=step, total=total, loss=float(loss))
 
         model, stats = incremental_update(ck.model, ck.normalizer, kinematic[block["task"]], new, variant,
-                                          seed=useed, epochs=protocol.finetune.epochs, progress=progress,
+                                          seed=useed, epochs=epochs, progress=progress,
                                           train_config=protocol_train_config(protocol))
     out = paths.update_checkpoint(pid, model_dir_name(block), block["task"], k)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -178,7 +178,8 @@ def metadata_message(meta: dict) -> pb.TrialMetadata:
         model_hash=str(meta.get("model_hash") or ""), software_version=str(meta.get("software_version", "")),
         variant=str(meta.get("variant") or ""), study_kind=str(meta.get("study_kind", "user_study")),
         operator_kind=str(meta.get("operator_kind", "")), simulated=bool(meta.get("simulated", False)),
-        started_utc=str(meta.get("started_utc", "")), protocol_sha256=str(meta.get("protocol_sha256", "")))
+        started_utc=str(meta.get("started_utc", "")), protocol_sha256=str(meta.get("protocol_sha256", "")),
+        variant_definition_json=json.dumps(meta["variant_definition"], sort_keys=True) if meta.get("variant_definition") else "")
     if meta.get("experiment") is not None:
         m.experiment = int(meta["experiment"])
     return m
@@ -190,7 +191,14 @@ def metadata_from_message(m: pb.TrialMetadata) -> dict:
         layout = json.loads(m.layout_json) if m.layout_json else {}
     except json.JSONDecodeError:
         layout = {}
-    return {"participant": m.participant, "group": m.group, "condition": m.condition, "task": m.task,
+    definition = None
+    if m.variant_definition_json:
+        try:
+            definition = json.loads(m.variant_definition_json)
+        except json.JSONDecodeError:
+            definition = None
+    extra = {"variant_definition": definition} if definition is not None else {}
+    return {**extra, "participant": m.participant, "group": m.group, "condition": m.condition, "task": m.task,
             "trial": m.trial, "layout": layout, "seed": m.seed, "model_hash": m.model_hash or None,
             "software_version": m.software_version, "variant": m.variant or None, "study_kind": m.study_kind,
             "experiment": m.experiment if m.HasField("experiment") else None, "operator_kind": m.operator_kind,
