@@ -299,3 +299,19 @@ def test_a_participant_with_answers_but_no_trial_log_is_reported(study):
     loaded = load_study(study)
     reasons = {e.path: e.reason for e in loaded.exclusions}
     assert reasons["participants/P000001"] == "missing: no trial log of participant P000001, whose Likert answers are present"
+
+
+def test_the_readmes_python_query_runs_on_a_study(study, monkeypatch, capsys):
+    """The analysts' snippet in README.md, run as written on a study laid out as its paths say."""
+    text = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    code = text.split("```python\n", 1)[1].split("```", 1)[0]
+    assert "read_trial(" in code and "make_reader(" in code
+    shutil.copytree(study / "participants" / "P000000", study / "participants" / "P3KX7QF")
+    (study / "data").mkdir()
+    (study / "data" / "study1").symlink_to(study)
+    monkeypatch.chdir(study)
+    exec(compile(code, "README.md", "exec"), {})
+    out = capsys.readouterr().out
+    log = read_trial(_trial(study, pid="P3KX7QF"))
+    assert f"ilsa {log.summary['completion_time_s']}" in out
+    assert f"/trial/summary {log.summary['completion_time_s']} {log.summary['pauses']}" in out
