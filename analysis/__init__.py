@@ -120,18 +120,22 @@ def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_lab
     res = compute_results(loaded.trials, loaded.likert)
     files: dict[str, Path] = {}
 
-    trials_codebook = codebook.with_variant_levels(codebook.TRIALS_CODEBOOK, loaded.variant_descriptions)
-    files["trials"], files["trials_codebook"] = codebook.write_csv_with_sidecar(loaded.trials, out / "trials.csv", trials_codebook)
-    files["likert"], files["likert_codebook"] = codebook.write_csv_with_sidecar(loaded.likert, out / "likert.csv", codebook.LIKERT_CODEBOOK)
-    files["tests"], files["tests_codebook"] = codebook.write_csv_with_sidecar(res.tests, out / "tests.csv", codebook.TESTS_CODEBOOK)
-    files["key_findings"], files["key_findings_codebook"] = codebook.write_csv_with_sidecar(res.key_findings, out / "key_findings.csv", codebook.KEY_FINDINGS_CODEBOOK)
-    files["checks"], _ = codebook.write_csv_with_sidecar(res.checks, out / "checks.csv", codebook.CHECKS_CODEBOOK)
-    files["summary_completion_time"], _ = codebook.write_csv_with_sidecar(res.time_descriptives, out / "summary_completion_time.csv", codebook.TIME_SUMMARY_CODEBOOK)
-    files["summary_likert"], _ = codebook.write_csv_with_sidecar(res.likert_summary, out / "summary_likert.csv", codebook.LIKERT_SUMMARY_CODEBOOK)
+
+    def write(frame: pd.DataFrame, path: Path, book: dict[str, dict]) -> tuple[Path, Path]:
+        # a protocol's own variants, described from their logs, join every codebook with a variant column
+        return codebook.write_csv_with_sidecar(frame, path, codebook.with_variant_levels(book, loaded.variant_descriptions))
+
+    files["trials"], files["trials_codebook"] = write(loaded.trials, out / "trials.csv", codebook.TRIALS_CODEBOOK)
+    files["likert"], files["likert_codebook"] = write(loaded.likert, out / "likert.csv", codebook.LIKERT_CODEBOOK)
+    files["tests"], files["tests_codebook"] = write(res.tests, out / "tests.csv", codebook.TESTS_CODEBOOK)
+    files["key_findings"], files["key_findings_codebook"] = write(res.key_findings, out / "key_findings.csv", codebook.KEY_FINDINGS_CODEBOOK)
+    files["checks"], _ = write(res.checks, out / "checks.csv", codebook.CHECKS_CODEBOOK)
+    files["summary_completion_time"], _ = write(res.time_descriptives, out / "summary_completion_time.csv", codebook.TIME_SUMMARY_CODEBOOK)
+    files["summary_likert"], _ = write(res.likert_summary, out / "summary_likert.csv", codebook.LIKERT_SUMMARY_CODEBOOK)
     if len(res.ablation_descriptives):
-        files["summary_ablation"], _ = codebook.write_csv_with_sidecar(res.ablation_descriptives, out / "summary_ablation.csv", codebook.TIME_SUMMARY_CODEBOOK)
+        files["summary_ablation"], _ = write(res.ablation_descriptives, out / "summary_ablation.csv", codebook.TIME_SUMMARY_CODEBOOK)
     excl = pd.DataFrame([{"file": e.path, "reason": e.reason} for e in loaded.exclusions], columns=["file", "reason"])
-    files["exclusions"], files["exclusions_codebook"] = codebook.write_csv_with_sidecar(
+    files["exclusions"], files["exclusions_codebook"] = write(
         excl, out / "exclusions.csv",
         {"file": {"Description": "file (relative to the study directory) or 'questionnaire'"}, "reason": {"Description": "why it was left out"}},
     )

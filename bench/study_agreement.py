@@ -39,10 +39,9 @@ from ilsa.policy import Policy
 from ilsa.tasks import get_task
 from ilsa.tasks.base import Layout
 from ilsa.training import clone_config, incremental_update, pretrain
-from ilsa.variants import get_variant
 from study.logs.mcap_log import read_trial
 from study.protocol import load_protocol
-from study.session import kinematic_data, protocol_train_config, records_from_dicts
+from study.session import block_variant, kinematic_data, protocol_train_config, records_from_dicts
 
 def agreement(model, normalizer, steps: list[dict]) -> float:
     """Share of the logged steps with user input on which `model` would drive (module docstring)."""
@@ -72,7 +71,6 @@ def agreement_curves(study: str | Path, task_name: str = "cereal", model_spec: s
     tcfg = protocol_train_config(proto)
     if finetune_lr is not None:
         tcfg = clone_config(tcfg, finetune_lr=finetune_lr)
-    n_ep = proto.finetune.epochs if epochs is None else epochs
     if model_spec == "study":
         ck = load_checkpoint(root / "models" / "base" / f"{task_name}.pt")
         model, norm = ck.model, ck.normalizer
@@ -81,7 +79,8 @@ def agreement_curves(study: str | Path, task_name: str = "cereal", model_spec: s
         model, norm, _ = pretrain(task_name, model_config_from_spec(model_spec), seed=proto.pretrain.seed, data=kin,
                                   train_config=protocol_train_config(proto, pretrain_steps=proto.pretrain.steps))
         log(f"pretrained {model_spec} in {time.perf_counter() - t0:.0f} s")
-    v = get_variant(variant)
+    v, own_epochs = block_variant(proto, variant)  # a built-in variant or one of the study protocol's own
+    n_ep = own_epochs if epochs is None else epochs
     blocks = sorted(root.glob(f"participants/*/trials/ilsa/{task_name}"))[:participants or None]
     if not blocks:
         raise SystemExit(f"error: no ILSA trials of task {task_name!r} under {root}")

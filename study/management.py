@@ -204,6 +204,9 @@ def _write_new_study(paths: StudyPaths, protocol: Any, protocol_path: str | Path
     make_all = getattr(make_base_model, "make_all", None)
     if todo and make_all is not None:  # a maker that pretrains several tasks at once (study.pretraining)
         make_all(todo)
+        missing = [task for task, out in todo if not out.is_file()]
+        if missing:
+            raise StudyError(f"pretraining wrote no base model for {', '.join(missing)}")
     for task in protocol.tasks.names:
         out = paths.base_model(task)
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -460,7 +463,7 @@ def next_step(state: dict, protocol: Protocol) -> str:
             if k not in block["completed"]:
                 return f"{block['key']} trial {k}"
             last_of_ablation = protocol.study.kind == "ablation" and k == block["trials"]
-            if not last_of_ablation and block["updates_done"] < k and updates_model(block):
+            if not last_of_ablation and block["updates_done"] < k and updates_model(block, protocol):
                 return f"{block['key']} model update after trial {k}"
             if (protocol.study.kind == "user_study" and k == protocol.questionnaire.after_trial
                     and not block["questionnaire_done"]):

@@ -59,6 +59,18 @@ def _child(task: str, out: str, protocol_path: str, parent: int, q) -> None:  # 
     q.put(("done", task))
 
 
+def _start_ignoring_sigint(p: mp.process.BaseProcess) -> None:
+    """Start `p` with SIGINT ignored, so a Ctrl-C while it boots (before `_child` runs) cannot
+    break its start-up; the parent's own handler is back before it returns."""
+    main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    try:
+        p.start()
+    finally:
+        if main:
+            signal.signal(signal.SIGINT, old)
+
+
 def _term_as_interrupt(signum, frame) -> None:
     raise KeyboardInterrupt  # SIGTERM stops the children and cleans up like Ctrl-C
 
@@ -108,7 +120,7 @@ def _in_children(protocol_path: str | Path, todo: list[tuple[str, Path]], jobs: 
             while pending and len(running) < jobs:
                 task, out = pending.pop(0)
                 p = ctx.Process(target=_child, args=(task, str(out), str(protocol_path), os.getpid(), q), daemon=True)
-                p.start()
+                _start_ignoring_sigint(p)
                 running[task] = p
             try:
                 msg = q.get(timeout=0.1)

@@ -8,6 +8,8 @@ the file, the key and what is allowed, which the CLI prints with exit code 2.
 
 from __future__ import annotations
 
+import json
+import re
 import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args, get_origin
@@ -194,8 +196,11 @@ class FinetuneSection(_Model):
     epochs: int = Field(default=10, ge=0, le=10_000, description="epochs per update (paper: 10)")
 
 
-VARIANT_NAME = r"^[A-Za-z][A-Za-z0-9_-]{0,31}$"
+VARIANT_NAME = r"[A-Za-z][A-Za-z0-9_-]{0,31}"
 """What a protocol's own variant may be called (it names folders of the ablation's logs)."""
+RESERVED_NAMES = frozenset({"CON", "PRN", "AUX", "NUL", *(f"COM{i}" for i in range(1, 10)),
+                            *(f"LPT{i}" for i in range(1, 10))})
+"""Names no folder may have on Windows."""
 
 
 class VariantSpec(_Model):
@@ -211,6 +216,13 @@ class VariantSpec(_Model):
     trainable: Literal["transformer", "all", "rest"] | None = Field(default=None, description="what the update trains")
     epochs: int | None = Field(default=None, ge=1, le=10_000,
                                description="epochs per update (unset: [finetune] epochs)")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _a_table(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            raise ValueError('a variant is a table ([variants.NAME] with base = "ilsa" and the choices it changes)')
+        return data
 
     @field_validator("base")
     @classmethod
@@ -319,16 +331,28 @@ class Protocol(_Model):
     sim: SimSection = SimSection()
     logging: LoggingSection = LoggingSection()
     ablation: AblationSection | None = None
-    variants: dict[Annotated[str, Field(pattern=VARIANT_NAME)], VariantSpec] = Field(default_factory=dict)
+    variants: dict[str, VariantSpec] = Field(default_factory=dict)
 
     @field_validator("variants")
     @classmethod
-    def _new_names(cls, v: dict[str, VariantSpec]) -> dict[str, VariantSpec]:
-        builtin = _variant_names()
+    def _new_names(cls, v: dict[str, VariantSpec], info: ValidationInfo) -> dict[str, VariantSpec]:
+        seen: dict[str, str] = {}
         for name in v:
-            if name in builtin:
-                raise ValueError(f"variant {name!r} is built in (ilsa.variants); give the protocol's own "
-                                 f"variant another name (built in: {', '.join(builtin)})")
+            if not re.fullmatch(VARIANT_NAME, name) or name.upper() in RESERVED_NAMES:
+                raise ValueError(f"[variants.{name}]: a variant's name starts with a letter and has at most 32 "
+                                 "letters, digits, _ or - (it names folders of the logs; not a reserved device name)")
+            if name.casefold() in seen:  # folders of names that differ in case only collide on some systems
+                raise ValueError(f"[variants.{name}] and [variants.{seen[name.casefold()]}] differ only in case; "
+                                 "give them names that differ otherwise")
+            seen[name.casefold()] = name
+        if not _new_study(info):
+            return v  # a study made before a built-in of that name came still opens
+        builtin = {n.casefold(): n for n in _variant_names()}
+        for name in v:
+            if name.casefold() in builtin:
+                raise ValueError(f"[variants.{name}]: {builtin[name.casefold()]!r} is a built-in variant's name "
+                                 f"(ilsa.variants); give the protocol's own variant another name (built in: "
+                                 f"{', '.join(builtin.values())})")
         return v
 
     @field_validator("groups")
@@ -482,8 +506,8 @@ def _toml_value(v: Any) -> str:
         return "true" if v else "false"
     if isinstance(v, (int, float)):
         return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, str):  # a TOML basic string: JSON's escapes are TOML's, plus DEL, which TOML also escapes
+        return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f")
     if isinstance(v, (list, tuple)):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     raise ConfigError(f"cannot write {type(v).__name__} value {v!r} to a protocol TOML")

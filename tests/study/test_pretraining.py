@@ -108,3 +108,19 @@ def test_children_end_themselves_when_the_parent_is_killed(tmp_path):
     proc.kill()
     proc.communicate(timeout=30)
     assert all_gone(kids)  # no orphan pretrains on for hours
+
+
+def test_init_refuses_a_maker_that_left_a_task_without_its_base_model(tmp_path):
+    from ilsa.exceptions import StudyError
+    from study.management import init_study
+
+    class Forgetful:
+        def __call__(self, task, out):
+            raise AssertionError("make_all is used")
+
+        def make_all(self, todo):
+            todo[0][1].write_bytes(b"one of two")
+
+    with pytest.raises(StudyError, match="pretraining wrote no base model for pill"):
+        init_study(tmp_path / "s", two_task_protocol(tmp_path), make_base_model=Forgetful())
+    assert not (tmp_path / "s").exists()

@@ -50,12 +50,18 @@ def test_a_protocol_variant_is_derived_from_its_base_with_its_own_epochs(tmp_pat
 @pytest.mark.parametrize("own, variants, message", [
     ('[variants.mine]\nbase = "static"\n', '["mine"]',
      "key 'variants.mine.base': base 'static' is not a built-in variant that updates; allowed: ilsa, A, B1"),
-    ('[variants.C2]\nbase = "ilsa"\n', '["C2"]', "key 'variants': variant 'C2' is built in (ilsa.variants)"),
+    ('[variants.C2]\nbase = "ilsa"\n', '["C2"]', "[variants.C2]: 'C2' is a built-in variant's name (ilsa.variants)"),
+    ('[variants.c2]\nbase = "ilsa"\n', '["c2"]', "[variants.c2]: 'C2' is a built-in variant's name"),
+    ('[variants.mine]\nbase = "ilsa"\n[variants.Mine]\nbase = "ilsa"\n', '["mine"]',
+     "[variants.Mine] and [variants.mine] differ only in case"),
+    ('[variants.NUL]\nbase = "ilsa"\n', '["NUL"]', "[variants.NUL]: a variant's name starts with a letter"),
+    ('[variants]\nmine = "x"\n', '["ilsa"]', "key 'variants.mine': a variant is a table ([variants.NAME] with base"),
     ('[variants.mine]\nbase = "ilsa"\nlayers = 2\n', '["mine"]',
      "unknown key 'variants.mine.layers'; allowed: base, description, uses_corrected, kinematic"),
     ('[variants.mine]\nbase = "ilsa"\ntrainable = "heads"\n', '["mine"]', "key 'variants.mine.trainable'"),
     ('[variants.mine]\nbase = "ilsa"\nepochs = 0\n', '["mine"]', "key 'variants.mine.epochs'"),
-    ('[variants."my variant"]\nbase = "ilsa"\n', '["ilsa"]', "key 'variants.my variant.[key]'"),
+    ('[variants."my variant"]\nbase = "ilsa"\n', '["ilsa"]',
+     "[variants.my variant]: a variant's name starts with a letter and has at most 32 letters, digits, _ or -"),
     ('[variants.mine]\nbase = "ilsa"\n', '["ilsa", "yours"]',
      "key 'ablation.variants': unknown variant 'yours'; allowed: ilsa, static, A, B1, B2, B3, B4, C1, C2, mine"),
 ])
@@ -116,3 +122,38 @@ def test_an_ablation_with_a_protocol_variant_updates_it_as_defined_and_analyses_
     assert book["variant"]["Levels"]["ilsa_whole"] == (
         "the protocol's own variant: ILSA's data and supervision, the whole model trained")
     assert "ilsa_whole" in (study / "analysis" / "summary_ablation.csv").read_text()
+    summary_book = json.loads((study / "analysis" / "summary_ablation.json").read_text())
+    assert summary_book["variant"]["Levels"]["ilsa_whole"] == book["variant"]["Levels"]["ilsa_whole"]
+
+
+def test_a_study_whose_own_variant_later_became_a_built_in_name_still_opens(tmp_path):
+    text = TINY_ABLATION + '[variants.C2]\nbase = "ilsa"\n'
+    with pytest.raises(ConfigError, match="built-in variant's name"):
+        parse_protocol(tomllib.loads(text))
+    proto = parse_protocol(tomllib.loads(text), new_study=False)  # the copy inside an existing study
+    assert block_variant(proto, "C2")[0].trainable == "transformer"  # its own definition wins
+
+
+def test_any_description_survives_the_protocol_copy_and_a_derived_ablation(tmp_path):
+    own = '[variants.mine]\nbase = "ilsa"\ndescription = """two\nlines, "quoted", a tab\\there \\\\ and \u00fc"""\n'
+    path = ablation_with(tmp_path, '["ilsa", "mine"]', own)
+    proto = load_protocol(path)
+    assert parse_protocol(tomllib.loads(protocol_toml(proto))) == proto
+    from study.pipeline import derive_protocol
+
+    assert derive_protocol(proto, tasks={"names": ["cereal"]}).variants == proto.variants
+
+
+def test_an_undescribed_variant_is_described_by_what_it_changes_epochs_included(tmp_path):
+    own = '[variants.mine]\nbase = "ilsa"\nepochs = 20\n[variants.whole]\nbase = "B2"\ntrainable = "all"\n'
+    proto = load_protocol(ablation_with(tmp_path, '["mine", "whole"]', own))
+    assert block_variant(proto, "mine")[0].description == "ilsa with 20 epochs per update"
+    assert block_variant(proto, "whole")[0].description == "B2 with trainable=all"
+
+
+def test_updates_model_asks_the_protocol_first():
+    from study.session import updates_model
+
+    block = {"condition": "ilsa", "variant": "mine"}
+    assert updates_model(block) and updates_model({**block, "variant": "C2"})
+    assert not updates_model({**block, "variant": "static"}) and not updates_model({"condition": "teleop", "variant": None})
