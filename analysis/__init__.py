@@ -82,12 +82,15 @@ def analyze(
     *,
     jobs: int | None = None,
     log: TextIO | None = sys.stderr,
+    ablation_reference: str = "ilsa",
 ) -> AnalysisResult:
     """Analyse the study in `study_dir` into `out_dir` (created if needed).
 
     jobs: worker processes for reading logs (default 1: the indexed read is ~2 ms per file).
     log: where exclusions and recovered files are reported, one line each (None: nowhere; they are
     in the report and `exclusions.csv` regardless).
+    ablation_reference: the ablation variant the others are tested against (a DataError when the
+    logs hold no ablation trial of that variant; ignored for a user study without ablation data).
     Raises DataError when the directory is missing, holds no trial log or no usable one (the
     exclusions are printed first), or when `out_dir` is an existing file.
     """
@@ -104,10 +107,11 @@ def analyze(
             print(f"recovered: {p} (footer/index lost or damaged, read by a scan; included)", file=log)
     if loaded.trials.empty:
         raise DataError(f"none of the {loaded.n_files} trial logs under {str(study_dir)!r} could be used (every one excluded; reasons listed above)")
-    return analyze_frames(loaded, out_dir, study_label=str(study_dir))
+    return analyze_frames(loaded, out_dir, study_label=str(study_dir), ablation_reference=ablation_reference)
 
 
-def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_label: str = "study") -> AnalysisResult:
+def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_label: str = "study",
+                   ablation_reference: str = "ilsa") -> AnalysisResult:
     """Compute and write every output from an already loaded study (`analysis.load.LoadedStudy`)."""
     from analysis import codebook, figures, report, tables
     from analysis.results import compute_results
@@ -117,7 +121,11 @@ def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_lab
         raise DataError(f"output path {str(out)!r} is a file; give a directory")
     (out / "tables").mkdir(parents=True, exist_ok=True)
     (out / "figures").mkdir(parents=True, exist_ok=True)
-    res = compute_results(loaded.trials, loaded.likert)
+    abl = loaded.trials.loc[loaded.trials["study_kind"] == "ablation", "variant"].dropna()
+    if ablation_reference != "ilsa" and ablation_reference not in set(abl):
+        have = ", ".join(sorted(set(abl))) or "none (no ablation trials)"
+        raise DataError(f"reference variant {ablation_reference!r} has no ablation trials in these logs; variants: {have}")
+    res = compute_results(loaded.trials, loaded.likert, ablation_reference)
     files: dict[str, Path] = {}
 
 

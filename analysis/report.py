@@ -50,8 +50,8 @@ METHODS_TEXT = f"""\
 - Effect sizes: matched-pairs rank-biserial r = (R+ − R−)/(R+ + R−) of d = a − b (zeros dropped)
   and, for Mann-Whitney, r = 2U/(n_a n_b) − 1; negative when a tends to be smaller.
 - Ablation: mean ± SD over experiments per variant and trial; rank of the variant means per trial;
-  (beyond the paper) ILSA vs each variant from trial {ABLATION_FIRST_LATE_TRIAL} to the last,
-  Wilcoxon on experiment × trial pairs, Holm across variants.
+  (beyond the paper) ILSA (or `analyze --reference`'s variant) vs each variant from trial
+  {ABLATION_FIRST_LATE_TRIAL} to the last, Wilcoxon on experiment × trial pairs, Holm across variants.
 """
 
 

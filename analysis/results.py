@@ -175,18 +175,20 @@ def likert_tests(likert: pd.DataFrame) -> pd.DataFrame:
     return out[TESTS_COLUMNS]
 
 
-def ablation_tests(abl: pd.DataFrame) -> pd.DataFrame:
-    """Beyond the paper: ILSA vs each other variant over trials 2 to the last, Wilcoxon paired by
-    experiment x trial (same layouts within an experiment, paper §IV-B), Holm across variants."""
+def ablation_tests(abl: pd.DataFrame, reference: str = ILSA) -> pd.DataFrame:
+    """Beyond the paper: the `reference` variant (ILSA) vs each other variant over trials 2 to the
+    last, Wilcoxon paired by experiment x trial (same layouts within an experiment, paper §IV-B),
+    Holm across variants."""
     rows = []
     for task in sorted(abl["task"].unique()):
         a = abl.loc[(abl["task"] == task) & (abl["trial"] >= ABLATION_FIRST_LATE_TRIAL)]
         span = f"trials {ABLATION_FIRST_LATE_TRIAL}-{int(a['trial'].max())}" if len(a) else "no late trials"
-        if ILSA not in set(a["variant"]):
+        if reference not in set(a["variant"]):
             continue
-        for other in sorted(set(a["variant"]) - {ILSA}):
-            res = stats.wilcoxon_test(a, DV, "variant", "experiment", ILSA, other, pair_by=("trial",))
-            rows.append(_test_rows(_label(res, f"ilsa vs {other} (experiment x trial pairs, {span})"), "ablation_wilcoxon", EXTRA, task))
+        for other in sorted(set(a["variant"]) - {reference}):
+            res = stats.wilcoxon_test(a, DV, "variant", "experiment", reference, other, pair_by=("trial",))
+            rows.append(_test_rows(_label(res, f"{reference} vs {other} (experiment x trial pairs, {span})"),
+                                   "ablation_wilcoxon", EXTRA, task))
     if not rows:
         return pd.DataFrame(columns=TESTS_COLUMNS)
     out = pd.concat(rows, ignore_index=True)
@@ -286,8 +288,9 @@ def reproduction_checks(res: StudyResults) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["check", "task", "value", "met"])
 
 
-def compute_results(trials: pd.DataFrame, likert: pd.DataFrame) -> StudyResults:
-    """Every table of the report from the long frames (`analysis.load` columns)."""
+def compute_results(trials: pd.DataFrame, likert: pd.DataFrame, ablation_reference: str = ILSA) -> StudyResults:
+    """Every table of the report from the long frames (`analysis.load` columns); the ablation's
+    paired tests compare `ablation_reference` with each other variant."""
     user = trials.loc[trials["study_kind"] == USER_STUDY]
     abl = trials.loc[trials["study_kind"] == ABLATION]
     keys = ["task", "group", "condition"]
@@ -304,7 +307,7 @@ def compute_results(trials: pd.DataFrame, likert: pd.DataFrame) -> StudyResults:
     abl_desc = stats.describe(abl, DV, ["task", "variant", "trial"])
     abl_last = int(abl["trial"].max()) if len(abl) else LAST_TRIAL
     abl_red = stats.percent_reduction(abl, DV, ["task", "variant"], trial="trial", first=FIRST_TRIAL, last=abl_last)
-    parts = [completion_time_tests(user, last), likert_tests(likert_user), ablation_tests(abl)]
+    parts = [completion_time_tests(user, last), likert_tests(likert_user), ablation_tests(abl, ablation_reference)]
     parts = [p for p in parts if len(p)]
     tests = pd.concat(parts, ignore_index=True)[TESTS_COLUMNS] if parts else pd.DataFrame(columns=TESTS_COLUMNS)
     res = StudyResults(

@@ -17,6 +17,7 @@ def analyze(
     study_dir: Annotated[Path, typer.Argument(parser=nonempty_path, help="Study directory whose MCAP trial logs are analysed.")],
     out: Annotated[Path, typer.Option("--out", "-o", parser=nonempty_path, help="Output directory (created if missing).")],
     jobs: Annotated[int, typer.Option(help="Worker processes for reading logs (1: in this process).", min=1)] = 1,
+    reference: Annotated[str, typer.Option(help="Ablation variant every other variant is tested against (paired Wilcoxon, trials 2 on).")] = "ilsa",
 ) -> None:
     """Analyse a study from its MCAP logs alone: CSVs with codebooks, tests, report, tables, figures.
 
@@ -24,7 +25,7 @@ def analyze(
     from analysis import analyze as run_analysis
 
     try:
-        result = run_analysis(study_dir, out, jobs=jobs, log=sys.stderr)
+        result = run_analysis(study_dir, out, jobs=jobs, log=sys.stderr, ablation_reference=reference)
     except IlsaError as e:  # one line, exit 2, also when the app is invoked without `main()`
         print(f"error: {e}", file=sys.stderr)
         raise typer.Exit(2) from None

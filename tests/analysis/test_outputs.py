@@ -182,6 +182,25 @@ def test_ablation_is_reported_as_mean_and_sd_per_variant_per_trial(run):
     assert f"{g.mean().loc[('C1', 3)]:.1f} ± {g.std().loc[('C1', 3)]:.1f}" in (out / "tables" / "ablation.tex").read_text().replace("$\\pm$", "±")
 
 
+def test_the_ablation_tests_take_another_reference_variant_on_request(run, tmp_path):
+    from scipy.stats import wilcoxon
+
+    from analysis import analyze_frames
+    from ilsa.exceptions import DataError
+
+    result, _, _ = run
+    res = analyze_frames(result.loaded, tmp_path / "ref", ablation_reference="C1").results
+    rows = res.tests.loc[res.tests["test"] == "ablation_wilcoxon"]
+    assert sorted(rows["comparison"].str.split(" \\(").str[0]) == ["C1 vs A", "C1 vs ilsa"]
+    t = result.loaded.trials
+    late = t.loc[(t["study_kind"] == "ablation") & (t["trial"] >= 2)].pivot_table(
+        index=["experiment", "trial"], columns="variant", values="completion_time_s")
+    p = wilcoxon(late["C1"], late["A"]).pvalue  # scipy directly, on the same experiment x trial pairs
+    assert np.isclose(rows.loc[rows["comparison"].str.startswith("C1 vs A"), "p_value"].iloc[0], p)
+    with pytest.raises(DataError, match="reference variant 'B9' has no ablation trials in these logs; variants: A, C1, ilsa"):
+        analyze_frames(result.loaded, tmp_path / "bad", ablation_reference="B9")
+
+
 def test_key_findings_put_the_papers_numbers_next_to_values_recomputed_from_trials_csv(run):
     _, out, _ = run
     kf = pd.read_csv(out / "key_findings.csv", dtype=str, keep_default_na=False).set_index(["finding", "task", "unit"])
