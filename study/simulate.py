@@ -58,10 +58,40 @@ def simulate_study(root: str | Path, participants: int, jobs: int = 1, rerun: bo
     return new_ids
 
 
+UPDATE_COST_S, TRIAL_COST_S = 8.0, 2.0
+"""[s] rough wall time of one model update and one simulated trial with the default model
+(docs/benchmarks.md), to start the longest sessions first."""
+
+
+def session_costs(root: str | Path, pids: list[str]) -> dict[str, float]:
+    """The rough wall time [s] of what is left of each participant's session: its trials and model
+    updates (after every trial of an updating block, but the last of an ablation's)."""
+    from study.session import load_state, updates_model
+
+    study = open_study(root)
+    skip_last = 1 if study.protocol.study.kind == "ablation" else 0
+    costs = {}
+    for pid in pids:
+        cost = 0.0
+        for block in load_state(study.paths, pid)["blocks"]:
+            cost += TRIAL_COST_S * (block["trials"] - len(block["completed"]))
+            if updates_model(block, study.protocol):
+                cost += UPDATE_COST_S * max(0, block["trials"] - skip_last - block["updates_done"])
+        costs[pid] = cost
+    return costs
+
+
 def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, rerun: bool | None = None) -> None:
-    """Run the simulated sessions `todo` = [(participant, resume)], `jobs` processes at a time."""
+    """Run the simulated sessions `todo` = [(participant, resume)], `jobs` processes at a time.
+
+    In parallel the sessions with the most left to do (trials and model updates) start first, so
+    that no long session starts last while the other workers sit idle (longest processing time
+    first); each session's data depend on its own seed only, so the order changes no result."""
     if jobs < 1:
         raise ConfigError(f"--jobs must be >= 1, got {jobs}")
+    if jobs > 1 and len(todo) > jobs:
+        cost = session_costs(root, [pid for pid, _ in todo])
+        todo = sorted(todo, key=lambda item: -cost[item[0]])  # stable: ties keep the enrolment order
     stopped: list[str] = []
     if jobs == 1 or len(todo) <= 1:
         for i, (pid, resume) in enumerate(todo):

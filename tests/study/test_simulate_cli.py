@@ -39,3 +39,37 @@ def test_an_interrupted_simulation_names_every_unfinished_session_and_participan
     assert sim.simulate_study(d, 0) == []
     states = participant_states(open_study(d))
     assert len(states) == 3 and all(s["status"] == "completed" for s in states)
+
+
+def test_in_parallel_the_sessions_with_updates_start_first_and_the_data_do_not_depend_on_jobs(tmp_path):
+    import json
+
+    from study.management import init_study
+    from study.session import pretrain_base_model
+    from tests.study.conftest import write_tiny_protocol
+
+    proto = write_tiny_protocol(tmp_path, timeout=3.0, rerun=False)
+    runs = {}
+    for jobs in (1, 2):
+        d = tmp_path / f"jobs{jobs}"
+        init_study(d, proto, make_base_model=lambda task, out, p=proto: pretrain_base_model(
+            __import__("study.protocol", fromlist=["x"]).load_protocol(p), task, out))
+        ids = sim.simulate_study(d, 4, jobs=jobs)
+        states = {s["participant"]: s for s in participant_states(open_study(d))}
+        costs = sim.session_costs(d, ids)
+        events = [json.loads(line) for line in (d / "audit.jsonl").read_text().splitlines()]
+        starts = [e["data"]["participant"] for e in events if e["type"] == "session_start"]
+        runs[jobs] = (ids, states, starts, d)
+        assert set(costs.values()) == {0.0}  # nothing left once done
+    ids, states, starts, d = runs[2]
+    g1 = {p for p in ids if states[p]["group"] == "G1"}
+    assert len(g1) == 2 and set(starts[:2]) == g1  # the two sessions with ILSA updates first
+    assert runs[1][2] == runs[1][0]  # one at a time: in enrolment order
+
+    def times(d):
+        from analysis.load import load_study
+
+        t = load_study(d).trials
+        return sorted(zip(t["participant"], t["condition"], t["trial"], t["completion_time_s"], t["model_hash"].fillna("")))
+
+    assert times(runs[1][3]) == times(runs[2][3])
