@@ -82,15 +82,16 @@ def analyze(
     *,
     jobs: int | None = None,
     log: TextIO | None = sys.stderr,
-    ablation_reference: str = "ilsa",
+    ablation_reference: str | None = None,
 ) -> AnalysisResult:
     """Analyse the study in `study_dir` into `out_dir` (created if needed).
 
     jobs: worker processes for reading logs (default 1: the indexed read is ~2 ms per file).
     log: where exclusions and recovered files are reported, one line each (None: nowhere; they are
     in the report and `exclusions.csv` regardless).
-    ablation_reference: the ablation variant the others are tested against (a DataError when the
-    logs hold no ablation trial of that variant; ignored for a user study without ablation data).
+    ablation_reference: the ablation variant the others are tested against; None: ilsa, on the
+    tasks that have it. A name given is checked: a DataError unless every task of the ablation has
+    trials of it from trial 2 on (also when the logs hold no ablation at all).
     Raises DataError when the directory is missing, holds no trial log or no usable one (the
     exclusions are printed first), or when `out_dir` is an existing file.
     """
@@ -110,8 +111,24 @@ def analyze(
     return analyze_frames(loaded, out_dir, study_label=str(study_dir), ablation_reference=ablation_reference)
 
 
+def _check_reference(trials: pd.DataFrame, reference: str) -> None:
+    """A DataError (one line) unless every task of the ablation has trials of `reference` from
+    trial 2 on, where its paired tests begin."""
+    from analysis.results import ABLATION_FIRST_LATE_TRIAL
+
+    abl = trials.loc[trials["study_kind"] == "ablation"]
+    if abl.empty:
+        raise DataError(f"--reference {reference!r}: these logs hold no ablation trials to test")
+    variants = ", ".join(sorted(set(abl["variant"].dropna())))
+    late = abl.loc[abl["trial"] >= ABLATION_FIRST_LATE_TRIAL]
+    lacking = [t for t in sorted(abl["task"].unique()) if not (late.loc[late["task"] == t, "variant"] == reference).any()]
+    if lacking:
+        raise DataError(f"reference variant {reference!r} has no ablation trials from trial {ABLATION_FIRST_LATE_TRIAL} "
+                        f"on for task {', '.join(lacking)}; variants: {variants}")
+
+
 def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_label: str = "study",
-                   ablation_reference: str = "ilsa") -> AnalysisResult:
+                   ablation_reference: str | None = None) -> AnalysisResult:
     """Compute and write every output from an already loaded study (`analysis.load.LoadedStudy`)."""
     from analysis import codebook, figures, report, tables
     from analysis.results import compute_results
@@ -119,13 +136,11 @@ def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_lab
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise DataError(f"output path {str(out)!r} is a file; give a directory")
+    if ablation_reference is not None:  # checked before anything is written
+        _check_reference(loaded.trials, ablation_reference)
     (out / "tables").mkdir(parents=True, exist_ok=True)
     (out / "figures").mkdir(parents=True, exist_ok=True)
-    abl = loaded.trials.loc[loaded.trials["study_kind"] == "ablation", "variant"].dropna()
-    if ablation_reference != "ilsa" and ablation_reference not in set(abl):
-        have = ", ".join(sorted(set(abl))) or "none (no ablation trials)"
-        raise DataError(f"reference variant {ablation_reference!r} has no ablation trials in these logs; variants: {have}")
-    res = compute_results(loaded.trials, loaded.likert, ablation_reference)
+    res = compute_results(loaded.trials, loaded.likert, ablation_reference or "ilsa")
     files: dict[str, Path] = {}
 
 

@@ -103,7 +103,7 @@ TESTS_CODEBOOK: dict[str, dict] = {
             "final_trial_teleop_groups_mwu": "completion time at the last trial (the paper's trial 4), teleop G1 vs teleop G2, Mann-Whitney U",
             "final_trial_ilsa_vs_static_mwu": "completion time at the last trial (the paper's trial 4), ILSA (G1) vs static (G2), Mann-Whitney U",
             "likert_wilcoxon": "Likert item after the last trial, ILSA vs teleop within G1, Wilcoxon signed-rank",
-            "ablation_wilcoxon": "ablation completion time, ILSA (or `analyze --reference`'s variant) vs another variant, trials 2 to the last, experiment x trial pairs",
+            "ablation_wilcoxon": "ablation completion time, the reference variant (ILSA, or the one `analyze --reference` names; see comparison) vs another variant, trial 2 to the last, experiment x trial pairs",
         },
     },
     "source": {"Description": "whether the paper reports this test", "Levels": {"paper": "as in the paper", "beyond paper": "sensitivity analysis added here"}},

@@ -50,9 +50,13 @@ METHODS_TEXT = f"""\
 - Effect sizes: matched-pairs rank-biserial r = (R+ − R−)/(R+ + R−) of d = a − b (zeros dropped)
   and, for Mann-Whitney, r = 2U/(n_a n_b) − 1; negative when a tends to be smaller.
 - Ablation: mean ± SD over experiments per variant and trial; rank of the variant means per trial;
-  (beyond the paper) ILSA (or `analyze --reference`'s variant) vs each variant from trial
-  {ABLATION_FIRST_LATE_TRIAL} to the last, Wilcoxon on experiment × trial pairs, Holm across variants.
+  (beyond the paper) REFERENCE vs each variant from trial {ABLATION_FIRST_LATE_TRIAL} to the last,
+  Wilcoxon on experiment × trial pairs, Holm across variants.
 """
+
+
+def _reference_text(reference: str) -> str:
+    return "ILSA" if reference == "ilsa" else f"{reference} (`analyze --reference`)"
 
 
 def _md(frame: pd.DataFrame, empty: str) -> str:
@@ -136,7 +140,7 @@ def build_report(loaded: LoadedStudy, res: StudyResults, study_dir: str, figures
     else:
         out += ["_No ablation trials in this study directory._", ""]
 
-    out += ["", REPORT_SECTIONS[9], "", METHODS_TEXT, f"- Libraries: {stats.library_versions()}.", ""]
+    out += ["", REPORT_SECTIONS[9], "", METHODS_TEXT.replace("REFERENCE", _reference_text(res.ablation_reference)), f"- Libraries: {stats.library_versions()}.", ""]
     if tex:
         out += ["LaTeX tables: " + ", ".join(f"`{p}`" for p in tex.values()), ""]
     return "\n".join(out) + "\n"

@@ -6,7 +6,8 @@ Wilcoxon (participant x trial pairs, as published) and, beyond the paper, a Wilc
 per-participant means; Mann-Whitney U at trial 4 (teleop G1 vs G2; ILSA vs static); Likert median
 and IQR per item and condition, Wilcoxon per item ILSA vs teleop with Holm correction across the 7
 items. Ablation (§IV-B): mean and SD per variant per trial, reduction per variant, the variant
-with the lowest mean per trial, and (beyond the paper) ILSA vs each variant over trials 2 to 4.
+with the lowest mean per trial, and (beyond the paper) ILSA (or another reference variant) vs each
+variant over trial 2 to the last.
 """
 
 from __future__ import annotations
@@ -113,6 +114,7 @@ class StudyResults:
     ablation_descriptives: pd.DataFrame  # task, variant, trial, n, mean, sd, ...
     ablation_reductions: pd.DataFrame  # task, variant, ..., reduction_pct
     ablation_ranking: pd.DataFrame  # task, trial, variant, mean, rank (1 = lowest mean)
+    ablation_reference: str = ILSA  # the variant the ablation's paired tests compare with the others
     key_findings: pd.DataFrame | None = None  # finding, task, paper, study, unit (see key_findings)
     checks: pd.DataFrame | None = None  # check, task, value, met (see reproduction_checks)
 
@@ -319,6 +321,7 @@ def compute_results(trials: pd.DataFrame, likert: pd.DataFrame, ablation_referen
         ablation_descriptives=abl_desc,
         ablation_reductions=abl_red,
         ablation_ranking=ablation_ranking(abl_desc),
+        ablation_reference=ablation_reference,
     )
     res.key_findings = key_findings(res)
     res.checks = reproduction_checks(res)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Optional
 
 import typer
 
@@ -17,7 +17,7 @@ def analyze(
     study_dir: Annotated[Path, typer.Argument(parser=nonempty_path, help="Study directory whose MCAP trial logs are analysed.")],
     out: Annotated[Path, typer.Option("--out", "-o", parser=nonempty_path, help="Output directory (created if missing).")],
     jobs: Annotated[int, typer.Option(help="Worker processes for reading logs (1: in this process).", min=1)] = 1,
-    reference: Annotated[str, typer.Option(help="Ablation variant every other variant is tested against (paired Wilcoxon, trials 2 on).")] = "ilsa",
+    reference: Annotated[Optional[str], typer.Option(help="Ablation variant every other variant is tested against (paired Wilcoxon, trial 2 on; default: ilsa where present).")] = None,
 ) -> None:
     """Analyse a study from its MCAP logs alone: CSVs with codebooks, tests, report, tables, figures.
 

@@ -4,6 +4,7 @@ numbers in the outputs recomputed independently from trials.csv / likert.csv."""
 from __future__ import annotations
 
 import io
+from dataclasses import replace
 import json
 import re
 
@@ -197,8 +198,19 @@ def test_the_ablation_tests_take_another_reference_variant_on_request(run, tmp_p
         index=["experiment", "trial"], columns="variant", values="completion_time_s")
     p = wilcoxon(late["C1"], late["A"]).pvalue  # scipy directly, on the same experiment x trial pairs
     assert np.isclose(rows.loc[rows["comparison"].str.startswith("C1 vs A"), "p_value"].iloc[0], p)
-    with pytest.raises(DataError, match="reference variant 'B9' has no ablation trials in these logs; variants: A, C1, ilsa"):
+    assert "C1 (`analyze --reference`) vs each variant from trial 2" in (tmp_path / "ref" / "report.md").read_text()
+    with pytest.raises(DataError, match="reference variant 'B9' has no ablation trials from trial 2 on for task "
+                                        "cereal; variants: A, C1, ilsa"):
         analyze_frames(result.loaded, tmp_path / "bad", ablation_reference="B9")
+    assert not (tmp_path / "bad").exists()  # refused before anything was written
+    t = result.loaded.trials
+    no_ilsa = replace(result.loaded, trials=t.loc[t["variant"] != "ilsa"])
+    with pytest.raises(DataError, match="reference variant 'ilsa' has no ablation trials"):
+        analyze_frames(no_ilsa, tmp_path / "bad", ablation_reference="ilsa")  # named, so checked
+    assert len(analyze_frames(no_ilsa, tmp_path / "default").results.tests.query("test == 'ablation_wilcoxon'")) == 0
+    user_only = replace(result.loaded, trials=t.loc[t["study_kind"] == "user_study"])
+    with pytest.raises(DataError, match="--reference 'C1': these logs hold no ablation trials to test"):
+        analyze_frames(user_only, tmp_path / "bad", ablation_reference="C1")
 
 
 def test_key_findings_put_the_papers_numbers_next_to_values_recomputed_from_trials_csv(run):
