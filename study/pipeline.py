@@ -40,14 +40,15 @@ def shipped_protocol(name: str) -> Path:
     return path
 
 
-def derive_protocol(proto: Protocol, **changes: dict) -> Protocol:
-    """A copy of `proto` with some sections' keys changed (`tasks={"names": ["cereal"]}`), validated."""
+def derive_protocol(proto: Protocol, source: str = "<derived protocol>", **changes: dict) -> Protocol:
+    """A copy of `proto` with some sections' keys changed (`tasks={"names": ["cereal"]}`), validated;
+    `source` names it in an error."""
     d = protocol_dict(proto)
     for section, keys in changes.items():
         if d.get(section) is None:
             raise ConfigError(f"the protocol has no [{section}] table to change")
         d[section].update(keys)
-    return parse_protocol({k: v for k, v in d.items() if v is not None}, "<derived protocol>")
+    return parse_protocol({k: v for k, v in d.items() if v is not None}, source)
 
 
 def _holds_what(path: Path) -> str:
@@ -100,8 +101,11 @@ def _init_with(root: Path, proto: Protocol, header: str, seed: int | None, base:
 def run_ablation(root: str | Path, protocol_path: str | Path | None = None, task: str | None = None,
                  experiments: int | None = None, jobs: int = 1, seed: int | None = None,
                  base: Path | None = None, make_base_model: BaseMaker | None = None,
-                 rerun: bool | None = None) -> list[str]:
+                 rerun: bool | None = None, variants: list[str] | None = None) -> list[str]:
     """The ablation study in simulation; returns the IDs of its runs (one per experiment).
+
+    `task`, `experiments` and `variants` replace the protocol's (None keeps them); the changed
+    protocol is validated like any other (an unknown variant is one line listing the valid ones).
 
     Every variant of the protocol runs 4 trials per experiment on the experiment's layout sequence
     (shared by all variants), in a seeded interleaved order, with the same simulated researcher
@@ -120,8 +124,12 @@ def run_ablation(root: str | Path, protocol_path: str | Path | None = None, task
     if task is not None:
         changes["tasks"] = {"names": [task]}
     if experiments is not None:
-        changes["ablation"] = {"experiments": experiments}
-    proto = derive_protocol(proto, **changes)
+        changes.setdefault("ablation", {})["experiments"] = experiments
+    if variants is not None:
+        changes.setdefault("ablation", {})["variants"] = list(variants)
+    flags = [f for f, v in (("--task", task), ("--experiments", experiments), ("--variants", variants)) if v is not None]
+    name = Path(protocol_path or shipped_protocol("ablation.toml")).name
+    proto = derive_protocol(proto, f"{name} with {', '.join(flags)}" if flags else name, **changes)
     header = f"derived from {Path(protocol_path or shipped_protocol('ablation.toml')).name} by `ilsa-study ablation`"
     study = _init_with(root, proto, header, seed, base, make_base_model)
     ids = []

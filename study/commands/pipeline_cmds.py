@@ -9,6 +9,7 @@ from typing import Annotated, Optional
 
 import typer
 
+from ilsa.exceptions import ConfigError
 from study.cli import app, nonempty_path
 from study.commands.progress import pretrain_with_bar
 
@@ -16,8 +17,9 @@ from study.commands.progress import pretrain_with_bar
 @app.command()
 def ablation(
     directory: Annotated[Path, typer.Argument(parser=nonempty_path, help="new study directory for the ablation")],
-    task: Annotated[str, typer.Option(help="task of the ablation (paper: cereal)")] = "cereal",
-    experiments: Annotated[int, typer.Option(help="experiments per variant (paper: 5)", min=1, max=100)] = 5,
+    task: Annotated[Optional[str], typer.Option(help="task of the ablation (default: the protocol's; the shipped protocol and the paper: cereal)")] = None,
+    experiments: Annotated[Optional[int], typer.Option(help="experiments per variant (default: the protocol's; the paper: 5)", min=1, max=100)] = None,
+    variants: Annotated[Optional[str], typer.Option(help="comma-separated variants to compare, e.g. ilsa,C2,static (default: the protocol's)")] = None,
     jobs: Annotated[int, typer.Option(help="experiments run in parallel processes", min=1)] = 1,
     protocol: Annotated[Optional[Path], typer.Option(parser=nonempty_path, help="ablation protocol (default: protocols/ablation.toml)")] = None,
     seed: Annotated[Optional[int], typer.Option(help="study seed (default: the protocol's)")] = None,
@@ -28,8 +30,13 @@ def ablation(
     from study.pipeline import run_ablation
 
     t0 = time.monotonic()
+    names = None
+    if variants is not None:
+        names = [v.strip() for v in variants.split(",") if v.strip()]
+        if not names:
+            raise ConfigError(f"--variants {variants!r} names no variant; give e.g. --variants ilsa,C2,static")
     ids = run_ablation(directory, protocol, task=task, experiments=experiments, jobs=jobs, seed=seed,
-                       base=base, make_base_model=pretrain_with_bar(jobs))
+                       base=base, make_base_model=pretrain_with_bar(jobs), variants=names)
     typer.echo(f"ablation done: {len(ids)} experiments in {time.monotonic() - t0:.0f} s; "
                f"analyse with: ilsa-study analyze {directory} --out {directory}/analysis")
 

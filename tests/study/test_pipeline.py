@@ -7,6 +7,7 @@ import json
 import tomllib
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from study.cli import app
@@ -135,3 +136,24 @@ def test_an_ablation_with_more_experiments_than_slots_gets_a_slot_for_each(tmp_p
     assert "experiments = 45" in p.read_text()
     init_study(tmp_path / "s", p, make_base_model=lambda task, out: out.write_bytes(b"not run"))
     assert len(json.loads((tmp_path / "s" / "allocation.json").read_text())["slots"]) >= 45  # protocol slots: 40
+
+
+def test_ablation_takes_the_protocols_tasks_and_experiments_unless_told_and_a_variant_list(tmp_path):
+    proto = tmp_path / "ablation.toml"
+    proto.write_text(TINY_ABLATION.replace("experiments = 3", "experiments = 1"))
+    study = tmp_path / "abl"
+    r = runner.invoke(app, ["ablation", str(study), "--protocol", str(proto), "--variants", "C2, static"],
+                      catch_exceptions=False)
+    assert r.exit_code == 0, r.output
+    derived = load_protocol(study / "protocol.toml")
+    assert derived.ablation.variants == ["C2", "static"] and derived.ablation.experiments == 1
+    assert derived.tasks.names == ["cereal", "pill"]  # the protocol's, not a default of the command
+    ran = {(read_trial(p).metadata["variant"], read_trial(p).metadata["task"]) for p in study.rglob("trial1.mcap")}
+    assert ran == {("C2", "cereal"), ("C2", "pill"), ("static", "cereal"), ("static", "pill")}
+    from ilsa.exceptions import ConfigError
+
+    with pytest.raises(ConfigError, match="protocol ablation.toml with --variants: key 'ablation.variants': "
+                                          "unknown variant 'B9'; allowed: ilsa, static"):
+        runner.invoke(app, ["ablation", str(tmp_path / "b"), "--protocol", str(proto), "--variants", "ilsa,B9"],
+                      catch_exceptions=False)
+    assert not (tmp_path / "b").exists()
