@@ -90,6 +90,5 @@ def derive_variant(name: str, base: str, description: str = "", **changes) -> Va
     if unknown:
         raise ConfigError(f"variant {name!r}: unknown design choice(s) {', '.join(unknown)}; allowed: "
                           f"{', '.join(sorted(allowed))}")
-    what = description or ", ".join(f"{k}={v}" for k, v in changes.items()) or "unchanged"
-    return replace(start, name=name, description=f"{base} with {what}" if not description else description,
-                   **changes)
+    what = ", ".join(f"{k}={v}" for k, v in changes.items()) or "nothing changed"
+    return replace(start, name=name, description=description or f"{base} with {what}", **changes)

@@ -198,26 +198,27 @@ def _write_new_study(paths: StudyPaths, protocol: Any, protocol_path: str | Path
     add_file(paths, paths.protocol, "protocol", audit)
     add_file(paths, paths.allocation, "allocation", audit)
     base: dict[str, dict] = {}
+    for task in protocol.tasks.names:
+        paths.base_model(task).parent.mkdir(parents=True, exist_ok=True)
     todo = [(task, paths.base_model(task)) for task in protocol.tasks.names if sources[task] is None]
-    for _, out in todo:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    make_all = getattr(make_base_model, "make_all", None)
-    if todo and make_all is not None:  # a maker that pretrains several tasks at once (study.pretraining)
-        make_all(todo)
+    if todo:  # every task to pretrain at once: a maker with make_all runs them in parallel (study.pretraining)
+        assert make_base_model is not None  # checked by init_study
+        make_all = getattr(make_base_model, "make_all", None)
+        if make_all is not None:
+            make_all(todo)
+        else:
+            for task, out in todo:
+                make_base_model(task, out)
         missing = [task for task, out in todo if not out.is_file()]
         if missing:
             raise StudyError(f"pretraining wrote no base model for {', '.join(missing)}")
     for task in protocol.tasks.names:
         out = paths.base_model(task)
-        out.parent.mkdir(parents=True, exist_ok=True)
         src = sources[task]
         if src is not None:
             write_bytes_atomic(out, src.read_bytes())
             how = f"copied from {src.name}"
         else:
-            assert make_base_model is not None  # checked by init_study
-            if make_all is None:
-                make_base_model(task, out)
             how = "pretrained"
         sha = sha256_file(out)
         base[task] = {"path": paths.rel(out), "sha256": sha, "how": how}
@@ -463,7 +464,7 @@ def next_step(state: dict, protocol: Protocol) -> str:
             if k not in block["completed"]:
                 return f"{block['key']} trial {k}"
             last_of_ablation = protocol.study.kind == "ablation" and k == block["trials"]
-            if not last_of_ablation and block["updates_done"] < k and updates_model(block, protocol):
+            if not last_of_ablation and block["updates_done"] < k and updates_model(block):
                 return f"{block['key']} model update after trial {k}"
             if (protocol.study.kind == "user_study" and k == protocol.questionnaire.after_trial
                     and not block["questionnaire_done"]):

@@ -359,7 +359,7 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
                 # an ablation's model after its last trial is never used again (no later trial
                 # or session starts from it), so that update is skipped
                 last_of_ablation = protocol.study.kind == "ablation" and k == block["trials"]
-                if updates_model(block, protocol) and block["updates_done"] < k and not last_of_ablation:
+                if updates_model(block) and block["updates_done"] < k and not last_of_ablation:
                     _update_model(study, state, bi, k, kinematic, con)
                 if (protocol.study.kind == "user_study" and k == protocol.questionnaire.after_trial
                         and not block["questionnaire_done"]):
@@ -451,14 +451,11 @@ def _input_prompt(text: str) -> str:
         raise SessionInterrupted("no terminal input; resume with --resume", exit_code=2) from None
 
 
-def updates_model(block: dict, protocol: Any = None) -> bool:
+def updates_model(block: dict) -> bool:
     """Whether a block's model is updated after its trials (ILSA and the updating ablation variants).
-    A protocol's own variant always updates: one named in `protocol.variants`, or without the
-    protocol any name that is not built in."""
+    A name that is not built in is a protocol's own variant, which always updates (its base does)."""
     if block["condition"] == "teleop" or block["variant"] in (None, "static"):
         return False
-    if block["variant"] in (getattr(protocol, "variants", None) or {}):
-        return True
     from ilsa.variants import VARIANTS
 
     return VARIANTS.get(block["variant"]).updates if block["variant"] in VARIANTS else True

@@ -75,7 +75,7 @@ def session_costs(root: str | Path, pids: list[str]) -> dict[str, float]:
         cost = 0.0
         for block in load_state(study.paths, pid)["blocks"]:
             cost += TRIAL_COST_S * (block["trials"] - len(block["completed"]))
-            if updates_model(block, study.protocol):
+            if updates_model(block):
                 cost += UPDATE_COST_S * max(0, block["trials"] - skip_last - block["updates_done"])
         costs[pid] = cost
     return costs

@@ -151,7 +151,7 @@ def test_an_undescribed_variant_is_described_by_what_it_changes_epochs_included(
     assert block_variant(proto, "whole")[0].description == "B2 with trainable=all"
 
 
-def test_updates_model_asks_the_protocol_first():
+def test_a_protocols_own_variant_updates_the_model_like_a_built_in_updating_one():
     from study.session import updates_model
 
     block = {"condition": "ilsa", "variant": "mine"}
