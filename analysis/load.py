@@ -124,6 +124,9 @@ def trial_row(log: Any, path: str) -> dict:
         raise DataError("no trial summary: the trial was aborted or never finished")
     if summary.get("aborted") or getattr(log, "aborted", False):
         raise DataError("aborted trial (partial log of an interrupted trial; a resumed session reruns it)")
+    unreadable = list(meta.get("unreadable_fields") or []) + list(summary.get("unreadable_fields") or [])
+    if unreadable:
+        raise DataError(f"damaged: {', '.join(unreadable)} in the log is not valid JSON; excluded")
     missing = [k for k in REQUIRED_METADATA if meta.get(k) in (None, "")]
     missing += [k for k in REQUIRED_SUMMARY if summary.get(k) is None]
     if missing:

@@ -185,21 +185,28 @@ def metadata_message(meta: dict) -> pb.TrialMetadata:
     return m
 
 
-def metadata_from_message(m: pb.TrialMetadata) -> dict:
-    """Inverse of `metadata_message`."""
+def _json_field(text: str, name: str, damaged: list[str]) -> Any:
+    """A JSON-valued string field; on text that is not JSON, None with `name` added to `damaged`."""
+    if not text:
+        return None
     try:
-        layout = json.loads(m.layout_json) if m.layout_json else {}
+        return json.loads(text)
     except json.JSONDecodeError:
-        layout = {}
-    definition = None
-    if m.variant_definition_json:
-        try:
-            definition = json.loads(m.variant_definition_json)
-        except json.JSONDecodeError:
-            definition = None
-    extra = {"variant_definition": definition} if definition is not None else {}
+        damaged.append(name)
+        return None
+
+
+def metadata_from_message(m: pb.TrialMetadata) -> dict:
+    """Inverse of `metadata_message`. A JSON field that does not parse is named under
+    "unreadable_fields" (the analysis excludes such a trial with the reason)."""
+    damaged: list[str] = []
+    layout = _json_field(m.layout_json, "layout_json", damaged)
+    definition = _json_field(m.variant_definition_json, "variant_definition_json", damaged)
+    extra: dict[str, Any] = {"variant_definition": definition} if definition is not None else {}
+    if damaged:
+        extra["unreadable_fields"] = damaged
     return {**extra, "participant": m.participant, "group": m.group, "condition": m.condition, "task": m.task,
-            "trial": m.trial, "layout": layout, "seed": m.seed, "model_hash": m.model_hash or None,
+            "trial": m.trial, "layout": layout if layout is not None else {}, "seed": m.seed, "model_hash": m.model_hash or None,
             "software_version": m.software_version, "variant": m.variant or None, "study_kind": m.study_kind,
             "experiment": m.experiment if m.HasField("experiment") else None, "operator_kind": m.operator_kind,
             "simulated": m.simulated, "started_utc": m.started_utc, "protocol_sha256": m.protocol_sha256}
@@ -218,8 +225,14 @@ def summary_message(summary: Any) -> pb.TrialSummary:
 
 def summary_from_message(m: pb.TrialSummary) -> dict:
     d: dict[str, Any] = {k: getattr(m, k) for k in _SUMMARY_FIELDS}
-    if m.extra_json:
-        d.update(json.loads(m.extra_json))
+    damaged: list[str] = []
+    extra = _json_field(m.extra_json, "extra_json", damaged)
+    if isinstance(extra, dict):
+        d.update(extra)
+    elif extra is not None:
+        damaged.append("extra_json")
+    if damaged:
+        d["unreadable_fields"] = damaged
     return d
 
 

@@ -315,3 +315,33 @@ def test_the_readmes_python_query_runs_on_a_study(study, monkeypatch, capsys):
     log = read_trial(_trial(study, pid="P3KX7QF"))
     assert f"ilsa {log.summary['completion_time_s']}" in out
     assert f"/trial/summary {log.summary['completion_time_s']} {log.summary['pauses']}" in out
+
+
+@pytest.mark.parametrize("field", ["layout_json", "variant_definition_json", "extra_json"])
+def test_a_log_whose_json_field_does_not_parse_is_excluded_naming_the_field(study, monkeypatch, field):
+    """Every chunk's CRC holds (the writer wrote the bad text), so only the field itself tells."""
+    import study.logs.mcap_log as ml
+
+    p = _trial(study, task="pill", k=3)
+    old = read_trial(p)
+    make_meta, make_summary = ml.metadata_message, ml.summary_message
+
+    def bad(make):
+        def inner(*a, **kw):
+            m = make(*a, **kw)
+            if hasattr(m, field):
+                setattr(m, field, "{not json")
+            return m
+        return inner
+
+    monkeypatch.setattr(ml, "metadata_message", bad(make_meta))
+    monkeypatch.setattr(ml, "summary_message", bad(make_summary))
+    p.unlink()
+    log = TrialLogger(p, old.metadata)
+    log.finish(old.summary)
+    monkeypatch.undo()
+    assert read_trial(p).metadata.get("unreadable_fields", []) + read_trial(p).summary.get("unreadable_fields", []) == [field]
+    loaded = load_study(study)
+    [exc] = loaded.exclusions
+    assert exc.path.endswith("pill/trial3.mcap") and exc.reason == f"damaged: {field} in the log is not valid JSON; excluded"
+    assert len(loaded.trials) == 31
