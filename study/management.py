@@ -336,6 +336,9 @@ def _state_problem(state: Any, pid: str) -> str | None:
             return f"block {i} is not an object"
         if (problem := _keys_problem(block, BLOCK_KEYS, f"block {i} ")) is not None:
             return problem
+        us = block.get("update_seed")
+        if us is not None and (not isinstance(us, int) or isinstance(us, bool)):
+            return f"block {i} has an 'update_seed' of type {type(us).__name__}"
         if not all(isinstance(k, int) and not isinstance(k, bool) for k in block["completed"]):
             return f"block {i} has a 'completed' list that is not trial numbers"
     return None

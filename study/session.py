@@ -92,7 +92,7 @@ def plan_blocks(protocol: Any, study_seed: int, pseed: int, order: tuple[str, ..
                 lseed = _seed(study_seed if protocol.seeds.layouts == "shared" else pseed, 13, e, task_i)
                 for v in variants:
                     cond = "static" if v == "static" else "ilsa"
-                    blocks.append(_block(cond, task, n, lseed, variant=v, experiment=e))
+                    blocks.append({**_block(cond, task, n, lseed, variant=v, experiment=e), "update_seed": _seed(lseed, 29)})
         return blocks
     pairs = [(c, t) for c in order for t in protocol.tasks.names]
     if protocol.tasks.order == "task_major":
@@ -537,7 +537,15 @@ def trial_seed_of(state: dict, bi: int, k: int) -> int:
 
 
 def update_seed_of(state: dict, bi: int, k: int) -> int:
-    """The seed of the model update after trial k of block bi of a participant's `state`."""
+    """The seed of the model update after trial k of block bi of a participant's `state`.
+
+    An ablation block planned with an "update_seed" (every one since that key came in) draws its
+    updates from it: the same seed for every variant of an experiment and task (common random
+    numbers, as for the trials), whatever the variants' number and order. Other blocks, and
+    ablation states planned before, seed from the block's position in the session."""
+    block = state["blocks"][bi]
+    if block.get("update_seed") is not None:
+        return _seed(block["update_seed"], k)
     return _seed(state["seed"], 29, bi, k)
 
 

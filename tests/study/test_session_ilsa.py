@@ -204,6 +204,31 @@ def test_the_ablation_plan_shares_layouts_within_an_experiment_and_shuffles_vari
     assert all(b["condition"] == ("static" if b["variant"] == "static" else "ilsa") for b in blocks)
 
 
+def test_ablation_updates_share_their_seed_across_variants_and_variant_lists():
+    # common random numbers for the updates: a variant's update after trial k of an experiment has
+    # the same seed whichever other variants run beside it, and in whatever order
+    from study.session import _seed, plan_blocks, update_seed_of
+
+    root = Path(__file__).resolve().parents[2]
+    p = load_protocol(root / "protocols" / "ablation.toml")
+
+    def seeds(order, pseed):
+        state = {"seed": pseed, "blocks": plan_blocks(p, study_seed=1, pseed=pseed, order=order)}
+        return {(b["experiment"], b["variant"], k): update_seed_of(state, i, k)
+                for i, b in enumerate(state["blocks"]) for k in (1, 2, 3)}
+
+    full = seeds(tuple(p.ablation.variants), 99)
+    few = seeds(("C2", "ilsa"), 7)  # another session seed: the layouts are shared (seeds.layouts)
+    assert p.seeds.layouts == "shared"
+    assert all(full[key] == value for key, value in few.items())
+    assert len({v for (e, _, k), v in full.items() if (e, k) == (1, 2)}) == 1
+    assert len(set(full.values())) == 5 * 3  # experiments and trials still differ
+    # a state planned before the key came in keeps its seeds (a resumed ablation is not changed half way)
+    old = {"seed": 99, "blocks": [{k: v for k, v in b.items() if k != "update_seed"}
+                                  for b in plan_blocks(p, study_seed=1, pseed=99, order=("ilsa", "C2"))]}
+    assert update_seed_of(old, 3, 2) == _seed(99, 29, 3, 2)
+
+
 @pytest.mark.slow
 def test_a_study_replayed_with_its_stored_models_gives_the_logged_times(tmp_path, base_dir):
     # bench/replay_study.py measures a participant or arbitration change on a study's own models;

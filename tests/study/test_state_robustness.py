@@ -95,6 +95,7 @@ def test_a_deleted_state_file_of_an_enrolled_participant_is_missing_not_unknown(
     ("[1, 2]", "holds a JSON list, not an object"),
     (None, "has no 'status' key"),  # the real state, its status key lost
     ("blocks-not-a-list", "has a 'blocks' of type str"),
+    ("update-seed-text", "block 0 has an 'update_seed' of type str"),
 ])
 def test_a_state_file_missing_keys_is_damaged_in_one_line_for_status_and_session(three, content, why):
     d, (a, b, c) = three
@@ -105,6 +106,9 @@ def test_a_state_file_missing_keys_is_damaged_in_one_line_for_status_and_session
         content = json.dumps(st)
     elif content == "blocks-not-a-list":
         st["blocks"] = "x"
+        content = json.dumps(st)
+    elif content == "update-seed-text":
+        st["blocks"][0]["update_seed"] = "12"
         content = json.dumps(st)
     f.write_text(content)
     r = invoke("status", d)
