@@ -6,7 +6,8 @@ Plan (fixed at enrolment, stored in the participant's state file):
   *block* of `trials_per_block` trials on layouts `task.sample_layouts(block_seed, n)`, where
   `block_seed` comes from the participant's seed (or the study seed with `seeds.layouts = "shared"`);
 - ablation: experiments 1..E; in each, every variant in a seeded random order, all variants of an
-  experiment on the same layouts (from the study seed and the experiment number).
+  experiment on the same layouts (from the study seed and the experiment number), the same
+  simulated researcher noise per trial and the same seed per model update (common random numbers).
 
 Per trial: the policy is the base model (trial 1, and always under `static`) or the checkpoint of
 the last completed update; the trial streams into its MCAP log (and a Rerun recording); when it
