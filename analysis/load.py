@@ -249,13 +249,43 @@ _RECORD_HEADER_BYTES = 9
 
 
 class _Damaged(Exception):
-    """A chunk of the file fails its CRC (bytes changed after writing)."""
+    """Bytes changed after writing: a chunk fails its CRC, or the header is not the platform's."""
 
 
 _FOOTER_TAIL = struct.Struct("<QQI")
 """Footer fields summary_start, summary_offset_start, summary_crc (MCAP spec, 'Footer'), which
 end 8 bytes (the closing magic) before the end of the file."""
 _MAGIC_BYTES = 8
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _header_problem(f: BinaryIO) -> str | None:
+    """What is wrong with the Header record of a file that opens with the MCAP magic (None when
+    it is the platform's, or when the magic is not there): nothing else checks those bytes,
+    since neither the chunks' CRCs nor the footer's cover them."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.opcode import Opcode
+    from mcap.records import Header
+
+    from study.logs.mcap_log import PROFILE
+
+    f.seek(0)
+    head = f.read(_MAGIC_BYTES + _RECORD_HEADER_BYTES)
+    if len(head) < _MAGIC_BYTES + _RECORD_HEADER_BYTES or head[:_MAGIC_BYTES] != _MCAP_MAGIC:
+        f.seek(0)
+        return None  # not an MCAP file at all (or cut to nothing): the recovering reader says which
+    op, length = head[_MAGIC_BYTES], int.from_bytes(head[_MAGIC_BYTES + 1:], "little")
+    try:
+        if op != Opcode.HEADER or length > 4096:
+            return "the header record is garbled"
+        header = Header.read(ReadDataStream(io.BytesIO(f.read(length))))
+    except Exception:  # noqa: BLE001 - a garbled string length or bytes that are not UTF-8
+        return "the header record is garbled"
+    finally:
+        f.seek(0)
+    if header.profile != PROFILE:
+        return f"the header names profile {header.profile!r}, not {PROFILE!r}"
+    return None
 
 
 def _summary_crc_ok(f: BinaryIO) -> bool:
@@ -307,8 +337,9 @@ def read_indexed(path: str | Path) -> _IndexedLog | None:
 
     Returns None when the file has no footer/index, when the footer's CRC over the summary section
     (the index) fails, or when either message is missing (the caller then uses the platform's
-    recovering reader); raises `_Damaged` naming the first chunk that fails its CRC. Decoding uses
-    the platform's own message converters, so the result equals `read_trial`'s metadata/summary.
+    recovering reader); raises `_Damaged` for a garbled header or naming the first chunk that
+    fails its CRC. Decoding uses the platform's own message converters, so the result equals
+    `read_trial`'s metadata/summary.
     """
     from mcap.data_stream import ReadDataStream
     from mcap.opcode import Opcode
@@ -322,6 +353,8 @@ def read_indexed(path: str | Path) -> _IndexedLog | None:
                 "/trial/summary": lambda b: summary_from_message(pb.TrialSummary.FromString(b))}
     found: dict[str, dict] = {}
     with open(path, "rb") as f:
+        if (problem := _header_problem(f)) is not None:
+            raise _Damaged(problem)
         if not _summary_crc_ok(f):
             return None  # a damaged index is not trusted: the recovering reader rebuilds it
         try:
@@ -384,7 +417,8 @@ def _read_one(path: str) -> tuple[str, dict | None, str | None]:
     except _Damaged as e:  # a changed byte: nothing from this file is trusted
         try:
             n = len(read_trial(Path(path), recover=True).steps)
-            before = f"{n} complete steps precede the damage"
+            before = (f"the {n} steps after it are not trusted" if str(e).startswith("the header")
+                      else f"{n} complete steps precede the damage")
         except Exception:  # noqa: BLE001 - the damage may hit the first chunk
             before = "nothing before the damage is readable"
         return path, None, f"damaged: {e}; excluded ({before})"
@@ -437,10 +471,40 @@ def _read_answers(root: Path) -> tuple[list[dict], list[Exclusion], list[str]]:
         except OSError as e:  # a folder named like a questionnaire
             exclusions.append(Exclusion(rel, f"questionnaire unreadable: {e.strerror or type(e).__name__}"))
             continue
+        problem = _questionnaire_damage(p) if cut else None
+        if problem is not None:  # a changed byte, not a crash: nothing from the file is trusted, as for a trial log
+            exclusions.append(Exclusion(rel, f"damaged: {problem}; questionnaire excluded "
+                                             f"({len(got)} complete answers precede the damage)"))
+            continue
         if cut:
             recovered.append(rel)
         answers += [dict(a, file=str(p)) for a in got]
     return answers, exclusions, recovered
+
+
+def _questionnaire_damage(path: Path) -> str | None:
+    """Why a questionnaire whose scan stopped before its footer is damaged rather than cut by a
+    crash or hurt only in its index (None: then it is recovered). A file that still ends with the
+    closing magic was written to its end, so a scan that stops inside its data section met a
+    changed byte; so did one whose header is garbled."""
+    from mcap.records import DataEnd
+    from mcap.stream_reader import StreamReader
+
+    with open(path, "rb") as f:
+        if (problem := _header_problem(f)) is not None:
+            return problem
+        size = f.seek(0, io.SEEK_END)
+        f.seek(max(0, size - _MAGIC_BYTES))
+        if size < 2 * _MAGIC_BYTES + _FOOTER_TAIL.size or f.read(_MAGIC_BYTES) != _MCAP_MAGIC:
+            return None  # cut short: every complete answer before the cut counts
+        f.seek(0)
+        try:
+            for rec in StreamReader(f, validate_crcs=True).records:
+                if isinstance(rec, DataEnd):
+                    return None  # every answer read; only the summary section (the index) is damaged
+        except Exception:  # noqa: BLE001 - a changed byte raises many kinds (CRC, EOF, struct)
+            pass
+    return "the file is complete, but a record in its data fails its check"
 
 
 def unlistable_folders(root: Path) -> list[Exclusion]:
@@ -459,6 +523,34 @@ def unlistable_folders(root: Path) -> list[Exclusion]:
 DEFAULT_JOBS = 1
 """Reading an intact log through its index takes ~2 ms, so worker processes (~1 s to start with
 their imports) pay off only for thousands of files; `jobs` > 1 enables them."""
+
+
+def _latest_answers(answers: list[dict]) -> tuple[list[dict], list[Exclusion]]:
+    """One answer per participant, condition, task and item: the one answered last (by its
+    recorded time, then by file name), each other one excluded naming its file and the kept one's."""
+    key = ("participant", "condition", "task", "item")
+    latest: dict[tuple, dict] = {}
+    for a in sorted(answers, key=lambda a: (a["_utc"], a["_file"])):
+        latest[tuple(a[k] for k in key)] = a
+    kept = {id(a) for a in latest.values()}
+    repeated = [Exclusion(a["_file"], f"repeated answer of {a['participant']} for {a['condition']}/{a['task']}/{a['item']}: "
+                                      f"the later one, in {latest[tuple(a[k] for k in key)]['_file']}, is kept")
+                for a in answers if id(a) not in kept]
+    return [a for a in answers if id(a) in kept], repeated
+
+
+def stray_logs(root: Path, analysed: set[str]) -> list[Exclusion]:
+    """MCAP files anywhere under `root` that are neither trial logs (participants/<id>/trials/...)
+    nor questionnaires: a copy or backup left in the study directory is named, never analysed."""
+    out = []
+    for p in sorted(root.rglob("*.mcap")):
+        rel = _rel(p, root)
+        parts = Path(rel).parts
+        questionnaire = len(parts) == 4 and parts[0] == "participants" and parts[2] == "questionnaires"
+        if rel not in analysed and not questionnaire:
+            out.append(Exclusion(rel, "ignored: not where the platform keeps trial logs (participants/<id>/trials/) "
+                                      "or questionnaires; not analysed"))
+    return out
 
 
 def load_study(study_dir: str | os.PathLike, *, jobs: int | None = None) -> LoadedStudy:
@@ -523,16 +615,14 @@ def load_study(study_dir: str | os.PathLike, *, jobs: int | None = None) -> Load
                 "item": str(a["item"]),
                 "response": response,
                 "simulated": bool(a.get("simulated", False)),
+                "_file": src, "_utc": str(a.get("answered_utc") or ""),
             }
         )
+    answers, repeated = _latest_answers(answers)
+    exclusions += repeated
     likert = likert_frame(answers)
-    dup = likert.duplicated(["participant", "condition", "task", "item"], keep="last")
-    for _, r in likert.loc[dup].iterrows():
-        exclusions.append(
-            Exclusion("questionnaire", f"repeated answer of {r['participant']} for {r['condition']}/{r['task']}/{r['item']}: the last one is kept")
-        )
-    likert = likert.loc[~dup].reset_index(drop=True)
     exclusions += missing_data(trials, likert, exclusions)
+    exclusions += stray_logs(root, {_rel(Path(p), root) for p in paths})
     own = {str(r["variant"]): str(r["variant_definition"].get("description") or "") for r in rows
            if isinstance(r.get("variant_definition"), dict) and r.get("variant")}
     return LoadedStudy(trials=trials, likert=likert, exclusions=exclusions, recovered=recovered, n_files=len(paths),

@@ -661,7 +661,7 @@ def read_questionnaire_log(path: str | Path) -> tuple[list[dict], bool]:
     (no footer: cut by a crash; every complete answer before the cut is returned)."""
     msgs, incomplete = _scan(Path(path), recover=True, kind="questionnaire")
     answers = [{"participant": m.participant, "group": m.group, "condition": m.condition, "task": m.task,
-                "item": m.item, "response": m.response, "simulated": m.simulated}
+                "item": m.item, "response": m.response, "simulated": m.simulated, "answered_utc": m.answered_utc}
                for topic, m, _ in msgs if topic == "/questionnaire"]
     return answers, incomplete
 

@@ -345,3 +345,77 @@ def test_a_log_whose_json_field_does_not_parse_is_excluded_naming_the_field(stud
     [exc] = loaded.exclusions
     assert exc.path.endswith("pill/trial3.mcap") and exc.reason == f"damaged: {field} in the log is not valid JSON; excluded"
     assert len(loaded.trials) == 31
+
+
+@pytest.mark.parametrize("offset, change", [(12, b"\xff"), (20, b"\xff\xff\xff\xff"), (21, b"X")])
+def test_a_log_with_a_changed_byte_in_its_header_is_excluded_as_damaged(study, offset, change):
+    # the header lies outside every chunk and the footer's CRC: the platform's reader refuses a
+    # garbled one, and a profile that is not the platform's is a changed byte too
+    p = _trial(study, task="pill", k=2)
+    data = bytearray(p.read_bytes())
+    data[offset:offset + len(change)] = bytes(a ^ b for a, b in zip(data[offset:offset + len(change)], change))
+    p.write_bytes(bytes(data))
+    [exc] = load_study(study).exclusions
+    assert exc.path.endswith("ilsa/pill/trial2.mcap")
+    assert exc.reason.startswith(("damaged: the header record is garbled; excluded",
+                                  "damaged: the header names profile '1lsa-study', not 'ilsa-study'; excluded "
+                                  "(the 60 steps after it are not trusted)")), exc.reason
+
+
+def test_a_questionnaire_with_a_changed_byte_is_excluded_as_damaged_not_recovered(study):
+    q = study / "participants" / "P000000" / "questionnaires" / "ilsa-cereal.mcap"
+    with open(q, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert len(chunks) == 7  # one per answer: the answers before the damaged one are readable
+    data = bytearray(q.read_bytes())
+    data[chunks[3].chunk_start_offset + chunks[3].chunk_length - 5] ^= 0xFF
+    q.write_bytes(bytes(data))
+    loaded = load_study(study)
+    assert loaded.recovered == []
+    [exc] = [e for e in loaded.exclusions if e.path.endswith("ilsa-cereal.mcap")]
+    assert exc.reason.startswith("damaged: the file is complete, but a record in its data fails its check; "
+                                 "questionnaire excluded (3 complete answers precede the damage)")
+    assert loaded.likert.query("participant == 'P000000' and condition == 'ilsa' and task == 'cereal'").empty
+    assert len(loaded.likert) == 2 * 2 * 2 * 7 - 7
+
+
+def test_a_questionnaire_damaged_only_in_its_index_keeps_every_answer(study):
+    q = study / "participants" / "P000000" / "questionnaires" / "ilsa-cereal.mcap"
+    with open(q, "rb") as f:
+        start = make_reader(f).get_summary()  # noqa: F841 - the summary section exists
+        f.seek(-8 - 20, 2)
+        summary_start = struct.unpack("<Q", f.read(8))[0]
+    data = bytearray(q.read_bytes())
+    data[summary_start + 3] ^= 0xFF
+    q.write_bytes(bytes(data))
+    loaded = load_study(study)
+    assert loaded.recovered == ["participants/P000000/questionnaires/ilsa-cereal.mcap"]
+    assert len(loaded.likert) == 2 * 2 * 2 * 7 and loaded.exclusions == []
+
+
+def test_a_log_copied_outside_the_trial_folders_is_named_never_analysed(study):
+    (study / "backup").mkdir()
+    shutil.copy(_trial(study, k=4), study / "backup" / "copy.mcap")
+    folder = study / "participants" / "P000000" / "backup"
+    folder.mkdir()
+    shutil.copy(_trial(study, k=3), folder / "trial3.mcap")
+    loaded = load_study(study)
+    assert len(loaded.trials) == 32
+    reasons = {e.path: e.reason for e in loaded.exclusions}
+    assert set(reasons) == {"backup/copy.mcap", "participants/P000000/backup/trial3.mcap"}
+    assert all(r.startswith("ignored: not where the platform keeps trial logs") for r in reasons.values())
+
+
+def test_a_repeated_likert_answer_keeps_the_later_one_and_names_both_files(study):
+    qdir = study / "participants" / "P000000" / "questionnaires"
+    item = "no_errors"
+    q = QuestionnaireLogger(qdir / "a-again.mcap")  # sorts before ilsa-cereal.mcap, answered later
+    q.answer("P000000", "G1", "ilsa", "cereal", item, 2, simulated=True, answered_utc="2999-01-01T00:00:00Z")
+    q.finish()
+    loaded = load_study(study)
+    [exc] = loaded.exclusions
+    assert exc.path == "participants/P000000/questionnaires/ilsa-cereal.mcap"
+    assert exc.reason == (f"repeated answer of P000000 for ilsa/cereal/{item}: the later one, in "
+                          "participants/P000000/questionnaires/a-again.mcap, is kept")
+    got = loaded.likert.query(f"participant == 'P000000' and condition == 'ilsa' and task == 'cereal' and item == '{item}'")
+    assert list(got["response"]) == [2] and len(loaded.likert) == 2 * 2 * 2 * 7
