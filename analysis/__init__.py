@@ -194,4 +194,24 @@ def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_lab
 
     text = report.build_report(loaded, res, study_label, fig_rel, tex_rel)
     files["report"] = report.write_report(text, out / "report.md")
+    _remove_stale_outputs(out, files.values())
     return AnalysisResult(out_dir=out, loaded=loaded, results=res, files=files)
+
+
+OPTIONAL_OUTPUTS = ("summary_ablation.csv", "tables/ablation.tex", "figures/fig3_ablation.png",
+                    "figures/fig4_completion_times.png", "figures/fig5_likert_medians.png")
+"""Outputs written only when the logs hold the data for them (ablation trials, user-study trials,
+Likert answers), relative to the output directory; a CSV's codebook goes with it."""
+
+
+def _remove_stale_outputs(out: Path, written: object) -> None:
+    """Remove what an earlier analysis into the same directory wrote and this one did not (an
+    ablation's figure beside a user study's report). Only these names are touched."""
+    from analysis.codebook import sidecar_path
+
+    keep = {Path(p).resolve() for p in written}  # type: ignore[attr-defined]
+    for rel in OPTIONAL_OUTPUTS:
+        p = out / rel
+        if p.resolve() not in keep:
+            for q in (p, sidecar_path(p)) if p.suffix == ".csv" else (p,):
+                q.unlink(missing_ok=True)

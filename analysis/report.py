@@ -75,7 +75,8 @@ def data_section(loaded: LoadedStudy) -> list[str]:
         lines.append(f"- Simulated-participant trials: {int(user['simulated'].sum())} of {len(user)}; timed out: {int(user['timed_out'].sum())}; unsuccessful: {int((~user['success']).sum())}.")
     abl = t.loc[t["study_kind"] == "ablation"]
     if len(abl):
-        lines.append(f"- Ablation: {abl['experiment'].nunique()} experiments, variants {', '.join(sorted(abl['variant'].dropna().unique()))}, {len(abl)} trials; timed out: {int(abl['timed_out'].sum())}.")
+        n_exp = abl['experiment'].nunique()
+        lines.append(f"- Ablation: {n_exp} experiment{'s' if n_exp != 1 else ''}, variants {', '.join(sorted(abl['variant'].dropna().unique()))}, {len(abl)} trials; timed out: {int(abl['timed_out'].sum())}.")
     lines.append(f"- Likert answers included: {len(loaded.likert)} from {loaded.likert['participant'].nunique()} participants.")
     return lines
 
@@ -99,7 +100,10 @@ def build_report(loaded: LoadedStudy, res: StudyResults, study_dir: str, figures
 
     out += [REPORT_SECTIONS[2], "", "The paper's headline numbers (Tao et al., §IV-B, §IV-C) and this study's; also in `key_findings.csv`.", ""]
     kf = res.key_findings if res.key_findings is not None else pd.DataFrame()
-    out.append(_md(kf, "no findings computed"))
+    shown_kf = kf.loc[kf["study"] != "n/a"] if "study" in kf else kf
+    out.append(_md(shown_kf, "none of the paper's findings can be computed from these data"))
+    if len(shown_kf) < len(kf):
+        out += ["", f"_{len(kf) - len(shown_kf)} findings these data lack (n/a) are left out here; `key_findings.csv` lists them._"]
     checks = res.checks if res.checks is not None else pd.DataFrame()
     if len(checks):
         shown = checks.assign(met=["n/a" if m is None or pd.isna(m) else ("yes" if bool(m) else "no") for m in checks["met"]])

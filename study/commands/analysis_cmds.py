@@ -29,9 +29,9 @@ def analyze(
     except IlsaError as e:  # one line, exit 2, also when the app is invoked without `main()`
         print(f"error: {e}", file=sys.stderr)
         raise typer.Exit(2) from None
-    except OSError as e:  # e.g. OUT not writable
+    except OSError as e:  # e.g. OUT not writable: a file-system refusal, exit 1 (README, conventions)
         print(f"error: cannot write the analysis to {str(out)!r}: {e.strerror or e}", file=sys.stderr)
-        raise typer.Exit(2) from None
+        raise typer.Exit(1) from None
     t = result.trials
     n_missing = sum(e.reason.startswith("missing:") for e in result.exclusions)
     print(f"analysed {len(t)} trials ({t['participant'].nunique()} participants/experiments), {len(result.likert)} Likert answers; "

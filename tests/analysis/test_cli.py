@@ -65,3 +65,18 @@ def test_console_script_path_gives_exit_code_2_without_traceback(tmp_path):
     )
     assert proc.returncode == 2
     assert proc.stderr.strip().startswith("error: no trial logs") and "Traceback" not in proc.stderr
+
+
+def test_an_output_directory_that_refuses_writes_is_one_line_with_exit_code_1(tmp_path, monkeypatch):
+    import analysis.codebook
+
+    root = tmp_path / "study"
+    write_synthetic_study(root, participants=2, trials=2, steps_per_trial=4)
+
+    def refuse(*a, **kw):  # what a read-only OUT does (as root, permissions never refuse)
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(analysis.codebook, "write_csv_with_sidecar", refuse)
+    res = _invoke(str(root), "--out", str(tmp_path / "o"))
+    assert res.exit_code == 1
+    assert res.stderr.strip().splitlines() == [f"error: cannot write the analysis to '{tmp_path / 'o'}': Permission denied"]

@@ -252,6 +252,10 @@ def test_analysis_of_a_study_without_questionnaires_or_ablation_still_writes_eve
     assert all(h in text for h in REPORT_SECTIONS)
     assert "_No ablation trials in this study directory._" in text and "_no questionnaire answers_" in text
     assert not (out / "figures" / "fig3_ablation.png").exists()
+    findings = text.split("## ")[3]  # the key findings: only those these data give, the rest counted
+    kf = pd.read_csv(out / "key_findings.csv", keep_default_na=False)
+    assert "| ablation:" not in findings and (kf["finding"].str.startswith("ablation:")).any()
+    assert f"_{int((kf['study'] == 'n/a').sum())} findings these data lack (n/a) are left out here" in findings
     # one participant per group: the tests with fewer than 2 units are NaN with a reason, and the
     # pooled test's 2 pairs give p >= 2/2**2 with that smallest attainable p noted; no crash
     t = res.tests.set_index("test")
@@ -281,3 +285,20 @@ def test_computing_the_results_never_modifies_the_loaded_frames(run):
     compute_results(result.trials, result.likert)
     pd.testing.assert_frame_equal(result.trials, trials)
     pd.testing.assert_frame_equal(result.likert, likert)
+
+
+def test_an_analysis_into_a_used_directory_leaves_nothing_of_the_earlier_one(tmp_path):
+    both, users = tmp_path / "both", tmp_path / "users"
+    write_synthetic_study(both, participants=2, trials=2, tasks=("pill",), steps_per_trial=3)
+    write_synthetic_ablation(both, experiments=2, variants=("ilsa", "C1"), trials=2, steps_per_trial=3, seed=3)
+    write_synthetic_study(users, participants=2, trials=2, tasks=("pill",), steps_per_trial=3, questionnaires=False)
+    out = tmp_path / "o"
+    (out / "figures").mkdir(parents=True)
+    (out / "figures" / "mine.png").write_bytes(b"x")  # not the analysis' own: kept
+    analyze(both, out, log=None)
+    ablation_files = [out / "summary_ablation.csv", out / "summary_ablation.json", out / "tables" / "ablation.tex",
+                      out / "figures" / "fig3_ablation.png", out / "figures" / "fig5_likert_medians.png"]
+    assert all(p.is_file() for p in ablation_files)
+    analyze(users, out, log=None)  # no ablation, no questionnaires
+    assert [p for p in ablation_files if p.exists()] == []
+    assert (out / "figures" / "fig4_completion_times.png").is_file() and (out / "figures" / "mine.png").is_file()
