@@ -348,11 +348,15 @@ class Protocol(_Model):
         if not _new_study(info):
             return v  # a study made before a built-in of that name came still opens
         builtin = {n.casefold(): n for n in _variant_names()}
+        conditions = {n.casefold(): n for n in CONDITIONS.names()}
         for name in v:
             if name.casefold() in builtin:
                 raise ValueError(f"[variants.{name}]: {builtin[name.casefold()]!r} is a built-in variant's name "
                                  f"(ilsa.variants); give the protocol's own variant another name (built in: "
                                  f"{', '.join(builtin.values())})")
+            if name.casefold() in conditions:  # "ilsa vs teleop" in a report would read as teleoperation
+                raise ValueError(f"[variants.{name}]: {conditions[name.casefold()]!r} is a study condition's name; "
+                                 f"give the protocol's own variant another name (conditions: {', '.join(CONDITIONS.names())})")
         return v
 
     @field_validator("groups")

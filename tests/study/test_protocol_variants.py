@@ -52,6 +52,8 @@ def test_a_protocol_variant_is_derived_from_its_base_with_its_own_epochs(tmp_pat
      "key 'variants.mine.base': base 'static' is not a built-in variant that updates; allowed: ilsa, A, B1"),
     ('[variants.C2]\nbase = "ilsa"\n', '["C2"]', "[variants.C2]: 'C2' is a built-in variant's name (ilsa.variants)"),
     ('[variants.c2]\nbase = "ilsa"\n', '["c2"]', "[variants.c2]: 'C2' is a built-in variant's name"),
+    ('[variants.Teleop]\nbase = "ilsa"\n', '["Teleop"]',
+     "[variants.Teleop]: 'teleop' is a study condition's name; give the protocol's own variant another name"),
     ('[variants.mine]\nbase = "ilsa"\n[variants.Mine]\nbase = "ilsa"\n', '["mine"]',
      "[variants.Mine] and [variants.mine] differ only in case"),
     ('[variants.NUL]\nbase = "ilsa"\n', '["NUL"]', "[variants.NUL]: a variant's name starts with a letter"),
