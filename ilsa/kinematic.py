@@ -31,6 +31,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -131,8 +132,12 @@ class TrajectorySet:
     def load(cls, path: str | Path) -> TrajectorySet:
         """Read a set written by `save`; a missing, foreign or damaged file raises `DataError`."""
         path = Path(path)
+        if path.is_dir():
+            raise DataError(f"trajectory file {str(path)!r} is a folder; give a .npz file written by TrajectorySet.save (pretrain --save-data)")
         if not path.is_file():
             raise DataError(f"trajectory file {str(path)!r} does not exist")
+        if not zipfile.is_zipfile(path):  # numpy would call it pickled data, which it is not either
+            raise DataError(f"trajectory file {str(path)!r} is not a .npz archive; give one written by TrajectorySet.save (pretrain --save-data)")
         try:
             with np.load(path, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))

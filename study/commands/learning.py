@@ -35,7 +35,7 @@ def check_output_file(path: Path, flag: str, example: str = "out.file") -> None:
 def pretrain(
     task: Annotated[str, typer.Option(help="Task to pretrain: cereal or pill.")],
     out: Annotated[Path, typer.Option(parser=nonempty_path, help="Checkpoint file to write (atomically).")],
-    config: Annotated[str, typer.Option(help="Model config: paper, released, default or test.")] = "default",
+    config: Annotated[str, typer.Option(help="Model config: paper, released, default, default-linear or test (ilsa.model.MODEL_CONFIGS).")] = "default",
     seed: Annotated[int, typer.Option(help="Seed of the kinematic data and of the training.")] = 0,
     steps: Annotated[int | None, typer.Option(help="Gradient steps (default: the train recipe's).")] = None,
     epochs: Annotated[int | None, typer.Option(help="Released-style epochs of 100 steps (overrides --steps).")] = None,

@@ -86,6 +86,11 @@ def test_trajectory_set_round_trips_and_detects_damage(tmp_path):
         TrajectorySet.load(path)
     with pytest.raises(DataError, match="does not exist"):
         TrajectorySet.load(tmp_path / "missing.npz")
+    with pytest.raises(DataError, match=r"is a folder; give a \.npz file"):
+        TrajectorySet.load(tmp_path)
+    (tmp_path / "text.npz").write_text("not an archive")
+    with pytest.raises(DataError, match=r"text\.npz' is not a \.npz archive; give one written by TrajectorySet\.save"):
+        TrajectorySet.load(tmp_path / "text.npz")
 
 
 def test_cereal_pretraining_carries_run_toward_the_user_as_well():
