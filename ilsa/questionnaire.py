@@ -29,16 +29,14 @@ LIKERT_MIN, LIKERT_MAX = 1, 7
 
 
 def parse_likert(item: str, raw: object) -> int:
-    """Validate one answer: an integer 1..7 (strings like " 5 " accepted); raises ConfigError."""
+    """Validate one answer: an integer 1..7, or its ASCII digits with surrounding whitespace
+    (" 5 "); raises ConfigError."""
     if item not in LIKERT_ITEMS:
         raise ConfigError(f"unknown Likert item {item!r}; valid: {', '.join(LIKERT_ITEMS)}")
     text = str(raw).strip()
-    try:
-        value = int(text)
-    except ValueError:
-        raise ConfigError(f"Likert answer {text!r} for {item} is not an integer; allowed: 1..7") from None
-    if isinstance(raw, float) and raw != value:
-        raise ConfigError(f"Likert answer {raw!r} for {item} is not an integer; allowed: 1..7")
+    if not (text.isascii() and text.isdigit()):  # not "+3", "٣" or full-width "３", which int() reads
+        raise ConfigError(f"Likert answer {text!r} for {item} is not an integer; allowed: 1..7")
+    value = int(text)
     if not LIKERT_MIN <= value <= LIKERT_MAX:
         raise ConfigError(f"Likert answer {value} for {item} is out of range; allowed: 1..7")
     return value
