@@ -10,7 +10,7 @@ import json
 import secrets
 import shutil
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 from typing import Any
@@ -262,6 +262,8 @@ def enroll(root: str | Path, staff: str, consent_form_version: str | None = None
 
     if not staff.strip():
         raise StudyError("enrolment needs the staff member's initials (--staff)")
+    if consent_form_version is not None and not consent_form_version.strip():
+        raise StudyError("--consent-form is empty; give the consent form's version, or leave it out for the protocol's")
     check_text(staff, "--staff")  # every text of the enrolment's events checked before the first is written
     check_text(consent_form_version, "--consent-form")
     check_text(participant_id, "--id")
@@ -270,7 +272,8 @@ def enroll(root: str | Path, staff: str, consent_form_version: str | None = None
         ids = enrolled_ids(study)
         if participant_id is not None:
             if not PARTICIPANT_ID_RE.match(participant_id):
-                raise StudyError(f"participant ID {participant_id!r} is not of the form P + 6 characters")
+                raise StudyError(f"participant ID {participant_id!r} is not of the form P + 6 characters, each a digit "
+                                 "0-9 or an upper-case letter A-Z other than I and O (e.g. P7K2M9Q)")
             if participant_id in ids or study.paths.participant(participant_id).exists():
                 raise StudyError(f"{participant_id} is already enrolled; an ID is never enrolled twice")
             pid = participant_id
@@ -284,6 +287,11 @@ def enroll(root: str | Path, staff: str, consent_form_version: str | None = None
         table = study.table()
         draws = study.audit.events(EventType.ALLOCATION_DRAW)
         slot = alloc.next_slot(table, len(draws))
+        holder = _slot_holder(study.paths, slot.index)
+        if holder is not None:
+            raise StudyError(f"allocation slot {slot.index} is already held by {holder} (its state file), although the "
+                             f"audit trail records only {len(draws)} allocation draws: the trail has lost events; "
+                             "restore audit.jsonl from a backup (`ilsa-study verify`)")
         form = consent_form_version or study.protocol.study.consent_form_version
         pseed = participant_seed(study.seed, slot.index)
         enrolment = {"participant": pid, "index": slot.index, "simulated": simulated}
@@ -297,6 +305,19 @@ def enroll(root: str | Path, staff: str, consent_form_version: str | None = None
         state = initial_state(study, pid, slot, pseed, simulated=simulated, experiments=experiments)
         save_state(study.paths, state)
     return state
+
+
+def _slot_holder(paths: StudyPaths, index: int) -> str | None:
+    """The participant whose state file holds allocation slot `index` (None: none does)."""
+    root = paths.participants
+    for d in sorted(root.iterdir()) if root.is_dir() else []:
+        try:
+            state = json.loads(paths.state(d.name).read_text(encoding="utf-8")) if PARTICIPANT_ID_RE.match(d.name) else None
+        except (OSError, ValueError):  # no or a damaged state file: `status` and `verify` report it
+            continue
+        if isinstance(state, dict) and state.get("slot") == index:
+            return d.name
+    return None
 
 
 # ----------------------------------------------------------------------------------------- status
@@ -488,6 +509,7 @@ class VerifyReport:
     files_checked: int
     audit_events: int
     problems: list[str]
+    notes: list[str] = field(default_factory=list)  # what could not be checked (not problems)
 
     @property
     def ok(self) -> bool:
@@ -516,7 +538,10 @@ def verify_study(root: str | Path) -> VerifyReport:
     if created and created[0]["data"]["sha256"] != study.record["allocation_sha256"]:
         problems.append("study.json's allocation SHA-256 differs from the audit trail's")
     problems += _state_file_problems(study, events)
-    return VerifyReport(n, len(study.audit.events()) if not study.audit.verify() else 0, problems)
+    notes = [] if study.audit.head_path.exists() else [
+        f"{study.paths.audit.name} has no {study.audit.head_path.name} (a study made before it was kept): events cut "
+        "from the end of the trail cannot be detected; the next recorded event writes it"]
+    return VerifyReport(n, len(study.audit.events()) if not study.audit.verify() else 0, problems, notes)
 
 
 def _state_file_problems(study: Study, events: list[dict]) -> list[str]:
@@ -549,6 +574,8 @@ def _state_file_problems(study: Study, events: list[dict]) -> list[str]:
 def record_deviation(root: str | Path, participant: str | None, note: str, kind: str = "other",
                      staff: str | None = None) -> dict:
     """A typed deviation event (any time, from any terminal: appends are locked)."""
+    if staff is not None and not staff.strip():
+        raise StudyError("--staff is empty; give the staff member's initials, or leave it out")
     study = open_study(root)
     if participant is not None and participant not in enrolled_ids(study):
         raise StudyError(f"unknown participant {participant!r}; enrolled: {', '.join(enrolled_ids(study)) or '(none)'}")
