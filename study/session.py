@@ -228,7 +228,8 @@ def ask_likert_terminal(items: list[str], ask: LikertSource, tell: Callable[[str
 def _input_ask(item: str, prompt: str) -> str:
     try:
         return input(f"{prompt} [1 = strongly disagree .. 7 = strongly agree]: ")
-    except EOFError:
+    except EOFError:  # Ctrl-D: the message goes on a line of its own, not after the prompt
+        print()
         raise SessionInterrupted("no terminal input for the questionnaire; resume with --resume", exit_code=2) from None
 
 
@@ -241,7 +242,7 @@ PACE_RANGE = (0.01, 1000.0)
 class SessionOptions:
     """How `run_session` behaves (the CLI fills these)."""
 
-    operator: str = "sim"
+    operator: str | None = None  # None: the operator the session was started with (sim for a new one)
     resume: bool = False
     rerun: bool | None = None  # None: the protocol's logging.rerun
     max_trials: int | None = None  # stop (as an interruption) after this many trials; for tests/pilots
@@ -317,22 +318,23 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
     state = load_state(paths, pid)
     con = _Console(opts.quiet)
     if state["status"] == "completed":
-        raise StudyError(f"the session of {pid} is complete; nothing to resume")
+        raise StudyError(f"the session of {pid} is complete; nothing to " + ("resume" if opts.resume else
+                                                                            "run (every trial is done)"))
     if state["status"] == "in_progress" and not opts.resume:
         raise StudyError(f"the session of {pid} was started before; continue it with --resume")
     if state["status"] == "enrolled" and opts.resume:
         raise StudyError(f"the session of {pid} has not started; run it without --resume")
-    if opts.operator not in OPERATOR_CHOICES:
-        raise ConfigError(f"unknown operator {opts.operator!r}; valid: {', '.join(OPERATOR_CHOICES)}")
+    op_name = session_operator(state, opts)
+    check_study_files(study, state)
     use_rerun = protocol.logging.rerun if opts.rerun is None else opts.rerun
     # An ablation is one researcher's work (paper §IV-B): however many sessions it is split into,
     # the simulated researcher is the same person, drawn from the study seed.
-    operator = make_operator(opts.operator, study.seed if protocol.study.kind == "ablation" else state["seed"])
+    operator = make_operator(op_name, study.seed if protocol.study.kind == "ablation" else state["seed"])
     ev = EventType.SESSION_RESUME if opts.resume else EventType.SESSION_START
-    audit.append(ev, {"participant": pid, "operator": opts.operator, "pid_os": os.getpid()})
+    audit.append(ev, {"participant": pid, "operator": op_name, "pid_os": os.getpid()})
     if state["status"] == "enrolled":
         state["status"], state["started_utc"] = "in_progress", utc_now()
-    state["operator"] = opts.operator
+    state["operator"] = op_name
     save_state(paths, state)
     robots: dict[str, Any] = {}
     kinematic: dict[str, Any] = {}
@@ -353,7 +355,7 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
                     if opts.max_trials is not None and trials_run >= opts.max_trials:
                         raise SessionInterrupted(f"stopped after {trials_run} trials (--max-trials); "
                                                  "continue with --resume", exit_code=0)
-                    if opts.operator != "sim":
+                    if op_name != "sim":
                         _between_trials(study, state, block, k, operator, opts, con)
                     _run_one_trial(study, state, bi, k, operator, robots, use_rerun, con, opts.pace)
                     trials_run += 1
@@ -374,7 +376,7 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
     except KeyboardInterrupt:
         audit.append(EventType.SESSION_END, {"participant": pid, "status": "interrupted"})
         raise SessionInterrupted(f"session of {pid} interrupted; continue with "
-                                 f"`ilsa-study session {paths.root} --participant {pid} --operator {opts.operator} --resume`") from None
+                                 f"`ilsa-study session {paths.root} --participant {pid} --resume`") from None
     except SessionInterrupted:
         audit.append(EventType.SESSION_END, {"participant": pid, "status": "interrupted"})
         raise
@@ -391,6 +393,48 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
             operator.close()
         except Exception:  # noqa: BLE001
             pass
+
+
+def session_operator(state: dict, opts: SessionOptions) -> str:
+    """The `--operator` a session runs with: the one given, else the one the session was started
+    with (sim for a new session); a resume with another operator than the session's is refused."""
+    started = state.get("operator") if state["status"] != "enrolled" else None
+    name = opts.operator or started or "sim"
+    if name not in OPERATOR_CHOICES:
+        raise ConfigError(f"unknown operator {name!r}; valid: {', '.join(OPERATOR_CHOICES)}")
+    if started is not None and name != started:
+        raise StudyError(f"the session of {state['participant']} was started with --operator {started}, not {name}; "
+                         f"resume it with --operator {started} (or leave --operator out)")
+    return name
+
+
+def check_study_files(study: Any, state: dict) -> None:
+    """Before the first trial: protocol.toml and the base models the session's blocks run must be
+    the files recorded at init (study.json's SHA-256, else the manifest's), or a one-line refusal
+    naming the file (its logs would record a protocol or model the session did not use)."""
+    from ilsa.conditions import get_condition
+    from study.manifest import read_manifest
+
+    paths, record = study.paths, study.record
+    if sha256_file(paths.protocol) != record["protocol_sha256"]:
+        raise StudyError(f"{paths.protocol} differs from the protocol the study was initialised with (its SHA-256 is "
+                         "not the one in study.json); restore the study's protocol.toml before running a session")
+    tasks = dict.fromkeys(b["task"] for b in state["blocks"] if get_condition(b["condition"]).uses_policy)
+    base_models = record.get("base_models") if isinstance(record.get("base_models"), dict) else {}
+    for task in tasks:
+        path = paths.base_model(task)
+        rel = paths.rel(path)
+        entry = base_models.get(task)
+        want = entry.get("sha256") if isinstance(entry, dict) else None
+        if want is None:  # a study.json without it: the manifest's entry
+            want = next((e["sha256"] for e in read_manifest(paths) if e["path"] == rel), None)
+        if want is None:  # no hash to check it against
+            continue
+        if not path.is_file():
+            raise StudyError(f"the base model {rel} is missing; restore it from a backup before running a session")
+        if sha256_file(path) != want:
+            raise StudyError(f"the base model {rel} differs from the one recorded at init (swapped, changed or cut); "
+                             "restore it from a backup before running a session")
 
 
 _interrupted = False
@@ -449,6 +493,7 @@ def _input_prompt(text: str) -> str:
     try:
         return input(text)
     except EOFError:
+        print()
         raise SessionInterrupted("no terminal input; resume with --resume", exit_code=2) from None
 
 

@@ -64,9 +64,11 @@ def enroll(
     from study.audit import check_text
 
     check_text(identity, "--identity")  # before the enrolment is recorded
+    if identity is not None and not identity.strip():
+        raise ConfigError("--identity is empty; give the participant's name, or leave it out")
     state = do_enroll(directory, staff=staff, consent_form_version=consent_form, participant_id=participant_id)
     pid = state["participant"]
-    if identity:
+    if identity is not None:
         study = open_study(directory)
         store_identity(study.paths, pid, identity)
         study.audit.append(EventType.IDENTITY_STORED, {"participant": pid})
@@ -78,7 +80,7 @@ def enroll(
 def session(
     directory: Annotated[Path, typer.Argument(parser=nonempty_path, help="study directory")],
     participant: Annotated[str, typer.Option(help="participant ID (from `enroll`)")],
-    operator: Annotated[str, typer.Option(help="sim, keyboard or gamepad")] = "sim",
+    operator: Annotated[Optional[str], typer.Option(help="sim, keyboard or gamepad (default: sim; with --resume, the operator the session was started with)")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="continue at the first trial not completed")] = False,
     rerun: Annotated[Optional[bool], typer.Option("--rerun/--no-rerun", help="write Rerun recordings (default: protocol)")] = None,
     max_trials: Annotated[Optional[int], typer.Option(help="stop after this many trials (pilots; resume later)")] = None,
@@ -87,7 +89,7 @@ def session(
     """Run a participant's whole session per protocol (or continue it with --resume)."""
     from study.session import OPERATOR_CHOICES, SessionOptions, run_session
 
-    if operator not in OPERATOR_CHOICES:
+    if operator is not None and operator not in OPERATOR_CHOICES:
         raise ConfigError(f"unknown operator {operator!r}; valid: {', '.join(OPERATOR_CHOICES)}")
     if max_trials is not None and max_trials < 1:
         raise ConfigError(f"--max-trials must be >= 1, got {max_trials}")
@@ -206,11 +208,13 @@ def verify(directory: Annotated[Path, typer.Argument(parser=nonempty_path, help=
     rep = verify_study(directory)
     if rep.ok:
         typer.echo(f"ok: audit chain of {rep.audit_events} events intact, {rep.files_checked} files match the manifest")
-        return
     for p in rep.problems:
         typer.echo(f"FAIL {p}")
-    typer.echo(f"{len(rep.problems)} problem(s)")
-    raise typer.Exit(1)
+    for note in rep.notes:
+        typer.echo(f"note: {note}")
+    if not rep.ok:
+        typer.echo(f"{len(rep.problems)} problem(s)")
+        raise typer.Exit(1)
 
 
 @app.command()
@@ -271,7 +275,7 @@ def correction(
     staff: Annotated[Optional[str], typer.Option(help="initials of the staff member")] = None,
 ) -> None:
     """Correct an audit event: a new `correction` event pointing at the old one (never a rewrite)."""
-    from study.audit import deviation_kind
+    from study.audit import check_correctable, deviation_kind
     from study.management import enrolled_ids, open_study
 
     if not reason.strip():
@@ -281,6 +285,7 @@ def correction(
     events = audit.events()
     if not 0 <= event < len(events):
         raise ConfigError(f"no audit event {event}; valid: 0..{len(events) - 1}")
+    check_correctable(events[event])
     data = events[event].get("data")
     data = data if isinstance(data, dict) else {}
     allowed = ", ".join(sorted(data)) or "(none: the event has no data)"
