@@ -121,6 +121,8 @@ def init_study(root: str | Path, protocol_path: str | Path, seed: int | None = N
     seed = protocol.seeds.study if seed is None else int(seed)
     if seed < 0:
         raise StudyError(f"--seed must be >= 0, got {seed}")
+    if base_dir is not None and Path(base_dir).exists() and not Path(base_dir).is_dir():
+        raise StudyError(f"--base {base_dir} is a file; give the folder that holds <task>.pt (e.g. another study's models/base)")
     sources: dict[str, Path | None] = {}  # every base model's source checked before anything is written
     for task in protocol.tasks.names:
         src = Path(checkpoints[task]) if checkpoints and task in checkpoints else (

@@ -127,7 +127,8 @@ def study_paths(root: str | Path, must_exist: bool = True) -> StudyPaths:
     return p
 
 
-INIT_FILES = frozenset({"protocol.toml", "allocation.json", "audit.jsonl", "manifest.jsonl", "models", ".study.lock"})
+INIT_FILES = frozenset({"protocol.toml", "allocation.json", "audit.jsonl", "audit.head", "manifest.jsonl", "models",
+                        ".study.lock"})
 """What `init` writes before study.json, its last file."""
 
 

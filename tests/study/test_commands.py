@@ -89,6 +89,9 @@ def test_init_with_a_bad_base_or_a_failing_pretraining_leaves_no_half_made_study
     assert (d / "study.json").exists()
     with pytest.raises(StudyError, match="is a file; a new study needs a new or empty directory"):
         init_study(d / "study.json", proto, base_dir=tmp_path)
+    with pytest.raises(StudyError, match=r"--base .*study.json is a file; give the folder that holds <task>.pt"):
+        init_study(tmp_path / "c", proto, base_dir=d / "study.json")
+    assert not (tmp_path / "c").exists()
 
 
 def test_enroll_prints_the_new_id_last_and_never_enrols_an_id_twice(tmp_path):
@@ -325,7 +328,7 @@ def test_a_folder_left_by_a_killed_init_is_explained(tmp_path):
 
     d = tmp_path / "half"
     (d / "models" / "base").mkdir(parents=True)
-    for name in ("protocol.toml", "allocation.json", "audit.jsonl", "manifest.jsonl"):
+    for name in ("protocol.toml", "allocation.json", "audit.jsonl", "audit.head", "manifest.jsonl"):
         (d / name).write_text("")  # what init writes before study.json, its last file
     with pytest.raises(StudyError, match="holds only the start of a study, what init writes before study.json: an init or ablation killed"):
         init_study(d, teleop_protocol(tmp_path), base_dir=tmp_path)

@@ -185,16 +185,16 @@ def test_questionnaires_and_trial_logs_are_found_under_a_study(tmp_path, records
     _write(t / "trial2.aborted1.mcap", records[:10], summary=False).close_aborted("test")
     q = QuestionnaireLogger(root / "participants" / "PABC123" / "questionnaires" / "ilsa-cereal.mcap")
     q.answer("PABC123", "G1", "ilsa", "cereal", "feel_in_control", 6, True)
-    q.answer("PABC123", "G1", "ilsa", "cereal", "no_errors", 3, True)
+    q.answer("PABC123", "G1", "ilsa", "cereal", "no_errors", 3, True, answered_utc="2026-12-19T10:00:00Z")
     q.finish()
     assert [p.name for p in iter_trial_logs(root)] == ["trial1.mcap"]
     assert len(list(iter_trial_logs(root, include_aborted=True))) == 2
     answers = read_questionnaires(root)
     assert answers == [
         {"participant": "PABC123", "group": "G1", "condition": "ilsa", "task": "cereal", "item": "feel_in_control",
-         "response": 6, "simulated": True},
+         "response": 6, "simulated": True, "answered_utc": ""},
         {"participant": "PABC123", "group": "G1", "condition": "ilsa", "task": "cereal", "item": "no_errors",
-         "response": 3, "simulated": True}]
+         "response": 3, "simulated": True, "answered_utc": "2026-12-19T10:00:00Z"}]
     assert read_trial(t / "trial2.aborted1.mcap").aborted
 
 
