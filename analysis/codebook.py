@@ -77,6 +77,7 @@ TRIALS_CODEBOOK: dict[str, dict] = {
     "seed": {"Description": "seed the layout was sampled from"},
     "model_hash": {"Description": "SHA-256 of the model the trial ran with: its config, weights and state normaliser (ilsa.checkpoint.model_sha256; the checkpoint's metadata such as its creation time left out, so the same seed gives the same hash); trials run by versions before 0.1.0's content hash (git 5823924) hold the SHA-256 of the checkpoint file instead; empty for teleoperation"},
     "software_version": {"Description": "ilsa-study version that ran the trial"},
+    "environment": {"Description": "what ran the trial beyond the code: python, numpy, torch and mujoco versions, the CPU instruction set torch used and the machine (the same seed gives the same trial only where these match too); empty in logs written before the field came in"},
     "operator_kind": {"Description": "who operated the robot", "Levels": {"simulated": "simulated participant", "keyboard": "human, keyboard", "gamepad": "human, gamepad"}},
     "simulated": {"Description": "the trial was run by the simulated participant", "Levels": {"True": "simulated", "False": "human"}},
     "recovered": {"Description": "the log's footer/index was lost (crash) or failed its CRC, and the file was read by the recovering reader", "Levels": {"True": "recovered", "False": "intact"}},

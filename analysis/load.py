@@ -49,6 +49,7 @@ TRIAL_COLUMNS: list[str] = [
     "seed",
     "model_hash",
     "software_version",
+    "environment",
     "operator_kind",
     "simulated",
     "recovered",
@@ -105,6 +106,18 @@ def _layout_text(layout: Any) -> str | None:
     if isinstance(layout, (str, int)):
         return str(layout)
     return json.dumps(layout, sort_keys=True, default=str)
+
+
+ENVIRONMENT_KEYS = ("python", "numpy", "torch", "mujoco", "cpu", "machine")
+"""What `study.management.run_environment` records, in the order `environment_text` writes it."""
+
+
+def environment_text(env: Any) -> str | None:
+    """A trial's run environment as one CSV cell, `mujoco=4.2.0; torch=...` (None in older logs)."""
+    if not isinstance(env, dict) or not env:
+        return None
+    keys = [k for k in ENVIRONMENT_KEYS if k in env] + sorted(k for k in env if k not in ENVIRONMENT_KEYS)
+    return "; ".join(f"{k}={env[k]}" for k in keys)
 
 
 def trial_row(log: Any, path: str) -> dict:
@@ -176,6 +189,7 @@ def trial_row(log: Any, path: str) -> dict:
         "seed": meta.get("seed"),
         "model_hash": meta.get("model_hash") or None,
         "software_version": meta.get("software_version") or None,
+        "environment": environment_text(meta.get("environment")),
         "operator_kind": meta.get("operator_kind") or None,
         "simulated": bool(meta["simulated"]) if meta.get("simulated") is not None else meta.get("operator_kind") == SIMULATED_OPERATOR,
         "recovered": recovered,

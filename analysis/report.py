@@ -77,6 +77,12 @@ def data_section(loaded: LoadedStudy) -> list[str]:
     if len(abl):
         n_exp = abl['experiment'].nunique()
         lines.append(f"- Ablation: {n_exp} experiment{'s' if n_exp != 1 else ''}, variants {', '.join(sorted(abl['variant'].dropna().unique()))}, {len(abl)} trials; timed out: {int(abl['timed_out'].sum())}.")
+    envs = t["environment"].dropna().value_counts() if "environment" in t else pd.Series(dtype=int)
+    if len(envs) == 1:
+        lines.append(f"- Run environment of every trial that records one ({int(envs.iloc[0])} of {len(t)}): {envs.index[0]}.")
+    elif len(envs) > 1:
+        lines.append(f"- **The trials ran in {len(envs)} environments**; the same seed gives the same trials only within one: "
+                     + "; ".join(f"{n} trials under `{e}`" for e, n in envs.items()) + ".")
     lines.append(f"- Likert answers included: {len(loaded.likert)} from {loaded.likert['participant'].nunique()} participants.")
     return lines
 

@@ -40,6 +40,22 @@ def software_version() -> str:
         return "unknown"
 
 
+def run_environment() -> dict[str, str]:
+    """What a trial's numbers depend on beyond the code and the seed: the versions of python,
+    numpy, torch and mujoco, the CPU instruction set torch's kernels use, and the machine. The
+    same seed gives the same trials only where all of these match (a physics or kernel change
+    moves a trial by rounding, and the closed loop carries it on)."""
+    import platform
+
+    import mujoco
+    import numpy
+    import torch
+
+    return {"python": platform.python_version(), "numpy": numpy.__version__, "torch": torch.__version__,
+            "mujoco": mujoco.__version__, "cpu": str(torch.backends.cpu.get_cpu_capability()),
+            "machine": platform.machine()}
+
+
 @dataclass
 class Study:
     """An opened study directory: its paths, protocol, study record and audit trail."""

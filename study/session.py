@@ -605,7 +605,7 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
     from ilsa.tasks import get_task
     from ilsa.trial import run_trial
     from study.logs.rerun_log import RerunTrialRecorder
-    from study.management import software_version
+    from study.management import run_environment, software_version
 
     paths, protocol, audit = study.paths, study.protocol, study.audit
     block = state["blocks"][bi]
@@ -622,7 +622,7 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
             "software_version": software_version(), "variant": block["variant"], "study_kind": protocol.study.kind,
             "experiment": block["experiment"], "operator_kind": getattr(operator, "kind", state["operator"]),
             "simulated": getattr(operator, "kind", "") == "simulated", "started_utc": utc_now(),
-            "protocol_sha256": study.record["protocol_sha256"]}
+            "protocol_sha256": study.record["protocol_sha256"], "environment": run_environment()}
     if block["variant"] in protocol.variants:  # a protocol's own variant: its definition travels with the log
         meta["variant_definition"] = variant_definition(protocol, block["variant"])
     path = _trial_path(paths, pid, block, k)

@@ -179,7 +179,8 @@ def metadata_message(meta: dict) -> pb.TrialMetadata:
         variant=str(meta.get("variant") or ""), study_kind=str(meta.get("study_kind", "user_study")),
         operator_kind=str(meta.get("operator_kind", "")), simulated=bool(meta.get("simulated", False)),
         started_utc=str(meta.get("started_utc", "")), protocol_sha256=str(meta.get("protocol_sha256", "")),
-        variant_definition_json=json.dumps(meta["variant_definition"], sort_keys=True) if meta.get("variant_definition") else "")
+        variant_definition_json=json.dumps(meta["variant_definition"], sort_keys=True) if meta.get("variant_definition") else "",
+        environment_json=json.dumps(meta["environment"], sort_keys=True) if meta.get("environment") else "")
     if meta.get("experiment") is not None:
         m.experiment = int(meta["experiment"])
     return m
@@ -202,7 +203,10 @@ def metadata_from_message(m: pb.TrialMetadata) -> dict:
     damaged: list[str] = []
     layout = _json_field(m.layout_json, "layout_json", damaged)
     definition = _json_field(m.variant_definition_json, "variant_definition_json", damaged)
+    environment = _json_field(m.environment_json, "environment_json", damaged)
     extra: dict[str, Any] = {"variant_definition": definition} if definition is not None else {}
+    if environment is not None:
+        extra["environment"] = environment
     if damaged:
         extra["unreadable_fields"] = damaged
     return {**extra, "participant": m.participant, "group": m.group, "condition": m.condition, "task": m.task,

@@ -419,3 +419,21 @@ def test_a_repeated_likert_answer_keeps_the_later_one_and_names_both_files(study
                           "participants/P000000/questionnaires/a-again.mcap, is kept")
     got = loaded.likert.query(f"participant == 'P000000' and condition == 'ilsa' and task == 'cereal' and item == '{item}'")
     assert list(got["response"]) == [2] and len(loaded.likert) == 2 * 2 * 2 * 7
+
+
+def test_trials_csv_names_each_trials_environment_and_the_report_warns_of_two(study, tmp_path):
+    from analysis import analyze
+
+    for k, mujoco in ((1, "4.0.1"), (2, "4.2.0")):
+        p = _trial(study, k=k)
+        old = read_trial(p)
+        p.unlink()
+        env = {"python": "3.11.7", "numpy": "2.4.6", "torch": "2.13.0+cpu", "mujoco": mujoco, "cpu": "AVX2", "machine": "x86_64"}
+        TrialLogger(p, {**old.metadata, "environment": env}).finish(old.summary)
+    res = analyze(study, tmp_path / "out", log=None)
+    t = res.trials.set_index("file")["environment"]
+    assert t["participants/P000000/trials/ilsa/cereal/trial1.mcap"] == (
+        "python=3.11.7; numpy=2.4.6; torch=2.13.0+cpu; mujoco=4.0.1; cpu=AVX2; machine=x86_64")
+    assert t.isna().sum() == 30  # logs from before the field: empty
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "- **The trials ran in 2 environments**; the same seed gives the same trials only within one: 1 trials under" in report

@@ -150,6 +150,11 @@ def test_ablation_takes_the_protocols_tasks_and_experiments_unless_told_and_a_va
     assert derived.tasks.names == ["cereal", "pill"]  # the protocol's, not a default of the command
     ran = {(read_trial(p).metadata["variant"], read_trial(p).metadata["task"]) for p in study.rglob("trial1.mcap")}
     assert ran == {("C2", "cereal"), ("C2", "pill"), ("static", "cereal"), ("static", "pill")}
+    from study.management import run_environment
+
+    env = run_environment()  # every trial records what ran it, beside the code's version
+    assert {k for k in env} == {"python", "numpy", "torch", "mujoco", "cpu", "machine"} and all(env.values())
+    assert all(read_trial(p).metadata["environment"] == env for p in study.rglob("trial*.mcap"))
     from ilsa.exceptions import ConfigError
 
     with pytest.raises(ConfigError, match="protocol ablation.toml with --variants: key 'ablation.variants': "
