@@ -138,6 +138,7 @@ def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_lab
         raise DataError(f"output path {str(out)!r} is a file; give a directory")
     if ablation_reference is not None:  # checked before anything is written
         _check_reference(loaded.trials, ablation_reference)
+    analysed_before = (out / "report.md").is_file()  # only then are the optional names the analysis' own
     (out / "tables").mkdir(parents=True, exist_ok=True)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     res = compute_results(loaded.trials, loaded.likert, ablation_reference or "ilsa")
@@ -194,7 +195,8 @@ def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_lab
 
     text = report.build_report(loaded, res, study_label, fig_rel, tex_rel)
     files["report"] = report.write_report(text, out / "report.md")
-    _remove_stale_outputs(out, files.values())
+    if analysed_before:
+        _remove_stale_outputs(out, files.values())
     return AnalysisResult(out_dir=out, loaded=loaded, results=res, files=files)
 
 
@@ -205,8 +207,9 @@ Likert answers), relative to the output directory; a CSV's codebook goes with it
 
 
 def _remove_stale_outputs(out: Path, written: object) -> None:
-    """Remove what an earlier analysis into the same directory wrote and this one did not (an
-    ablation's figure beside a user study's report). Only these names are touched."""
+    """Remove what an earlier analysis into the same directory (one with a report.md) wrote and
+    this one did not (an ablation's figure beside a user study's report). Only these names, and
+    only files, are touched."""
     from analysis.codebook import sidecar_path
 
     keep = {Path(p).resolve() for p in written}  # type: ignore[attr-defined]
@@ -214,4 +217,5 @@ def _remove_stale_outputs(out: Path, written: object) -> None:
         p = out / rel
         if p.resolve() not in keep:
             for q in (p, sidecar_path(p)) if p.suffix == ".csv" else (p,):
-                q.unlink(missing_ok=True)
+                if q.is_file():
+                    q.unlink()

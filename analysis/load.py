@@ -292,7 +292,10 @@ def _header_problem(f: BinaryIO) -> str | None:
     try:
         if op != Opcode.HEADER or length > 4096:
             return "the header record is garbled"
-        header = Header.read(ReadDataStream(io.BytesIO(f.read(length))))
+        body = f.read(length)
+        if len(body) < length:
+            return None  # cut inside the header (a crash just after the file was created): the scan says so
+        header = Header.read(ReadDataStream(io.BytesIO(body)))
     except Exception:  # noqa: BLE001 - a garbled string length or bytes that are not UTF-8
         return "the header record is garbled"
     finally:
@@ -539,16 +542,26 @@ DEFAULT_JOBS = 1
 their imports) pay off only for thousands of files; `jobs` > 1 enables them."""
 
 
+REPEATED = "repeated answer"
+"""How an answer left out for a later one of the same item is named (its file is not lost: the
+missing-data check still looks at it)."""
+
+
 def _latest_answers(answers: list[dict]) -> tuple[list[dict], list[Exclusion]]:
     """One answer per participant, condition, task and item: the one answered last (by its
     recorded time, then by file name), each other one excluded naming its file and the kept one's."""
     key = ("participant", "condition", "task", "item")
+
+    def own_file(a: dict) -> bool:  # the platform's own name for the cell's questionnaire wins a tie
+        return Path(a["_file"]).name == f"{a['condition']}-{a['task']}.mcap"
+
     latest: dict[tuple, dict] = {}
-    for a in sorted(answers, key=lambda a: (a["_utc"], a["_file"])):
+    for a in sorted(answers, key=lambda a: (a["_utc"], own_file(a), a["_file"])):
         latest[tuple(a[k] for k in key)] = a
     kept = {id(a) for a in latest.values()}
-    repeated = [Exclusion(a["_file"], f"repeated answer of {a['participant']} for {a['condition']}/{a['task']}/{a['item']}: "
-                                      f"the later one, in {latest[tuple(a[k] for k in key)]['_file']}, is kept")
+    repeated = [Exclusion(a["_file"], f"{REPEATED} of {a['participant']} for {a['condition']}/{a['task']}/{a['item']}: "
+                                      f"the one in {latest[tuple(a[k] for k in key)]['_file']} is kept (answered last, "
+                                      "or as late and in the questionnaire's own file)")
                 for a in answers if id(a) not in kept]
     return [a for a in answers if id(a) in kept], repeated
 
@@ -557,7 +570,11 @@ def stray_logs(root: Path, analysed: set[str]) -> list[Exclusion]:
     """MCAP files anywhere under `root` that are neither trial logs (participants/<id>/trials/...)
     nor questionnaires: a copy or backup left in the study directory is named, never analysed."""
     out = []
-    for p in sorted(root.rglob("*.mcap")):
+    found = []
+    for folder, dirs, files in os.walk(root):  # dot folders (.git, snapshots) are not the study's
+        dirs[:] = sorted(d for d in dirs if not d.startswith("."))
+        found += [Path(folder) / f for f in files if f.endswith(".mcap")]
+    for p in sorted(found):
         rel = _rel(p, root)
         parts = Path(rel).parts
         questionnaire = len(parts) == 4 and parts[0] == "participants" and parts[2] == "questionnaires"
@@ -635,7 +652,7 @@ def load_study(study_dir: str | os.PathLike, *, jobs: int | None = None) -> Load
     answers, repeated = _latest_answers(answers)
     exclusions += repeated
     likert = likert_frame(answers)
-    exclusions += missing_data(trials, likert, exclusions)
+    exclusions += missing_data(trials, likert, [e for e in exclusions if not e.reason.startswith(REPEATED)])
     exclusions += stray_logs(root, {_rel(Path(p), root) for p in paths})
     own = {str(r["variant"]): str(r["variant_definition"].get("description") or "") for r in rows
            if isinstance(r.get("variant_definition"), dict) and r.get("variant")}

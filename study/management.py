@@ -378,6 +378,8 @@ def _state_problem(state: Any, pid: str) -> str | None:
         us = block.get("update_seed")
         if us is not None and (not isinstance(us, int) or isinstance(us, bool)):
             return f"block {i} has an 'update_seed' of type {type(us).__name__}"
+        if us is not None and us < 0:
+            return f"block {i} has a negative 'update_seed' ({us}); seeds are >= 0"
         if not all(isinstance(k, int) and not isinstance(k, bool) for k in block["completed"]):
             return f"block {i} has a 'completed' list that is not trial numbers"
     return None

@@ -415,8 +415,9 @@ def test_a_repeated_likert_answer_keeps_the_later_one_and_names_both_files(study
     loaded = load_study(study)
     [exc] = loaded.exclusions
     assert exc.path == "participants/P000000/questionnaires/ilsa-cereal.mcap"
-    assert exc.reason == (f"repeated answer of P000000 for ilsa/cereal/{item}: the later one, in "
-                          "participants/P000000/questionnaires/a-again.mcap, is kept")
+    assert exc.reason == (f"repeated answer of P000000 for ilsa/cereal/{item}: the one in "
+                          "participants/P000000/questionnaires/a-again.mcap is kept (answered last, or as late and "
+                          "in the questionnaire's own file)")
     got = loaded.likert.query(f"participant == 'P000000' and condition == 'ilsa' and task == 'cereal' and item == '{item}'")
     assert list(got["response"]) == [2] and len(loaded.likert) == 2 * 2 * 2 * 7
 
@@ -437,3 +438,28 @@ def test_trials_csv_names_each_trials_environment_and_the_report_warns_of_two(st
     assert t.isna().sum() == 30  # logs from before the field: empty
     report = (tmp_path / "out" / "report.md").read_text()
     assert "- **The trials ran in 2 environments**; the same seed gives the same trials only within one: 1 trials under" in report
+
+
+def test_a_byte_copy_of_a_questionnaire_loses_to_the_original_and_missing_data_is_still_checked(study):
+    qdir = study / "participants" / "P000001" / "questionnaires"
+    shutil.copy(qdir / "static-pill.mcap", qdir / "static-pill.old.mcap")  # same answers, same times
+    shutil.rmtree(study / "participants" / "P000001" / "trials" / "static" / "pill")
+    loaded = load_study(study)
+    repeated = [e for e in loaded.exclusions if e.reason.startswith("repeated answer")]
+    assert len(repeated) == 7 and {e.path for e in repeated} == {"participants/P000001/questionnaires/static-pill.old.mcap"}
+    missing = [e.reason for e in loaded.exclusions if e.reason.startswith("missing:")]
+    assert any("P000001" in r and "static" in r and "pill" in r for r in missing), missing
+
+
+def test_hidden_folders_are_not_searched_for_stray_logs(study):
+    (study / ".git" / "annex" / "x.mcap").mkdir(parents=True)  # git-annex keeps objects in folders named so
+    (study / ".snapshot").mkdir()
+    shutil.copy(_trial(study, k=1), study / ".snapshot" / "trial1.mcap")
+    assert load_study(study).exclusions == []
+
+
+def test_a_log_cut_inside_its_header_is_unreadable_not_damaged(study):
+    p = _trial(study, k=2)
+    p.write_bytes(p.read_bytes()[:20])  # magic and a part of the header record: a crash at creation
+    [exc] = load_study(study).exclusions
+    assert exc.reason.startswith("unreadable") and "damaged" not in exc.reason

@@ -302,3 +302,8 @@ def test_an_analysis_into_a_used_directory_leaves_nothing_of_the_earlier_one(tmp
     analyze(users, out, log=None)  # no ablation, no questionnaires
     assert [p for p in ablation_files if p.exists()] == []
     assert (out / "figures" / "fig4_completion_times.png").is_file() and (out / "figures" / "mine.png").is_file()
+    own = tmp_path / "paper"  # a folder no analysis wrote: its files are never removed
+    (own / "figures").mkdir(parents=True)
+    (own / "figures" / "fig3_ablation.png").write_bytes(b"the user's own figure")
+    analyze(users, own, log=None)
+    assert (own / "figures" / "fig3_ablation.png").read_bytes() == b"the user's own figure"

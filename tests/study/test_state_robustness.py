@@ -96,6 +96,7 @@ def test_a_deleted_state_file_of_an_enrolled_participant_is_missing_not_unknown(
     (None, "has no 'status' key"),  # the real state, its status key lost
     ("blocks-not-a-list", "has a 'blocks' of type str"),
     ("update-seed-text", "block 0 has an 'update_seed' of type str"),
+    ("update-seed-negative", "block 0 has a negative 'update_seed' (-1); seeds are >= 0"),
 ])
 def test_a_state_file_missing_keys_is_damaged_in_one_line_for_status_and_session(three, content, why):
     d, (a, b, c) = three
@@ -109,6 +110,9 @@ def test_a_state_file_missing_keys_is_damaged_in_one_line_for_status_and_session
         content = json.dumps(st)
     elif content == "update-seed-text":
         st["blocks"][0]["update_seed"] = "12"
+        content = json.dumps(st)
+    elif content == "update-seed-negative":
+        st["blocks"][0]["update_seed"] = -1
         content = json.dumps(st)
     f.write_text(content)
     r = invoke("status", d)
