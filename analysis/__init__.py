@@ -58,7 +58,7 @@ class AnalysisResult:
     def summary_text(self) -> str:
         """The key tables as Markdown, for printing (the demo): completion time per trial, the
         paper's numbers next to this study's, and the acceptance checks."""
-        from analysis import tables
+        from analysis import report, tables
 
         res = self.results
         parts = []
@@ -68,7 +68,7 @@ class AnalysisResult:
             parts += ["Ablation completion time [s], mean ± SD:", tables.to_markdown(tables.ablation_table(res.ablation_descriptives, res.ablation_reductions))]
         kf = res.key_findings
         if kf is not None and len(kf):
-            shown = kf.loc[kf["study"] != "n/a"]
+            shown = report.computed_findings(kf)
             parts += ["This study next to the paper:", tables.to_markdown(shown)]
         if res.checks is not None and len(res.checks):
             parts += ["Acceptance checks (issue 5):", tables.to_markdown(res.checks)]

@@ -263,7 +263,11 @@ _RECORD_HEADER_BYTES = 9
 
 
 class _Damaged(Exception):
-    """Bytes changed after writing: a chunk fails its CRC, or the header is not the platform's."""
+    """Bytes changed after writing: a chunk fails its CRC, or (`in_header`) the header is not the platform's."""
+
+    def __init__(self, message: str, in_header: bool = False) -> None:
+        super().__init__(message)
+        self.in_header = in_header
 
 
 _FOOTER_TAIL = struct.Struct("<QQI")
@@ -371,7 +375,7 @@ def read_indexed(path: str | Path) -> _IndexedLog | None:
     found: dict[str, dict] = {}
     with open(path, "rb") as f:
         if (problem := _header_problem(f)) is not None:
-            raise _Damaged(problem)
+            raise _Damaged(problem, in_header=True)
         if not _summary_crc_ok(f):
             return None  # a damaged index is not trusted: the recovering reader rebuilds it
         try:
@@ -434,7 +438,7 @@ def _read_one(path: str) -> tuple[str, dict | None, str | None]:
     except _Damaged as e:  # a changed byte: nothing from this file is trusted
         try:
             n = len(read_trial(Path(path), recover=True).steps)
-            before = (f"the {n} steps after it are not trusted" if str(e).startswith("the header")
+            before = (f"the {n} steps after it are not trusted" if e.in_header
                       else f"{n} complete steps precede the damage")
         except Exception:  # noqa: BLE001 - the damage may hit the first chunk
             before = "nothing before the damage is readable"
@@ -577,7 +581,7 @@ def stray_logs(root: Path, analysed: set[str]) -> list[Exclusion]:
     for p in sorted(found):
         rel = _rel(p, root)
         parts = Path(rel).parts
-        questionnaire = len(parts) == 4 and parts[0] == "participants" and parts[2] == "questionnaires"
+        questionnaire = len(parts) == len(Path(QUESTIONNAIRE_GLOB).parts) and Path(rel).match(QUESTIONNAIRE_GLOB)
         if rel not in analysed and not questionnaire:
             out.append(Exclusion(rel, "ignored: not where the platform keeps trial logs (participants/<id>/trials/) "
                                       "or questionnaires; not analysed"))

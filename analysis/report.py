@@ -63,6 +63,11 @@ def _md(frame: pd.DataFrame, empty: str) -> str:
     return tables.to_markdown(frame) if len(frame) else f"_{empty}_\n"
 
 
+def computed_findings(kf: pd.DataFrame) -> pd.DataFrame:
+    """The key findings these data give (the rows whose study value is not "n/a")."""
+    return kf.loc[kf["study"] != "n/a"] if "study" in kf else kf
+
+
 def data_section(loaded: LoadedStudy) -> list[str]:
     """Bullet lines describing what was read."""
     t = loaded.trials
@@ -106,7 +111,7 @@ def build_report(loaded: LoadedStudy, res: StudyResults, study_dir: str, figures
 
     out += [REPORT_SECTIONS[2], "", "The paper's headline numbers (Tao et al., §IV-B, §IV-C) and this study's; also in `key_findings.csv`.", ""]
     kf = res.key_findings if res.key_findings is not None else pd.DataFrame()
-    shown_kf = kf.loc[kf["study"] != "n/a"] if "study" in kf else kf
+    shown_kf = computed_findings(kf)
     out.append(_md(shown_kf, "none of the paper's findings can be computed from these data"))
     if len(shown_kf) < len(kf):
         out += ["", f"_{len(kf) - len(shown_kf)} findings these data lack (n/a) are left out here; `key_findings.csv` lists them._"]
