@@ -499,7 +499,7 @@ def participant_states(study: Study, problems: list[str] | None = None) -> list[
 def next_step(state: dict, protocol: Protocol) -> str:
     """What a resumed session of `state` does first, in the session runner's order (see
     `study.session.run_session`): a trial, a model update left unfinished, or a questionnaire."""
-    from study.session import updates_model
+    from study.session import update_due
 
     if state.get("status") == "completed":
         return "-"
@@ -507,8 +507,7 @@ def next_step(state: dict, protocol: Protocol) -> str:
         for k in range(1, block["trials"] + 1):
             if k not in block["completed"]:
                 return f"{block['key']} trial {k}"
-            last_of_ablation = protocol.study.kind == "ablation" and k == block["trials"]
-            if not last_of_ablation and block["updates_done"] < k and updates_model(block):
+            if update_due(protocol, block, k):
                 return f"{block['key']} model update after trial {k}"
             if (protocol.study.kind == "user_study" and k == protocol.questionnaire.after_trial
                     and not block["questionnaire_done"]):

@@ -194,6 +194,9 @@ class FinetuneSection(_Model):
     """[finetune]: the budget of each incremental update."""
 
     epochs: int = Field(default=10, ge=0, le=10_000, description="epochs per update (paper: 10)")
+    after_last_trial: bool | None = Field(
+        default=None, description="also update after a block's last trial, whose model no trial uses "
+                                  "(unset: no for an ablation, yes for a user study, as before this key)")
 
 
 VARIANT_NAME = r"[A-Za-z][A-Za-z0-9_-]{0,31}"
@@ -429,6 +432,14 @@ class Protocol(_Model):
             assert self.ablation is not None
             return [("ablation", tuple(self.ablation.variants))]
         return _group_order_cells(self.groups)
+
+    def updates_after_last_trial(self) -> bool:
+        """Whether an updating block's model is also updated after its last trial. That model is
+        never used by a trial of the session, so the shipped protocols skip the update; unset, a
+        user study makes it (the behaviour of studies made before `[finetune] after_last_trial`)."""
+        if self.finetune.after_last_trial is not None:
+            return self.finetune.after_last_trial
+        return self.study.kind != "ablation"
 
 
 def _loc(loc: tuple[Any, ...]) -> str:

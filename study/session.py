@@ -14,7 +14,8 @@ the last completed update; the trial streams into its MCAP log (and a Rerun reco
 ends the log is finished, hashed into the manifest, the audit trail gets `trial_end`, and the state
 file is rewritten atomically. Under an updating condition the model is then updated on every
 trajectory of the block so far (`Variant.prepare` of each trial's records, read back from the
-logs) and the checkpoint written atomically. After trial `questionnaire.after_trial` the Likert
+logs) and the checkpoint written atomically; after the block's last trial only when the protocol
+says so (`update_due`). After trial `questionnaire.after_trial` the Likert
 items are asked.
 
 Resume: the first trial not completed runs again; a partial log left by a kill is renamed
@@ -359,10 +360,9 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
                         _between_trials(study, state, block, k, operator, opts, con)
                     _run_one_trial(study, state, bi, k, operator, robots, use_rerun, con, opts.pace)
                     trials_run += 1
-                # an ablation's model after its last trial is never used again (no later trial
-                # or session starts from it), so that update is skipped
-                last_of_ablation = protocol.study.kind == "ablation" and k == block["trials"]
-                if updates_model(block) and block["updates_done"] < k and not last_of_ablation:
+                # the model after a block's last trial is never used again (no later trial or
+                # session starts from it): that update runs only if the protocol asks for it
+                if update_due(protocol, block, k):
                     _update_model(study, state, bi, k, kinematic, con)
                 if (protocol.study.kind == "user_study" and k == protocol.questionnaire.after_trial
                         and not block["questionnaire_done"]):
@@ -495,6 +495,14 @@ def _input_prompt(text: str) -> str:
     except EOFError:
         print()
         raise SessionInterrupted("no terminal input; resume with --resume", exit_code=2) from None
+
+
+def update_due(protocol: Any, block: dict, k: int) -> bool:
+    """Whether the session runs a model update after trial k of `block` (not yet done): after every
+    trial of an updating block, but its last when the protocol skips that one."""
+    if not updates_model(block) or block["updates_done"] >= k:
+        return False
+    return k < block["trials"] or protocol.updates_after_last_trial()
 
 
 def updates_model(block: dict) -> bool:

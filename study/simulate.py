@@ -65,18 +65,16 @@ UPDATE_COST_S, TRIAL_COST_S = 8.0, 2.0
 
 def session_costs(root: str | Path, pids: list[str]) -> dict[str, float]:
     """The rough wall time [s] of what is left of each participant's session: its trials and model
-    updates (after every trial of an updating block, but the last of an ablation's)."""
-    from study.session import load_state, updates_model
+    updates (`study.session.update_due`)."""
+    from study.session import load_state, update_due
 
     study = open_study(root)
-    skip_last = 1 if study.protocol.study.kind == "ablation" else 0
     costs = {}
     for pid in pids:
         cost = 0.0
         for block in load_state(study.paths, pid)["blocks"]:
             cost += TRIAL_COST_S * (block["trials"] - len(block["completed"]))
-            if updates_model(block):
-                cost += UPDATE_COST_S * max(0, block["trials"] - skip_last - block["updates_done"])
+            cost += UPDATE_COST_S * sum(update_due(study.protocol, block, k) for k in range(1, block["trials"] + 1))
         costs[pid] = cost
     return costs
 

@@ -44,6 +44,7 @@ steps = 4
 n_trajectories = 3
 [finetune]
 epochs = 1
+{finetune_extra}
 [logging]
 rerun = false
 """
@@ -67,15 +68,19 @@ def base_dir(tmp_path_factory) -> Path:
     """One pretrained tiny base model, reused by every study in this module (--base)."""
     tmp = tmp_path_factory.mktemp("base")
     p = tmp / "p.toml"
-    p.write_text(ILSA_ONLY.format(trials=2, timeout=5.0))
+    p.write_text(ilsa_protocol_text())
     _invoke("init", tmp / "s", "--protocol", p)
     return tmp / "s" / "models" / "base"
 
 
-def ilsa_study(tmp: Path, base: Path, trials: int = 2, timeout: float = 5.0) -> Path:
+def ilsa_protocol_text(trials: int = 2, timeout: float = 5.0, finetune_extra: str = "") -> str:
+    return ILSA_ONLY.format(trials=trials, timeout=timeout, finetune_extra=finetune_extra)
+
+
+def ilsa_study(tmp: Path, base: Path, trials: int = 2, timeout: float = 5.0, finetune_extra: str = "") -> Path:
     tmp.mkdir(parents=True, exist_ok=True)
     p = tmp / "ilsa.toml"
-    p.write_text(ILSA_ONLY.format(trials=trials, timeout=timeout))
+    p.write_text(ilsa_protocol_text(trials, timeout, finetune_extra))
     d = tmp / "study"
     _invoke("init", d, "--protocol", p, "--base", base)
     return d
@@ -88,7 +93,7 @@ def test_init_refuses_a_base_checkpoint_it_could_not_run(tmp_path, base_dir):
     from study.management import init_study
 
     p = tmp_path / "ilsa.toml"
-    p.write_text(ILSA_ONLY.format(trials=2, timeout=5.0))
+    p.write_text(ilsa_protocol_text())
     garbage = tmp_path / "garbage.pt"
     garbage.write_bytes(b"not a checkpoint at all")
     with pytest.raises(StudyError, match=r"base checkpoint for cereal is not usable: .*not a checkpoint file"):
@@ -125,6 +130,48 @@ def test_each_ilsa_trial_runs_the_model_of_the_previous_update(tmp_path, base_di
     assert [u["after_trial"] for u in ups] == [1, 2, 3]
     assert ups[1]["from_sha256"] == ups[0]["sha256"]  # a chain: each update starts from the last
     assert len(read_questionnaires(d)) == 7
+
+
+def test_after_last_trial_false_skips_the_update_no_trial_uses(tmp_path, base_dir):
+    """`[finetune] after_last_trial = false` (the shipped protocols): no update after the block's
+    last trial; every trial still runs the model of the update before it."""
+    from study.management import next_step, open_study
+    from study.session import load_state
+
+    d = ilsa_study(tmp_path, base_dir, trials=2, finetune_extra="after_last_trial = false")
+    pid = _invoke("enroll", d).output.strip().splitlines()[-1]
+    _invoke("session", d, "--participant", pid)
+    study = open_study(d)
+    state = load_state(study.paths, pid)
+    asked_before = {**state, "status": "in_progress", "blocks": [{**state["blocks"][0], "questionnaire_done": False}]}
+    assert next_step(asked_before, study.protocol) == "ilsa/cereal questionnaire"  # not an update after trial 2
+    events = [json.loads(x) for x in (d / "audit.jsonl").read_text().splitlines()]
+    assert [e["data"]["after_trial"] for e in events if e["type"] == "model_update"] == [1]
+    models = d / "participants" / pid / "models" / "ilsa-cereal"
+    assert sorted(p.name for p in models.iterdir()) == ["update1.pt"]
+    log2 = read_trial(d / "participants" / pid / "trials" / "ilsa" / "cereal" / "trial2.mcap")
+    assert log2.metadata["model_hash"] == _model_hash(models / "update1.pt")
+    assert state["status"] == "completed" and state["blocks"][0]["updates_done"] == 1
+    assert len(read_questionnaires(d)) == 7
+
+
+def test_after_last_trial_unset_keeps_the_old_behaviour_per_kind():
+    """Unset, a user study updates after its last trial (studies made before the key) and an
+    ablation does not; set, the key decides for both."""
+    from study.protocol import parse_protocol
+    import tomllib
+
+    user = tomllib.loads(ilsa_protocol_text())
+    assert parse_protocol(user, "u").updates_after_last_trial() is True
+    user["finetune"]["after_last_trial"] = False
+    assert parse_protocol(user, "u").updates_after_last_trial() is False
+    for name in ("user_study.toml", "ablation.toml"):
+        assert load_protocol(Path(__file__).parents[2] / "protocols" / name).updates_after_last_trial() is False
+    abl = tomllib.loads((Path(__file__).parents[2] / "protocols" / "ablation.toml").read_text())
+    del abl["finetune"]["after_last_trial"]
+    assert parse_protocol(abl, "a").updates_after_last_trial() is False
+    abl["finetune"]["after_last_trial"] = True
+    assert parse_protocol(abl, "a").updates_after_last_trial() is True
 
 
 @pytest.mark.slow

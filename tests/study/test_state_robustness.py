@@ -209,7 +209,8 @@ def test_next_step_names_an_unfinished_model_update():
 
     from study.management import next_step
 
-    proto = SimpleNamespace(study=SimpleNamespace(kind="user_study"), questionnaire=SimpleNamespace(after_trial=2))
+    proto = SimpleNamespace(study=SimpleNamespace(kind="user_study"), questionnaire=SimpleNamespace(after_trial=2),
+                            updates_after_last_trial=lambda: True)
     block = {"key": "ilsa/cereal", "condition": "ilsa", "variant": "ilsa", "trials": 2, "completed": [1],
              "updates_done": 0, "questionnaire_done": False}
     state = {"status": "in_progress", "blocks": [block]}
