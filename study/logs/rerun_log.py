@@ -20,6 +20,8 @@ Entities (timeline `sim_time`, a duration [s]):
 
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -213,21 +215,32 @@ class RerunTrialRecorder:
             rec.log("world/trail", rr.LineStrips3D(strips, colors=colors, radii=[0.003]), static=True)
 
 
+@functools.cache
+def _gen3_chain() -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """The Gen3 chain's fixed parts, built once: per link (origin offset (3,), origin rotation
+    (3, 3)), then the flange (offset, identity)."""
+    from ilsa.geometry import rpy_to_matrix
+    from ilsa.sim.gen3 import FLANGE_OFFSET, GEN3_LINKS
+
+    links = tuple((np.asarray(link.xyz, dtype=float), rpy_to_matrix(link.rpy)) for link in GEN3_LINKS)
+    return links + ((np.asarray(FLANGE_OFFSET, dtype=float), np.eye(3)),)
+
+
 def gen3_link_points(joints: Any, base_pos: Any) -> np.ndarray:
     """Forward kinematics of the Gen3 chain (`ilsa.sim.gen3.GEN3_LINKS`, joint axes local z, base
     world-aligned at `base_pos` [m]): the world positions (8, 3) [m] of the base, the six joint
     origins and the flange, for drawing the arm as a polyline. `joints`: (6,) [rad]."""
-    from ilsa.geometry import rpy_to_matrix
-    from ilsa.sim.gen3 import FLANGE_OFFSET, GEN3_LINKS
-
+    *links, (flange, _) = _gen3_chain()
     q = np.asarray(joints, dtype=float).reshape(-1)
     rot = np.eye(3)
-    pos = np.asarray(base_pos, dtype=float).copy()
-    pts = [pos.copy()]
-    for link, angle in zip(GEN3_LINKS, q, strict=False):
-        pos = pos + rot @ np.asarray(link.xyz)
-        c, s = np.cos(angle), np.sin(angle)
-        rot = rot @ rpy_to_matrix(link.rpy) @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        pts.append(pos.copy())
-    pts.append(pos + rot @ np.asarray(FLANGE_OFFSET))
-    return np.asarray(pts)
+    pts = np.empty((len(links) + 2, 3))
+    pts[0] = pos = np.asarray(base_pos, dtype=float)
+    turn = np.eye(3)
+    for i, ((xyz, fixed), angle) in enumerate(zip(links, q, strict=False), start=1):
+        pos = pos + rot @ xyz
+        c, s = math.cos(angle), math.sin(angle)
+        turn[0, 0], turn[0, 1], turn[1, 0], turn[1, 1] = c, -s, s, c
+        rot = rot @ fixed @ turn
+        pts[i] = pos
+    pts[len(links) + 1] = pos + rot @ flange
+    return pts
