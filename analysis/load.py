@@ -486,8 +486,11 @@ def _read_answers(root: Path) -> tuple[list[dict], list[Exclusion], list[str]]:
         rel = _rel(p, root)
         try:
             got, cut = read_questionnaire_log(p)
-        except DataError as e:
-            exclusions.append(Exclusion(rel, f"questionnaire unreadable: {_without_path(str(e), str(p))}"))
+        except DataError as e:  # a file written to its end whose first answer fails its check is damaged
+            problem = _questionnaire_damage(p)
+            exclusions.append(Exclusion(rel, f"damaged: {problem}; questionnaire excluded (no complete answer "
+                                             "precedes the damage)" if problem is not None else
+                                        f"questionnaire unreadable: {_without_path(str(e), str(p))}"))
             continue
         except OSError as e:  # a folder named like a questionnaire
             exclusions.append(Exclusion(rel, f"questionnaire unreadable: {e.strerror or type(e).__name__}"))

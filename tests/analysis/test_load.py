@@ -379,6 +379,22 @@ def test_a_questionnaire_with_a_changed_byte_is_excluded_as_damaged_not_recovere
     assert len(loaded.likert) == 2 * 2 * 2 * 7 - 7
 
 
+def test_a_questionnaire_damaged_in_its_first_answer_is_damaged_not_unreadable(study):
+    """A changed byte in the first chunk leaves no answer to read; the file was still written to its
+    end, so it is damaged (a changed byte), not unreadable like a file that is no MCAP at all."""
+    q = study / "participants" / "P000000" / "questionnaires" / "ilsa-cereal.mcap"
+    with open(q, "rb") as f:
+        first = make_reader(f).get_summary().chunk_indexes[0]
+    data = bytearray(q.read_bytes())
+    data[first.chunk_start_offset + first.chunk_length - 5] ^= 0xFF
+    q.write_bytes(bytes(data))
+    loaded = load_study(study)
+    [exc] = [e for e in loaded.exclusions if e.path.endswith("ilsa-cereal.mcap")]
+    assert exc.reason == ("damaged: the file is complete, but a record in its data fails its check; "
+                          "questionnaire excluded (no complete answer precedes the damage)")
+    assert loaded.recovered == [] and len(loaded.likert) == 2 * 2 * 2 * 7 - 7
+
+
 def test_a_questionnaire_damaged_only_in_its_index_keeps_every_answer(study):
     q = study / "participants" / "P000000" / "questionnaires" / "ilsa-cereal.mcap"
     with open(q, "rb") as f:
