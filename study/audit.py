@@ -45,6 +45,7 @@ class EventType(str, enum.Enum):
     TRIAL_START = "trial_start"
     TRIAL_END = "trial_end"
     TRIAL_ABORTED = "trial_aborted"
+    TRIAL_RECOVERED = "trial_recovered"
     MODEL_UPDATE = "model_update"
     QUESTIONNAIRE = "questionnaire"
     FILE_COMPLETED = "file_completed"

@@ -18,7 +18,9 @@ logs) and the checkpoint written atomically; after the block's last trial only w
 says so (`update_due`). After trial `questionnaire.after_trial` the Likert
 items are asked.
 
-Resume: the first trial not completed runs again; a partial log left by a kill is renamed
+Resume: the first trial not completed runs again, unless its log was finished and audited
+(`trial_end` with its SHA-256) before the state save was lost: then it counts as completed
+(`trial_recovered`). A partial log left by a kill is renamed
 `trial<k>.aborted<n>.mcap` (kept, hashed, audited as `trial_aborted`); an update that did not
 finish is redone from the logs; the model is the checkpoint of the last completed update.
 """
@@ -352,7 +354,7 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
         for bi, block in enumerate(state["blocks"]):
             for k in range(1, block["trials"] + 1):
                 _check_interrupt()
-                if k not in block["completed"]:
+                if k not in block["completed"] and not _adopt_finished_trial(study, state, block, k, con):
                     if opts.max_trials is not None and trials_run >= opts.max_trials:
                         raise SessionInterrupted(f"stopped after {trials_run} trials (--max-trials); "
                                                  "continue with --resume", exit_code=0)
@@ -540,6 +542,29 @@ def block_variant(protocol: Any, name: str) -> tuple[Any, int]:
 
 def _trial_path(paths: StudyPaths, pid: str, block: dict, k: int) -> Path:
     return paths.trial_mcap(pid, block["dir_name"], block["task"], k, block["experiment"])
+
+
+def _adopt_finished_trial(study: Any, state: dict, block: dict, k: int, con: _Console) -> bool:
+    """A trial whose log was finished and audited (`trial_end` with the log's SHA-256) before the
+    process died, but whose state save was lost: counted as completed (`trial_recovered` in the
+    audit trail), not renamed aborted and run again. False (nothing done) in every other case."""
+    pid = state["participant"]
+    path = _trial_path(study.paths, pid, block, k)
+    if not path.is_file():
+        return False
+    ends = [e["data"] for e in study.audit.events(EventType.TRIAL_END)
+            if e["data"].get("participant") == pid and e["data"].get("block") == block["key"]
+            and e["data"].get("trial") == k]
+    if not ends or ends[-1].get("sha256") != sha256_file(path):
+        return False
+    block["completed"].append(k)
+    study.audit.append(EventType.TRIAL_RECOVERED, {
+        "participant": pid, "block": block["key"], "trial": k, "sha256": ends[-1]["sha256"],
+        "path": study.paths.rel(path), "note": "finished and audited before the session stopped; "
+                                             "its state save was lost"})
+    save_state(study.paths, state)
+    con.print(f"{pid} {block['key']} trial {k}: finished before the session stopped; kept, not run again")
+    return True
 
 
 def _keep_aborted(study: Any, state: dict, block: dict, k: int) -> None:

@@ -185,24 +185,61 @@ def test_sigkill_mid_ilsa_session_resumes_with_the_last_completed_update(tmp_pat
     assert read_trial(tdir / "trial2.aborted1.mcap").metadata["model_hash"] == _model_hash(up1)
 
 
+def _one_trial_then_lose_state(d: Path, **block_changes) -> tuple[str, Path]:
+    """Enrol, run one trial (and its update), then change the first block's state as a crash would
+    have left it; returns (participant, state file)."""
+    pid = _invoke("enroll", d).output.strip().splitlines()[-1]
+    _invoke("session", d, "--participant", pid, "--max-trials", "1")
+    state_p = d / "participants" / pid / "state.json"
+    state = json.loads(state_p.read_text())
+    assert state["blocks"][0]["completed"] == [1]
+    state["blocks"][0].update(**block_changes)
+    if block_changes.get("completed") == []:
+        state["status"] = "in_progress"
+    state_p.write_text(json.dumps(state))
+    return pid, state_p
+
+
 @pytest.mark.slow
 def test_an_update_cut_short_is_redone_from_the_logs_on_resume(tmp_path, base_dir):
     d = ilsa_study(tmp_path, base_dir, trials=2)
-    pid = _invoke("enroll", d).output.strip().splitlines()[-1]
-
-    r = runner.invoke(app, ["session", str(d), "--participant", pid, "--max-trials", "1"], catch_exceptions=False)
-    assert r.exit_code == 0, r.output
-    state_p = d / "participants" / pid / "state.json"
-    state = json.loads(state_p.read_text())
-    assert state["blocks"][0]["updates_done"] == 1
     # as if the process died after trial 1 was saved but before its update was recorded
-    state["blocks"][0].update(updates_done=0, checkpoint=None, checkpoint_sha256=None)
-    state_p.write_text(json.dumps(state))
+    pid, _ = _one_trial_then_lose_state(d, updates_done=0, checkpoint=None, checkpoint_sha256=None)
     _invoke("session", d, "--participant", pid, "--resume")
     events = [json.loads(x) for x in (d / "audit.jsonl").read_text().splitlines()]
     assert [e["data"]["after_trial"] for e in events if e["type"] == "model_update"] == [1, 1, 2]
     log2 = read_trial(d / "participants" / pid / "trials" / "ilsa" / "cereal" / "trial2.mcap")
     assert log2.metadata["model_hash"] == _model_hash(d / "participants" / pid / "models" / "ilsa-cereal" / "update1.pt")
+
+
+def test_a_trial_finished_before_its_state_save_is_kept_not_run_again(tmp_path, base_dir):
+    """A kill after trial 1's log was finished and audited (trial_end) but before the state file
+    recorded it: the resume counts the trial (trial_recovered), runs its update, and goes on."""
+    d = ilsa_study(tmp_path, base_dir, trials=2)
+    pid, state_p = _one_trial_then_lose_state(d, completed=[], updates_done=0, checkpoint=None, checkpoint_sha256=None)
+    tdir = d / "participants" / pid / "trials" / "ilsa" / "cereal"
+    before = (tdir / "trial1.mcap").read_bytes()
+    _invoke("session", d, "--participant", pid, "--resume")
+    assert (tdir / "trial1.mcap").read_bytes() == before and not list(tdir.glob("*.aborted*"))
+    events = [json.loads(x) for x in (d / "audit.jsonl").read_text().splitlines()]
+    [rec] = [e["data"] for e in events if e["type"] == "trial_recovered"]
+    assert rec["trial"] == 1 and rec["block"] == "ilsa/cereal"
+    assert [e["data"]["trial"] for e in events if e["type"] == "trial_start"] == [1, 2]
+    assert [e["data"]["after_trial"] for e in events if e["type"] == "model_update"] == [1, 1, 2]
+    assert json.loads(state_p.read_text())["status"] == "completed"
+
+
+def test_a_changed_finished_log_is_still_kept_aside_and_run_again(tmp_path, base_dir):
+    """Only a log whose SHA-256 is the one its trial_end recorded is kept as completed."""
+    d = ilsa_study(tmp_path, base_dir, trials=1)
+    pid, _ = _one_trial_then_lose_state(d, completed=[], questionnaire_done=False)
+    log = d / "participants" / pid / "trials" / "ilsa" / "cereal" / "trial1.mcap"
+    log.write_bytes(log.read_bytes()[:-100])  # no longer the file trial_end recorded
+    _invoke("session", d, "--participant", pid, "--resume")
+    events = [json.loads(x) for x in (d / "audit.jsonl").read_text().splitlines()]
+    assert not [e for e in events if e["type"] == "trial_recovered"]
+    assert [e["data"]["trial"] for e in events if e["type"] == "trial_start"] == [1, 1]
+    assert (log.parent / "trial1.aborted1.mcap").exists()
 
 
 def test_invalid_likert_answers_are_asked_again():
