@@ -486,11 +486,13 @@ def _read_answers(root: Path) -> tuple[list[dict], list[Exclusion], list[str]]:
         rel = _rel(p, root)
         try:
             got, cut = read_questionnaire_log(p)
-        except DataError as e:  # a file written to its end whose first answer fails its check is damaged
-            problem = _questionnaire_damage(p)
-            exclusions.append(Exclusion(rel, f"damaged: {problem}; questionnaire excluded (no complete answer "
-                                             "precedes the damage)" if problem is not None else
-                                        f"questionnaire unreadable: {_without_path(str(e), str(p))}"))
+        except DataError as e:
+            problem = _questionnaire_damage(p)  # written to its end, but its first answer fails its check
+            if problem is None:
+                reason = f"questionnaire unreadable: {_without_path(str(e), str(p))}"
+            else:
+                reason = f"damaged: {problem}; questionnaire excluded (no complete answer precedes the damage)"
+            exclusions.append(Exclusion(rel, reason))
             continue
         except OSError as e:  # a folder named like a questionnaire
             exclusions.append(Exclusion(rel, f"questionnaire unreadable: {e.strerror or type(e).__name__}"))
