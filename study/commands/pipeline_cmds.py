@@ -25,8 +25,9 @@ def ablation(
     seed: Annotated[Optional[int], typer.Option(help="study seed (default: the protocol's)")] = None,
     base: Annotated[Optional[Path], typer.Option(parser=nonempty_path, help="reuse base checkpoints DIR/<task>.pt")] = None,
 ) -> None:
-    """The ablation study of paper §IV-B in simulation: every variant, 4 trials per experiment, the
-    same layout sequence for every variant within an experiment, one simulated researcher."""
+    """The ablation study of paper §IV-B in simulation, with one simulated researcher.
+
+    Every variant runs 4 trials per experiment, on the same layout sequence within an experiment."""
     from study.pipeline import run_ablation
 
     t0 = time.monotonic()
@@ -49,8 +50,10 @@ def demo(
     cache: Annotated[Path, typer.Option(parser=nonempty_path, help="where pretrained base models are cached between demos")] = Path("data/cache"),
     seed: Annotated[Optional[int], typer.Option(help="study seed (default: the protocol's)")] = None,
 ) -> None:
-    """The main job, on embedded defaults: pretrain (or reuse cached) base models, run a small
-    simulated user study of the paper's protocol, analyse it, print the key tables."""
+    """The main job, on embedded defaults: a small simulated user study, end to end.
+
+    It pretrains (or reuses cached) base models, runs a small simulated user study of the paper's
+    protocol, analyses it and prints the key tables."""
     from study.pipeline import run_demo
 
     if directory is None:

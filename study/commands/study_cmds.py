@@ -168,8 +168,10 @@ def audit(
     type_: Annotated[Optional[str], typer.Option("--type", help="only events of this type, e.g. deviation, correction")] = None,
     last: Annotated[Optional[int], typer.Option(help="only the last N of the events selected", min=1)] = None,
 ) -> None:
-    """The audit trail, readable: seq, time, type, participant and a summary (deviations, corrections,
-    sessions, trials, updates...). It reads audit.jsonl and changes nothing."""
+    """The audit trail, readable; it reads audit.jsonl and changes nothing.
+
+    One line per event: seq, time, type, participant and a summary (deviations, corrections,
+    sessions, trials, updates...)."""
     from rich.console import Console
     from rich.markup import escape
     from rich.table import Table

@@ -34,3 +34,15 @@ def test_help_and_exit_codes_of_commands_pass_through(tmp_path):
     assert r.returncode == 0 and "--out" in r.stdout
     r = subprocess.run(CLI + ["verify", str(tmp_path)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and r.stderr.startswith("error: ") and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_every_command_summary_is_one_line_in_the_command_list():
+    # the top-level `--help` lists each command's first paragraph as written: a line break inside
+    # it shows up as a ragged break in the middle of the list
+    from typer.main import get_command
+
+    from study.cli import app
+
+    for name, command in get_command(app).commands.items():
+        summary = (command.help or "").strip().split("\n\n")[0]
+        assert summary and "\n" not in summary, (name, summary)
