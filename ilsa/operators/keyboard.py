@@ -68,6 +68,7 @@ class KeyboardOperator:
         self.out = out if out is not None else sys.stderr
         self.hold_s, self.magnitude, self.realtime, self.status = hold_s, magnitude, realtime, status
         self._status_open = False  # a status line is on screen, not yet ended
+        self._help_shown = False  # the key help was given on a line of its own this trial (narrow terminal)
         self._saved: list | None = None
         self._held_until = np.zeros(3)  # [s, monotonic] per axis
         self._sign = np.zeros(3)
@@ -124,6 +125,7 @@ class KeyboardOperator:
         self._held_until[:] = 0.0
         self._sign[:] = 0.0
         self._mode = False
+        self._help_shown = False
         self._read_keys()  # drop keys typed before the trial
         self._deadline = time.monotonic() + self._dt
 
@@ -168,9 +170,27 @@ class KeyboardOperator:
         executed = last.executed.value if last is not None else "-"
         grip = "closed" if (last.gripper if last is not None else obs.gripper) >= 0.5 else "open"
         p = obs.ee_pos
-        line = (f"\r[{self._condition}] t={obs.time_s:6.1f}s {phase:<13} "
-                f"{'ROT' if ui.rotation_mode else 'XYZ'} x{self.magnitude:.1f} grip={grip:<6} "
-                f"exec={executed:<6} ee=({p[0]:+.3f},{p[1]:+.3f},{p[2]:+.3f}) | {HELP}")
-        self.out.write(line)
+        status = (f"[{self._condition}] t={obs.time_s:6.1f}s {phase:<13} "
+                  f"{'ROT' if ui.rotation_mode else 'XYZ'} x{self.magnitude:.1f} grip={grip:<6} "
+                  f"exec={executed:<6} ee=({p[0]:+.3f},{p[1]:+.3f},{p[2]:+.3f})")
+        line = f"{status} | {HELP}"
+        columns = self._columns()
+        if columns is not None and len(line) >= columns:
+            # a line as wide as the terminal wraps, and "\r" then rewrites only its last row: every
+            # step would add rows. The help goes on a line of its own once, the status is cut to fit
+            if not self._help_shown:
+                self.end_status_line()
+                self.out.write(HELP[:columns - 1] + "\n")
+                self._help_shown = True
+            line = status[:max(columns - 1, 1)]
+        self.out.write("\r" + line)
         self.out.flush()
         self._status_open = True
+
+    def _columns(self) -> int | None:
+        """The width of the terminal the status line goes to (asked each step: it may be resized);
+        None when `out` is not a terminal."""
+        try:
+            return os.get_terminal_size(self.out.fileno()).columns
+        except (AttributeError, OSError, ValueError):  # io.UnsupportedOperation is both
+            return None

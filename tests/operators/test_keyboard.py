@@ -112,3 +112,47 @@ def test_the_status_line_is_ended_once_before_anything_else_is_printed():
     op.end_status_line()
     op.close()
     assert op.out.getvalue() == "\r[teleop] t=   1.0s ...\n"
+
+
+def _status_lines_on_a_terminal(columns: int, steps: int = 3) -> str:
+    """What the keyboard operator's status line writes to a terminal `columns` wide over `steps` steps."""
+    import fcntl
+    import os
+    import select
+    import struct
+    import termios
+    from types import SimpleNamespace
+
+    master, slave = os.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, columns, 0, 0))
+    out = os.fdopen(os.dup(slave), "w")
+    try:
+        op = KeyboardOperator(fd=slave, out=out, realtime=False)
+        op.reset(SimpleNamespace(phase_names=("reach_cup",)), None, "teleop", 0.05)
+        for i in range(steps):
+            obs = SimpleNamespace(phase=0, time_s=0.05 * i, ee_pos=np.zeros(3), gripper=0.0)
+            op.act(obs, None, None)
+        op.close()
+        chunks = []
+        while select.select([master], [], [], 0.2)[0]:
+            chunks.append(os.read(master, 65536))
+        return b"".join(chunks).decode()
+    finally:
+        out.close()
+        os.close(slave)
+        os.close(master)
+
+
+def test_the_status_line_fits_an_80_column_terminal_so_it_is_rewritten_in_place():
+    # 160 characters in an 80-column terminal wrapped: "\r" rewrote only the last row, so every
+    # control step (20 a second) added a row and the screen scrolled away
+    shown = _status_lines_on_a_terminal(80)
+    rows = shown.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+    assert max(len(r) for r in rows) <= 79, rows
+    assert shown.count("w/s x") == 1  # the key help, once, on a line of its own
+    assert shown.count("[teleop] t=") == 3 and "reach_cup" in shown
+
+
+def test_a_wide_terminal_shows_the_key_help_on_the_status_line():
+    shown = _status_lines_on_a_terminal(200)
+    assert shown.count("w/s x") == 3 and shown.count("\n") == 1  # only close() ends the line
