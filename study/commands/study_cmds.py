@@ -38,8 +38,12 @@ def init(
     for task in checkpoints:
         if task not in proto.tasks.names:
             raise ConfigError(f"--checkpoint-{task} given, but the protocol's tasks are {', '.join(proto.tasks.names)}")
-    study = init_study(directory, protocol, seed=seed, checkpoints=checkpoints, base_dir=base,
-                       make_base_model=pretrain_with_bar(jobs))
+    try:
+        study = init_study(directory, protocol, seed=seed, checkpoints=checkpoints, base_dir=base,
+                           make_base_model=pretrain_with_bar(jobs))
+    except KeyboardInterrupt:  # Ctrl-C or SIGTERM; Typer would turn it into a silent exit 130
+        typer.echo(f"interrupted: init of {directory} stopped; nothing of it was kept, run init again", err=True)
+        raise typer.Exit(130) from None
     typer.echo(f"study initialised at {directory} (seed {study.seed}, allocation sha256 "
                f"{study.record['allocation_sha256'][:12]}...)")
 

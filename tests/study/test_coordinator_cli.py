@@ -1,0 +1,32 @@
+"""What a study coordinator new to the tool meets at the terminal: an interrupted init, a mistyped
+participant ID, Ctrl-C at a prompt, a participant's corrections in `audit`."""
+
+from __future__ import annotations
+
+import sys
+
+import pytest
+
+from study import cli
+from tests.study.test_commands import teleop_protocol
+
+
+def run_main(monkeypatch, *args: str) -> int:
+    """`ilsa-study ARGS` through the console-script entry point; its exit code."""
+    monkeypatch.setattr(sys, "argv", ["ilsa-study", *map(str, args)])
+    with pytest.raises(SystemExit) as e:
+        cli.main()
+    return e.value.code
+
+
+def test_an_interrupted_init_says_so_in_one_line_and_exits_130(tmp_path, monkeypatch, capsys):
+    import study.management
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt  # Ctrl-C during pretraining (SIGTERM is raised as one too)
+
+    monkeypatch.setattr(study.management, "init_study", interrupted)
+    d = tmp_path / "study"
+    assert run_main(monkeypatch, "init", d, "--protocol", teleop_protocol(tmp_path)) == 130
+    err = capsys.readouterr().err
+    assert err.startswith("interrupted: init of ") and "nothing of it was kept" in err and err.count("\n") == 1
