@@ -28,6 +28,9 @@ from study.protocol import Protocol, load_protocol
 ID_ALPHABET = "0123456789ABCDEFGHJKLMNPQRSTUVWXYZ"
 """Characters of pseudonymous IDs (no I or O, which read as 1 and 0)."""
 ID_LENGTH = 6
+PARTICIPANT_ID_FORM = ("P + 6 characters, each a digit 0-9 or an upper-case letter A-Z other than I and O "
+                       "(e.g. P7K2M9Q)")
+"""What a participant ID looks like (`PARTICIPANT_ID_RE`), as the errors say it."""
 SEED_DOMAIN_PARTICIPANT = 7
 """Spawn key separating participant seeds from other seeds derived from the study seed."""
 
@@ -289,9 +292,7 @@ def enroll(root: str | Path, staff: str, consent_form_version: str | None = None
     with study_lock(study.paths):
         ids = enrolled_ids(study)
         if participant_id is not None:
-            if not PARTICIPANT_ID_RE.match(participant_id):
-                raise StudyError(f"participant ID {participant_id!r} is not of the form P + 6 characters, each a digit "
-                                 "0-9 or an upper-case letter A-Z other than I and O (e.g. P7K2M9Q)")
+            check_participant_id(participant_id)
             if participant_id in ids or study.paths.participant(participant_id).exists():
                 raise StudyError(f"{participant_id} is already enrolled; an ID is never enrolled twice")
             pid = participant_id
@@ -385,6 +386,12 @@ def _state_problem(state: Any, pid: str) -> str | None:
     return None
 
 
+def check_participant_id(pid: str) -> None:
+    """A one-line StudyError unless `pid` has the form of a participant ID (`PARTICIPANT_ID_FORM`)."""
+    if not PARTICIPANT_ID_RE.match(pid):
+        raise StudyError(f"participant ID {pid!r} is not of the form {PARTICIPANT_ID_FORM}")
+
+
 def read_participant_state(paths: StudyPaths, pid: str, enrolled: bool | None = None, rebuild: bool = True) -> dict:
     """Participant `pid`'s state file, checked; a one-line StudyError/DataError naming the file if it
     is missing, unreadable, not JSON or lacks a key the session needs.
@@ -394,6 +401,7 @@ def read_participant_state(paths: StudyPaths, pid: str, enrolled: bool | None = 
     `rebuild`: a missing file whose enrolment was cut by a crash before it was written (no session
     began) is rebuilt (`_rebuild_unstarted_state`); `verify` only reports it.
     """
+    check_participant_id(pid)  # a mistyped ID (an O for a 0) told what is allowed
     p = paths.state(pid)
     if not p.exists():
         if enrolled is None:

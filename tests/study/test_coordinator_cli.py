@@ -30,3 +30,16 @@ def test_an_interrupted_init_says_so_in_one_line_and_exits_130(tmp_path, monkeyp
     assert run_main(monkeypatch, "init", d, "--protocol", teleop_protocol(tmp_path)) == 130
     err = capsys.readouterr().err
     assert err.startswith("interrupted: init of ") and "nothing of it was kept" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("pid", ["PNOPE12", "pcbz6cu", "PI00000"])
+def test_a_mistyped_participant_id_is_told_what_an_id_may_hold(tmp_path, monkeypatch, capsys, pid):
+    # "PNOPE12" is P + 6 characters: the message said it was not, without naming the O as the fault
+    from tests.study.test_commands import init_teleop_study
+
+    d = init_teleop_study(tmp_path)
+    capsys.readouterr()
+    assert run_main(monkeypatch, "session", d, "--participant", pid) == 2
+    err = capsys.readouterr().err
+    assert err == (f"error: participant ID {pid!r} is not of the form P + 6 characters, each a digit 0-9 or an "
+                   "upper-case letter A-Z other than I and O (e.g. P7K2M9Q)\n")
