@@ -234,6 +234,9 @@ def _input_ask(item: str, prompt: str) -> str:
     except EOFError:  # Ctrl-D: the message goes on a line of its own, not after the prompt
         print()
         raise SessionInterrupted("no terminal input for the questionnaire; resume with --resume", exit_code=2) from None
+    except KeyboardInterrupt:  # Ctrl-C: the same
+        print()
+        raise
 
 
 # --------------------------------------------------------------------------------------- runner
@@ -497,6 +500,9 @@ def _input_prompt(text: str) -> str:
     except EOFError:
         print()
         raise SessionInterrupted("no terminal input; resume with --resume", exit_code=2) from None
+    except KeyboardInterrupt:  # Ctrl-C: the "interrupted" line starts on a line of its own, not after the prompt
+        print()
+        raise
 
 
 def update_due(protocol: Any, block: dict, k: int) -> bool:

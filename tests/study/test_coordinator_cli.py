@@ -43,3 +43,20 @@ def test_a_mistyped_participant_id_is_told_what_an_id_may_hold(tmp_path, monkeyp
     err = capsys.readouterr().err
     assert err == (f"error: participant ID {pid!r} is not of the form P + 6 characters, each a digit 0-9 or an "
                    "upper-case letter A-Z other than I and O (e.g. P7K2M9Q)\n")
+
+
+@pytest.mark.parametrize("ask", ["_input_prompt", "_input_ask"])
+def test_ctrl_c_at_a_prompt_ends_its_line_so_the_interrupted_message_stands_alone(monkeypatch, capsys, ask):
+    # it read "... q = stop > ^Cinterrupted: session of P... interrupted; ..."
+    import builtins
+
+    from study import session
+
+    def ctrl_c(prompt=""):
+        print(prompt, end="")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(builtins, "input", ctrl_c)
+    with pytest.raises(KeyboardInterrupt):
+        getattr(session, ask)(*(["start > "] if ask == "_input_prompt" else ["feel_in_control", "I felt in control."]))
+    assert capsys.readouterr().out.endswith("\n")
