@@ -188,8 +188,8 @@ def audit(
     study = open_study(directory)
     if participant is not None and participant not in enrolled_ids(study):
         raise ConfigError(f"--participant {participant!r} is not enrolled in {directory}")
-    events = [e for e in study.audit.events(type_)
-              if participant is None or (e.get("data") or {}).get("participant") == participant]
+    trail = study.audit.events()
+    events = [e for e in study.audit.events(type_) if participant is None or participant in _concerns(e, trail)]
     if last is not None:
         events = events[-last:]
     table = Table(title=f"audit trail of {study.paths.root} ({len(events)} event{'' if len(events) == 1 else 's'})")
@@ -201,9 +201,24 @@ def audit(
         if e["type"] == EventType.CORRECTION.value:
             summary += f"; changes={data.get('changes')}"
         shown = summary.encode("unicode_escape").decode("ascii") if any(ord(c) < 32 for c in summary) else summary
-        table.add_row(str(e["seq"]), str(e.get("time_utc", ""))[:19], e["type"], str(data.get("participant") or "-"),
+        table.add_row(str(e["seq"]), str(e.get("time_utc", ""))[:19], e["type"], ", ".join(_concerns(e, trail)) or "-",
                       escape(shown[:300] + ("..." if len(shown) > 300 else "")))
     Console().print(table)
+
+
+def _concerns(event: dict, trail: list[dict]) -> list[str]:
+    """The participants an audit event concerns: its own `participant`; for a correction, which
+    carries none, the participant of the event it corrects and any it sets instead."""
+    data = event.get("data") if isinstance(event.get("data"), dict) else {}
+    found = [data.get("participant")]
+    if event.get("type") == "correction":
+        seq = data.get("corrects_seq")
+        if isinstance(seq, int) and 0 <= seq < len(trail) and isinstance(trail[seq].get("data"), dict):
+            found.append(trail[seq]["data"].get("participant"))
+        changes = data.get("changes")
+        if isinstance(changes, dict):
+            found.append(changes.get("participant"))
+    return [str(p) for p in dict.fromkeys(found) if p not in (None, "")]
 
 
 @app.command()

@@ -60,3 +60,21 @@ def test_ctrl_c_at_a_prompt_ends_its_line_so_the_interrupted_message_stands_alon
     with pytest.raises(KeyboardInterrupt):
         getattr(session, ask)(*(["start > "] if ask == "_input_prompt" else ["feel_in_control", "I felt in control."]))
     assert capsys.readouterr().out.endswith("\n")
+
+
+def test_audit_of_a_participant_shows_the_corrections_of_its_events(tmp_path):
+    # a correction event names the event it corrects, not the participant: `audit --participant P`
+    # left out that P's deviation had been corrected, and showed "-" as its participant
+    from tests.study.test_commands import init_teleop_study, invoke, runner
+    from study.cli import app
+
+    d = init_teleop_study(tmp_path)
+    pid = invoke("enroll", d, "--staff", "AB").output.strip().splitlines()[-1]
+    seq = int(invoke("deviation", d, "--participant", pid, "--kind", "technical", "--note", "cable").output.split()[-1][:-1])
+    assert invoke("correction", d, "--event", seq, "--reason", "it was the participant",
+                  "--set", "kind=participant").exit_code == 0
+    r = runner.invoke(app, ["audit", str(d), "--participant", pid], env={"COLUMNS": "200"}, catch_exceptions=False)
+    rows = [line for line in r.output.splitlines() if "│ correction" in line]
+    assert r.exit_code == 0 and len(rows) == 1 and pid in rows[0] and f"corrects_seq={seq}" in rows[0]
+    r = runner.invoke(app, ["audit", str(d), "--type", "correction"], env={"COLUMNS": "200"}, catch_exceptions=False)
+    assert pid in r.output
