@@ -26,6 +26,9 @@ from ilsa.robot import Observation, StepEvents
 from ilsa.tasks.base import Layout, TaskSpec
 
 LIVE_VIEW_KINDS = ("auto", "rerun", "mujoco")
+RERUN_PORT = 9876  # the Rerun viewer's default gRPC port
+CONNECT_TIMEOUT_S = 2.0  # how long a viewer address may take to answer before the session starts
+FLUSH_TIMEOUT_S = 2.0  # how long a trial's end waits for the live view's last steps to reach the viewer
 EXECUTED_COLORS: dict[str, tuple[int, int, int]] = {
     Executed.ROBOT.value: (40, 110, 230),  # blue: the policy drove
     Executed.USER.value: (220, 50, 40),  # red: the user drove (override or teleoperation)
@@ -81,7 +84,10 @@ class RerunLiveView:
             rec.log("events", rr.TextLog(text))
 
     def close(self) -> None:
-        self.rec.flush()
+        try:  # a viewer closed during the trial must not hold the session at the trial's end
+            self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as e:
+            raise LiveViewError(f"the live view's viewer did not take the trial's last steps: {e}") from None
 
 
 class MujocoLiveView:
@@ -113,30 +119,64 @@ def _event_texts(events: StepEvents) -> list[str]:
     return out
 
 
-def open_live_view(robot: Any, task: TaskSpec, layout: Layout, kind: str = "auto",
-                   url: str | None = None) -> RerunLiveView | MujocoLiveView:
-    """A live view callback (call `.close()` after the trial). See the module docstring for kinds.
-
-    `url`: a running Rerun viewer's gRPC address, e.g. "rerun+http://127.0.0.1:9876/proxy".
-    """
+def check_live_view(kind: str = "auto", url: str | None = None, without_model: str | None = None) -> str:
+    """The live view `kind` resolves to here ("rerun" or "mujoco"), or `LiveViewError` saying why
+    none can be opened: a session checks this before its first trial, so that a missing display is
+    one line at the start and not an aborted trial. `without_model`: the name of a robot that has no
+    MuJoCo model to show (None: the simulator)."""
     if kind not in LIVE_VIEW_KINDS:
         raise LiveViewError(f"unknown live view {kind!r}; valid: {', '.join(LIVE_VIEW_KINDS)}")
     display = has_display()
-    has_model = getattr(robot, "model", None) is not None and getattr(robot, "data", None) is not None
     if kind == "auto":
-        kind = "rerun" if url else ("mujoco" if display and has_model else "rerun")
+        kind = "rerun" if url else ("mujoco" if display and without_model is None else "rerun")
     if kind == "mujoco":
         if not display:
             raise LiveViewError("the MuJoCo viewer needs a display, but neither DISPLAY nor WAYLAND_DISPLAY "
                                 "is set; use the Rerun live view with a viewer URL instead")
-        if not has_model:
-            raise LiveViewError(f"the MuJoCo viewer needs the simulator robot; {type(robot).__name__} "
-                                "has no MuJoCo model")
-        return MujocoLiveView(robot)
+        if without_model is not None:
+            raise LiveViewError(f"the MuJoCo viewer needs the simulator robot; {without_model} has no MuJoCo model")
+        return kind
     if not url and not display:
         raise LiveViewError("no display for a live view: DISPLAY and WAYLAND_DISPLAY are unset; start a "
                             "Rerun viewer where the participant can see it (`rerun`) and pass its URL, "
                             "e.g. rerun+http://HOST:9876/proxy, or run the trial without a live view")
+    if url:
+        check_viewer_address(url)
+    return kind
+
+
+def check_viewer_address(url: str) -> None:
+    """`LiveViewError` unless a Rerun viewer's address `url` (rerun+http://HOST:PORT/proxy) parses
+    and something accepts a connection there within `CONNECT_TIMEOUT_S` (the Rerun SDK itself would
+    wait for a viewer that never comes, and hold the trial's end)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit(url)
+        host, port = parts.hostname, parts.port or RERUN_PORT
+    except ValueError as e:
+        raise LiveViewError(f"viewer address {url!r} does not parse ({e}); give e.g. rerun+http://HOST:9876/proxy") from None
+    if parts.scheme not in ("rerun", "rerun+http", "rerun+https") or not host:
+        raise LiveViewError(f"viewer address {url!r} is not a Rerun viewer's; give e.g. rerun+http://HOST:9876/proxy")
+    try:
+        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as e:
+        raise LiveViewError(f"no Rerun viewer answers at {url} ({e.strerror or e}); start one there with "
+                            "`rerun`, or check the address") from None
+
+
+def open_live_view(robot: Any, task: TaskSpec, layout: Layout, kind: str = "auto",
+                   url: str | None = None) -> RerunLiveView | MujocoLiveView:
+    """A live view callback (call `.close()` after the trial). See the module docstring for kinds.
+
+    `url`: a running Rerun viewer's gRPC address, e.g. "rerun+http://127.0.0.1:9876/proxy". The
+    MuJoCo viewer shows the robot's current model, so open it after the robot's reset for the trial.
+    """
+    has_model = getattr(robot, "model", None) is not None and getattr(robot, "data", None) is not None
+    kind = check_live_view(kind, url, None if has_model else type(robot).__name__)
+    if kind == "mujoco":
+        return MujocoLiveView(robot)
     import rerun as rr
 
     rec = rr.RecordingStream("ilsa-live")

@@ -256,8 +256,20 @@ class SessionOptions:
     prompt: Callable[[str], str] | None = None  # between-trial prompt for human operators; None: input()
     quiet: bool = False
     pace: float | None = None  # simulated seconds per wall second (None: as fast as possible)
+    view: str | None = None  # live view of each trial (ilsa.liveview kinds: auto, rerun, mujoco); None: none
+    view_url: str | None = None  # a running Rerun viewer's address for the live view (implies view "rerun")
 
     def __post_init__(self) -> None:
+        from ilsa.liveview import LIVE_VIEW_KINDS
+
+        if self.view_url is not None and self.view is None:
+            self.view = "rerun"
+        if self.view is not None and self.view not in LIVE_VIEW_KINDS:
+            raise ConfigError(f"unknown live view {self.view!r} for --view; valid: {', '.join(LIVE_VIEW_KINDS)} "
+                              "(leave it out for none)")
+        if self.view_url is not None and self.view == "mujoco":
+            raise ConfigError(f"--view-url {self.view_url!r} is a Rerun viewer's address, but --view is mujoco; "
+                              "give --view rerun (or auto) with it, or leave --view-url out")
         if self.pace is not None and not PACE_RANGE[0] <= self.pace <= PACE_RANGE[1]:
             raise ConfigError(f"--pace must be within {PACE_RANGE[0]:g}..{PACE_RANGE[1]:g} (simulated seconds per "
                               f"wall second; leave it out to run as fast as possible), got {self.pace}")
@@ -332,6 +344,10 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
         raise StudyError(f"the session of {pid} has not started; run it without --resume")
     op_name = session_operator(state, opts)
     check_study_files(study, state)
+    if opts.view is not None:  # no display and no viewer: one line now, not an aborted first trial
+        from ilsa.liveview import check_live_view
+
+        check_live_view(opts.view, opts.view_url)
     use_rerun = protocol.logging.rerun if opts.rerun is None else opts.rerun
     # An ablation is one researcher's work (paper §IV-B): however many sessions it is split into,
     # the simulated researcher is the same person, drawn from the study seed.
@@ -363,7 +379,8 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
                                                  "continue with --resume", exit_code=0)
                     if op_name != "sim":
                         _between_trials(study, state, block, k, operator, opts, con)
-                    _run_one_trial(study, state, bi, k, operator, robots, use_rerun, con, opts.pace)
+                    _run_one_trial(study, state, bi, k, operator, robots, use_rerun, con, opts.pace,
+                                   view=None if opts.view is None else (opts.view, opts.view_url))
                     trials_run += 1
                 # the model after a block's last trial is never used again (no later trial or
                 # session starts from it): that update runs only if the protocol asks for it
@@ -640,7 +657,7 @@ def model_dir_name(block: dict) -> str:
 
 
 def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robots: dict, use_rerun: bool,
-                   con: _Console, pace: float | None = None) -> None:
+                   con: _Console, pace: float | None = None, view: tuple[str, str | None] | None = None) -> None:
     from ilsa.tasks import get_task
     from ilsa.trial import run_trial
     from study.logs.rerun_log import RerunTrialRecorder
@@ -674,12 +691,19 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
                                       link_positions=_arm_points_for(robot))
 
     wall0 = time.monotonic()
+    live: list[Any] = []  # the trial's live view, opened at its first step (after the robot's reset)
 
     def on_step(rec: StepRecord, obs: Any, events: Any) -> None:
         _check_interrupt()
         logger.on_step(rec, obs, events)
         if recorder is not None:
             recorder.on_step(rec, obs, events)
+        if view is not None:
+            if not live:
+                from ilsa.liveview import open_live_view
+
+                live.append(open_live_view(robot, task, layout, *view))
+            live[0](rec, obs, events)
         if pace is not None:  # hold the simulation to `pace` x real time (to watch it, or to interrupt it)
             ahead = wall0 + rec.t / pace - time.monotonic()
             if ahead > 0:
@@ -703,6 +727,12 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
         if recorder is not None:
             recorder.flush()
         raise
+    finally:
+        for v in live:
+            try:
+                v.close()
+            except Exception as e:  # noqa: BLE001 - a viewer closed by hand must not cost the trial
+                con.print(f"[yellow]live view: {e}[/]", markup=True, highlight=False)
     end_line = getattr(operator, "end_status_line", None)
     if end_line is not None:  # the keyboard's live status line ends before the trial's summary
         end_line()

@@ -89,8 +89,14 @@ def session(
     rerun: Annotated[Optional[bool], typer.Option("--rerun/--no-rerun", help="write Rerun recordings (default: protocol)")] = None,
     max_trials: Annotated[Optional[int], typer.Option(help="stop after this many trials (pilots; resume later)")] = None,
     pace: Annotated[Optional[float], typer.Option(help="simulated operator: hold the simulation to this many x real time (watch it live)")] = None,
+    view: Annotated[Optional[str], typer.Option(help="show each trial live: auto, rerun or mujoco (the MuJoCo viewer needs a display; default: no live view)")] = None,
+    view_url: Annotated[Optional[str], typer.Option(help="a running Rerun viewer to stream the live view to, e.g. rerun+http://HOST:9876/proxy (implies --view rerun)")] = None,
 ) -> None:
-    """Run a participant's whole session per protocol (or continue it with --resume)."""
+    """Run a participant's whole session per protocol (or continue it with --resume).
+
+    A participant at the keyboard or gamepad watches the simulated robot in a live view: the MuJoCo
+    viewer on this machine's display (--view mujoco), or a Rerun viewer, started with `rerun` on
+    the participant's screen (--view-url)."""
     from study.session import OPERATOR_CHOICES, SessionOptions, run_session
 
     if operator is not None and operator not in OPERATOR_CHOICES:
@@ -101,7 +107,8 @@ def session(
 
     try:
         run_session(directory, participant, SessionOptions(operator=operator, resume=resume, rerun=rerun,
-                                                           max_trials=max_trials, pace=pace))
+                                                           max_trials=max_trials, pace=pace, view=view,
+                                                           view_url=view_url))
     except SessionInterrupted as e:  # exit 0 for a stop asked for (--max-trials), 130 for Ctrl-C
         if e.exit_code == 0:
             typer.echo(str(e))
