@@ -33,6 +33,19 @@ def nonempty_path(value: str | Path) -> Path:
     return Path(value)
 
 
+_interrupt_said = False  # a command said what its interruption kept (`interrupted`); `main` adds nothing
+
+
+def interrupted(message: str) -> typer.Exit:
+    """The exit of a command stopped by Ctrl-C or SIGTERM: `message` (what was kept, how to go on)
+    as one line on stderr, exit code 130. Commands that say nothing get a plain "interrupted" from
+    `main` (Typer turns a KeyboardInterrupt into a silent exit 130 before `main` sees it)."""
+    global _interrupt_said
+    typer.echo(f"interrupted: {message}", err=True)
+    _interrupt_said = True
+    return typer.Exit(130)
+
+
 # Registration happens on import; keep these imports below `app`.
 from study.commands import analysis_cmds, learning, pipeline_cmds, study_cmds  # noqa: E402,F401
 
@@ -64,8 +77,12 @@ def usage_line(e: Exception, argv: list[str]) -> str:
 def main() -> None:
     """Console-script entry point: every error is one line on stderr (usage errors and
     `IlsaError` exit 2, file-system refusals 1, an interrupt 130)."""
+    global _interrupt_said
+    _interrupt_said = False
     try:
         rv = app(prog_name="ilsa-study", standalone_mode=False)
+        if rv == 130 and not _interrupt_said:  # Typer's exit for a Ctrl-C the command did not report
+            print("interrupted", file=sys.stderr)
         sys.exit(rv if isinstance(rv, int) else 0)
     except typer.Abort:
         print("interrupted", file=sys.stderr)

@@ -15,7 +15,7 @@ from typing import Annotated, Optional
 import typer
 
 from ilsa.exceptions import ConfigError, StudyError
-from study.cli import app, nonempty_path
+from study.cli import app, interrupted, nonempty_path
 
 
 @app.command()
@@ -42,8 +42,7 @@ def init(
         study = init_study(directory, protocol, seed=seed, checkpoints=checkpoints, base_dir=base,
                            make_base_model=pretrain_with_bar(jobs))
     except KeyboardInterrupt:  # Ctrl-C or SIGTERM; Typer would turn it into a silent exit 130
-        typer.echo(f"interrupted: init of {directory} stopped; nothing of it was kept, run init again", err=True)
-        raise typer.Exit(130) from None
+        raise interrupted(f"init of {directory} stopped; nothing of it was kept, run init again") from None
     typer.echo(f"study initialised at {directory} (seed {study.seed}, allocation sha256 "
                f"{study.record['allocation_sha256'][:12]}...)")
 
@@ -113,7 +112,9 @@ def session(
         if e.exit_code == 0:
             typer.echo(str(e))
             return
-        typer.echo(f"{'interrupted' if e.exit_code == 130 else 'error'}: {e}", err=True)
+        if e.exit_code == 130:
+            raise interrupted(str(e)) from None
+        typer.echo(f"error: {e}", err=True)
         raise typer.Exit(e.exit_code) from None
 
 
@@ -287,7 +288,9 @@ def simulate(
     try:
         ids = simulate_study(directory, participants, jobs=jobs, rerun=rerun)
     except SessionInterrupted as e:
-        typer.echo(f"{'interrupted' if e.exit_code == 130 else 'error'}: {e}", err=True)
+        if e.exit_code == 130:
+            raise interrupted(str(e)) from None
+        typer.echo(f"error: {e}", err=True)
         raise typer.Exit(e.exit_code) from None
     typer.echo(f"simulated {len(ids)} participants")
     for pid in ids:

@@ -78,3 +78,24 @@ def test_audit_of_a_participant_shows_the_corrections_of_its_events(tmp_path):
     assert r.exit_code == 0 and len(rows) == 1 and pid in rows[0] and f"corrects_seq={seq}" in rows[0]
     r = runner.invoke(app, ["audit", str(d), "--type", "correction"], env={"COLUMNS": "200"}, catch_exceptions=False)
     assert pid in r.output
+
+
+def test_a_command_interrupted_without_its_own_message_still_says_interrupted(tmp_path, monkeypatch, capsys):
+    # Typer turns the KeyboardInterrupt into a plain exit 130 before `main` sees it: `analyze`
+    # stopped by Ctrl-C exited silently
+    import analysis
+
+    def ctrl_c(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(analysis, "analyze", ctrl_c)
+    d = tmp_path / "study"
+    d.mkdir()
+    assert run_main(monkeypatch, "analyze", d, "--out", tmp_path / "out") == 130
+    assert capsys.readouterr().err == "interrupted\n"
+    # a command that said what its interruption kept gets no second line, and the next run starts clean
+    import study.management
+
+    monkeypatch.setattr(study.management, "init_study", ctrl_c)
+    assert run_main(monkeypatch, "init", tmp_path / "s2", "--protocol", teleop_protocol(tmp_path)) == 130
+    assert capsys.readouterr().err.count("\n") == 1
