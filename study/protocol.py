@@ -414,9 +414,10 @@ class Protocol(_Model):
                     f"allocation.block_size {self.allocation.block_size} must be a multiple of the "
                     f"{cells} group x order cells")
             if self.questionnaire.after_trial > self.tasks.trials_per_block:
+                n = self.tasks.trials_per_block
                 raise ValueError(
-                    f"questionnaire.after_trial {self.questionnaire.after_trial} exceeds "
-                    f"tasks.trials_per_block {self.tasks.trials_per_block}")
+                    f"questionnaire.after_trial {self.questionnaire.after_trial} is after the last trial of a "
+                    f"block (tasks.trials_per_block {n}); allowed: 1..{n} (set after_trial with trials_per_block)")
         else:
             if self.ablation is None:
                 raise ValueError("an ablation study needs an [ablation] table")
@@ -469,7 +470,7 @@ def _allowed_keys(loc: tuple[Any, ...]) -> list[str]:
 def _one_line(path: Path, err: ValidationError) -> str:
     e = err.errors()[0]
     loc = tuple(e.get("loc", ()))
-    key = _loc(loc) or "(top level)"
+    key = _loc(loc)
     typ = e.get("type", "")
     if typ == "extra_forbidden":
         allowed = _allowed_keys(loc)
@@ -479,6 +480,8 @@ def _one_line(path: Path, err: ValidationError) -> str:
     msg = str(e.get("msg", "invalid value")).replace("Value error, ", "")
     got = e.get("input")
     got_s = "" if isinstance(got, dict) else f" (got {got!r})"
+    if not key:  # a rule across tables: its message names the keys it relates
+        return f"protocol {path}: {msg}{got_s}".replace("\n", " ")
     return f"protocol {path}: key {key!r}: {msg}{got_s}".replace("\n", " ")
 
 

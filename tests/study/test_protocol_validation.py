@@ -129,3 +129,13 @@ def test_an_existing_studys_protocol_that_predates_the_new_rules_still_opens(tmp
     _refused(d / "protocol.toml", "must be a multiple of allocation.block_size|never updates the model")
     study = open_study(d)
     assert study.protocol.allocation.slots == 42
+
+
+def test_a_questionnaire_after_the_last_trial_names_both_keys_and_the_allowed_range(tmp_path):
+    # it read "key '(top level)': questionnaire.after_trial 4 exceeds tasks.trials_per_block 1"
+    p = _derive(tmp_path, "user_study.toml", ("trials_per_block = 4 ", "trials_per_block = 1 "))
+    msg = _refused(p, "questionnaire.after_trial 4")
+    assert msg == (f"protocol {p}: questionnaire.after_trial 4 is after the last trial of a block "
+                   "(tasks.trials_per_block 1); allowed: 1..1 (set after_trial with trials_per_block)")
+    load_protocol(_derive(tmp_path, "user_study.toml", ("trials_per_block = 4 ", "trials_per_block = 2 "),
+                          ("after_trial = 4 ", "after_trial = 2 ")))
