@@ -375,7 +375,7 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
                 _check_interrupt()
                 if k not in block["completed"] and not _adopt_finished_trial(study, state, block, k, con):
                     if opts.max_trials is not None and trials_run >= opts.max_trials:
-                        raise SessionInterrupted(f"stopped after {trials_run} trials (--max-trials); "
+                        raise SessionInterrupted(f"stopped after {trials_run} trial{'' if trials_run == 1 else 's'} (--max-trials); "
                                                  "continue with --resume", exit_code=0)
                     if op_name != "sim":
                         _between_trials(study, state, block, k, operator, opts, con)

@@ -169,7 +169,8 @@ def status(directory: Annotated[Path, typer.Argument(parser=nonempty_path, help=
     typer.echo(f"{len(records)} enrolled, {slots - len(records)} allocation slots left")
 
 
-AUDIT_SHOWN_KEYS = ("kind", "note", "reason", "block", "trial", "status", "after_trial", "task", "staff", "corrects_seq")
+AUDIT_SHOWN_KEYS = ("kind", "note", "reason", "operator", "block", "trial", "status", "after_trial", "task", "staff",
+                    "corrects_seq")
 """Data keys `audit` shows in its summary column, in this order (the rest is in audit.jsonl)."""
 
 

@@ -232,12 +232,15 @@ def test_a_started_session_needs_resume_and_a_finished_one_refuses(tmp_path):
     d = init_teleop_study(tmp_path)
     pid = invoke("enroll", d).output.strip().splitlines()[-1]
     r = runner.invoke(app, ["session", str(d), "--participant", pid, "--max-trials", "1"], catch_exceptions=False)
-    assert r.exit_code == 0 and "stopped after 1 trials (--max-trials)" in r.output  # asked for: not an error
+    assert r.exit_code == 0 and "stopped after 1 trial (--max-trials)" in r.output  # asked for: not an error
     with pytest.raises(StudyError, match="continue it with --resume"):
         runner.invoke(app, ["session", str(d), "--participant", pid], catch_exceptions=False)
     assert invoke("session", d, "--participant", pid, "--resume").exit_code == 0
     with pytest.raises(StudyError, match="complete"):
         runner.invoke(app, ["session", str(d), "--participant", pid, "--resume"], catch_exceptions=False)
+    for kind in ("session_start", "session_resume"):  # `audit` names the operator each session ran with
+        r = runner.invoke(app, ["audit", str(d), "--type", kind], env={"COLUMNS": "200"}, catch_exceptions=False)
+        assert "operator=sim" in r.output, r.output
 
 
 def test_a_keyboard_session_prompts_between_trials_records_deviations_and_asks_likert_again(tmp_path, monkeypatch):
