@@ -137,8 +137,28 @@ def run_ablation(root: str | Path, protocol_path: str | Path | None = None, task
         rng = np.random.default_rng(np.random.SeedSequence([study.seed, SEED_DOMAIN_RUN_IDS, e]))
         ids.append(enroll(root, staff=SIM_STAFF, id_rng=rng, simulated=True, experiments=[e])["participant"])
     open_study(root)
-    run_sessions(root, [(pid, False) for pid in ids], jobs=jobs, rerun=rerun)
+    import signal
+    import threading
+
+    main = threading.current_thread() is threading.main_thread()
+    old_term = signal.signal(signal.SIGTERM, _term_stops_sessions) if main else None
+    try:
+        run_sessions(root, [(pid, False) for pid in ids], jobs=jobs, rerun=rerun)
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, old_term)
     return ids
+
+
+def _term_stops_sessions(signum, frame) -> None:
+    """SIGTERM to an ablation's process: passed on to its session processes (`--jobs` > 1; each
+    closes its trial and stops as on Ctrl-C), then raised here as a Ctrl-C. Without it the parent
+    died at once and its session processes were left behind, never ending."""
+    import multiprocessing as mp
+
+    for p in mp.active_children():
+        p.terminate()
+    raise KeyboardInterrupt
 
 
 # ----------------------------------------------------------------------------------------- demo

@@ -10,7 +10,7 @@ from typing import Annotated, Optional
 import typer
 
 from ilsa.exceptions import ConfigError
-from study.cli import app, nonempty_path
+from study.cli import app, interrupted, nonempty_path
 from study.commands.progress import pretrain_with_bar
 
 
@@ -29,6 +29,7 @@ def ablation(
 
     Every variant runs 4 trials per experiment, on the same layout sequence within an experiment."""
     from study.pipeline import run_ablation
+    from study.session import SessionInterrupted
 
     t0 = time.monotonic()
     names = None
@@ -36,8 +37,13 @@ def ablation(
         names = [v.strip() for v in variants.split(",") if v.strip()]
         if not names:
             raise ConfigError(f"--variants {variants!r} names no variant; give e.g. --variants ilsa,C2,static")
-    ids = run_ablation(directory, protocol, task=task, experiments=experiments, jobs=jobs, seed=seed,
-                       base=base, make_base_model=pretrain_with_bar(jobs), variants=names)
+    try:
+        ids = run_ablation(directory, protocol, task=task, experiments=experiments, jobs=jobs, seed=seed,
+                           base=base, make_base_model=pretrain_with_bar(jobs), variants=names)
+    except SessionInterrupted as e:  # Ctrl-C or SIGTERM during the sessions: what was kept, how to go on
+        if e.exit_code == 130:
+            raise interrupted(str(e)) from None
+        raise
     typer.echo(f"ablation done: {len(ids)} experiments in {time.monotonic() - t0:.0f} s; "
                f"analyse with: ilsa-study analyze {directory} --out {directory}/analysis")
 
