@@ -286,7 +286,9 @@ def reproduction_checks(res: StudyResults) -> pd.DataFrame:
         per_trial = {int(t): set(g["variant"]) for t, g in best.groupby("trial")}
         met = bool(per_trial) and all(v == {ILSA} for v in per_trial.values())
         text = "; ".join(f"trial {t}: {', '.join(sorted(v))}" for t, v in per_trial.items()) or "n/a"
-        rows.append(("ablation: ILSA has the lowest mean in every trial from 2 on", task, text, met if per_trial else None))
+        ran_ilsa = bool((late["variant"] == ILSA).any())  # an ablation of other variants only cannot tell
+        rows.append(("ablation: ILSA has the lowest mean in every trial from 2 on", task, text,
+                     met if per_trial and ran_ilsa else None))
     return pd.DataFrame(rows, columns=["check", "task", "value", "met"])
 
 

@@ -100,3 +100,13 @@ def test_key_findings_show_the_papers_values_beside_the_computed_ones(results):
     assert kf.loc[("ILSA mean, trial 1", "cereal", "s"), "study"] == "102.0"
     assert kf.loc[("ablation: ILSA mean, last trial", "cereal", "s"), "study"] == "37.0"
     assert kf.loc[("Likert items where ILSA > teleop, p < 0.05", "pill", ""), "study"].startswith("none")  # n = 3: p >= 0.25
+
+
+def test_the_ablation_check_is_undecided_when_ilsa_was_not_run():
+    """An ablation of other variants only (`--variants C2,static`) cannot say whether ILSA is the
+    fastest: the check is left empty, not 'not met'."""
+    rows = [_row("PR", "ablation", "static" if v == "static" else "ilsa", "cereal", k, t + e, "ablation", v, e)
+            for e in (1, 2) for v, t in (("C2", 50.0), ("static", 55.0)) for k in (1, 2)]
+    res = compute_results(trials_frame(rows), likert_frame([]))
+    met = res.checks.set_index(["check", "task"])["met"]
+    assert met.loc[("ablation: ILSA has the lowest mean in every trial from 2 on", "cereal")] is None
