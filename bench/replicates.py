@@ -53,12 +53,14 @@ def check_files(out: Path, needed: dict[str, tuple[str, ...]]) -> None:
 
 
 def label(path: Path, out: Path) -> str:
-    """The folder's name and the study's seed (study.json next to or above the analysis)."""
+    """The study folder's name and the study's seed (study.json next to or above the analysis):
+    given an analysis directory itself, the name of the study above it, not of `analysis/`."""
     for cand in (path / "study.json", out.parent / "study.json"):
         try:
-            return f"{path.name} (seed {json.loads(cand.read_text())['seed']})"
+            seed = json.loads(cand.read_text())["seed"]
         except (OSError, ValueError, KeyError, TypeError):
             continue
+        return f"{cand.parent.resolve().name} (seed {seed})"
     return path.name
 
 
@@ -108,10 +110,13 @@ def ablation_table(outs: dict[str, Path]) -> pd.DataFrame:
         for (task, trial), g in s[s["trial"] >= 2].groupby(["task", "trial"]):
             g = g.sort_values("mean").reset_index(drop=True)
             hit = g.index[g["variant"] == "ilsa"]
+            ilsa = float(g.loc[hit[0], "mean"]) if len(hit) else None
+            best = g.loc[g["mean"] == g.loc[0, "mean"], "variant"]  # a tie names every variant in it
             rows.append({"study": name, "task": task, "trial": int(trial),
-                         "ilsa mean [s]": round(float(g.loc[hit[0], "mean"]), 1) if len(hit) else None,
-                         "ilsa rank": f"{int(hit[0]) + 1} of {len(g)}" if len(hit) else "n/a",
-                         "fastest": f"{g.loc[0, 'variant']} ({g.loc[0, 'mean']:.1f} s)"})
+                         "ilsa mean [s]": round(ilsa, 1) if ilsa is not None else None,
+                         # as `analyze` ranks (method "min"): tied variants share the best rank
+                         "ilsa rank": f"{int((g['mean'] < ilsa).sum()) + 1} of {len(g)}" if ilsa is not None else "n/a",
+                         "fastest": f"{', '.join(best)} ({g.loc[0, 'mean']:.1f} s)"})
     return pd.DataFrame(rows)
 
 

@@ -95,3 +95,21 @@ def test_main_prints_the_tables_and_refuses_a_folder_without_an_analysis(studies
         assert e.value.code == 2 and buf.getvalue() == ""
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and words in err[0], err
+
+
+def test_tied_variants_share_the_rank_and_are_all_named_fastest(tmp_path):
+    """As `analyze` ranks them: ilsa tied with C2 for the lowest mean is rank 1, not 1 or 2 by name."""
+    mod = _module()
+    out = tmp_path / "analysis"
+    out.mkdir()
+    rows = [("cereal", v, k, m) for k in (1, 2) for v, m in (("C2", 40.0), ("A", 40.0), ("ilsa", 40.0), ("static", 45.0))]
+    pd.DataFrame(rows, columns=["task", "variant", "trial", "mean"]).to_csv(out / "summary_ablation.csv", index=False)
+    table = mod.ablation_table({"x": out})
+    assert list(table["ilsa rank"]) == ["1 of 4"]
+    assert sorted(table["fastest"].iloc[0].removesuffix(" (40.0 s)").split(", ")) == ["A", "C2", "ilsa"]
+
+
+def test_an_analysis_directory_given_itself_is_labelled_with_its_study(studies):
+    mod = _module()
+    labels = [mod.label(d / "analysis", d / "analysis") for d in studies]
+    assert labels == [f"{d.name} (seed {1000 + s})" for d, s in zip(studies, (5, 6))]
