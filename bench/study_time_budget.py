@@ -77,19 +77,30 @@ def budget(study: str | Path, tasks: list[str], conditions: list[str], trials: l
     return secs, n
 
 
+def trial_numbers(text: str) -> list[int]:
+    """`--trials 1,4` as [1, 4]; anything but comma-separated trial numbers >= 1 is a usage error."""
+    try:
+        trials = [int(k) for k in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: give comma-separated trial numbers, e.g. 1,4") from None
+    if any(k < 1 for k in trials):
+        raise argparse.ArgumentTypeError(f"{text!r}: trial numbers start at 1")
+    return trials
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("study")
     ap.add_argument("--tasks", default="cereal,pill")
     ap.add_argument("--conditions", default="static,ilsa")
-    ap.add_argument("--trials", default="1,4")
+    ap.add_argument("--trials", type=trial_numbers, default="1,4", help="trial numbers, comma-separated")
     ap.add_argument("--near", type=float, default=0.06, help="[m] distance to the phase target counted as 'target'")
     ap.add_argument("--summary", action="store_true", help="one row per task, condition and trial")
     args = ap.parse_args()
     if not (Path(args.study) / "study.json").is_file():
         raise SystemExit(f"error: {args.study!r} is not a study directory (no study.json)")
     secs, n = budget(args.study, args.tasks.split(","), args.conditions.split(","),
-                     [int(k) for k in args.trials.split(",")], args.near)
+                     args.trials, args.near)
     if not n:
         raise SystemExit(f"error: no trials of tasks {args.tasks} under conditions {args.conditions} in {args.study}")
     if args.summary:
