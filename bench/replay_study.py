@@ -17,7 +17,7 @@ To compare a change with the code before it, replay once under the old tree and 
     git worktree add /tmp/base HEAD && PYTHONPATH=/tmp/base python bench/replay_study.py D --json base.json
     python bench/replay_study.py D --json new.json --against base.json
 
-Prints per task, condition and trial the mean completion time, the % change trial 1 -> 4 and, with
+Prints per task, condition and trial the mean completion time, the % change from trial 1 to the last and, with
 `--against`, the paired difference per trial over all trials (mean, median, Wilcoxon signed-rank p)
 and the slowest trial of each run. Only trials of the simulated participant can be replayed.
 """
@@ -98,9 +98,10 @@ def report(rows: list[dict], base: list[dict] | None) -> None:
         g = [r for r in rows if (r["task"], r["condition"], r["variant"]) == (task, cond, variant)]
         trials = sorted({r["trial"] for r in g})
         mean = {k: float(np.mean([r["completion_time_s"] for r in g if r["trial"] == k])) for k in trials}
-        change = f"{100 * (mean[4] / mean[1] - 1):+.1f} %" if {1, 4} <= set(mean) else ""
+        last = trials[-1]  # the protocol's last trial (the paper's 4)
+        change = f"{100 * (mean[last] / mean[1] - 1):+.1f} %" if 1 in mean and last > 1 else ""
         label = cond if cond != "ilsa" or not variant or variant == "ilsa" else f"{cond}/{variant}"
-        line = f"{task:7s} {label:10s} " + " ".join(f"{mean[k]:6.1f}" for k in trials) + f"  t1->t4 {change}"
+        line = f"{task:7s} {label:10s} " + " ".join(f"{mean[k]:6.1f}" for k in trials) + f"  t1->t{last} {change}"
         line += f"  slowest {max(r['completion_time_s'] for r in g):.1f} s"
         pairs = [(r["completion_time_s"], old[_key(r)]) for r in g if _key(r) in old]
         if pairs:
