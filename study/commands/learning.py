@@ -45,7 +45,7 @@ def pretrain(
 ) -> None:
     """Pretrain the ILSA action model on kinematic trajectories and write a checkpoint."""
     from ilsa.checkpoint import save_checkpoint
-    from ilsa.exceptions import ConfigError
+    from ilsa.exceptions import ConfigError, DataError
     from ilsa.kinematic import TrajectorySet, generate_kinematic
     from ilsa.model import get_model_config
     from ilsa.tasks import get_task
@@ -66,6 +66,8 @@ def pretrain(
             raise ConfigError(f"--steps/--epochs must give >= 1 gradient step; got {steps}")
         tcfg = replace(tcfg, pretrain_steps=steps, warmup_steps=min(tcfg.warmup_steps, steps // 2))
     trajs = TrajectorySet.load(data) if data is not None else generate_kinematic(spec, seed=seed)
+    if trajs.task != task:  # before the progress bar: the refusal is the only line on stderr
+        raise DataError(f"--data {data}: the trajectories are for task {trajs.task!r}, not {task!r}")
     if save_data is not None:
         trajs.save(save_data)
     console = Console(stderr=True)
