@@ -107,7 +107,8 @@ def run_ablation(root: str | Path, protocol_path: str | Path | None = None, task
     `task`, `experiments` and `variants` replace the protocol's (None keeps them); the changed
     protocol is validated like any other (an unknown variant is one line listing the valid ones).
 
-    Every variant of the protocol runs 4 trials per experiment on the experiment's layout sequence
+    Every variant of the protocol runs `tasks.trials_per_block` trials (the paper: 4) per experiment on the
+    experiment's layout sequence
     (shared by all variants), in a seeded interleaved order, with the same simulated researcher
     (drawn from the study seed). Experiments are independent sessions, `jobs` at a time; the data
     do not depend on `jobs`.
@@ -137,28 +138,8 @@ def run_ablation(root: str | Path, protocol_path: str | Path | None = None, task
         rng = np.random.default_rng(np.random.SeedSequence([study.seed, SEED_DOMAIN_RUN_IDS, e]))
         ids.append(enroll(root, staff=SIM_STAFF, id_rng=rng, simulated=True, experiments=[e])["participant"])
     open_study(root)
-    import signal
-    import threading
-
-    main = threading.current_thread() is threading.main_thread()
-    old_term = signal.signal(signal.SIGTERM, _term_stops_sessions) if main else None
-    try:
-        run_sessions(root, [(pid, False) for pid in ids], jobs=jobs, rerun=rerun)
-    finally:
-        if main:
-            signal.signal(signal.SIGTERM, old_term)
+    run_sessions(root, [(pid, False) for pid in ids], jobs=jobs, rerun=rerun)
     return ids
-
-
-def _term_stops_sessions(signum, frame) -> None:
-    """SIGTERM to an ablation's process: passed on to its session processes (`--jobs` > 1; each
-    closes its trial and stops as on Ctrl-C), then raised here as a Ctrl-C. Without it the parent
-    died at once and its session processes were left behind, never ending."""
-    import multiprocessing as mp
-
-    for p in mp.active_children():
-        p.terminate()
-    raise KeyboardInterrupt
 
 
 # ----------------------------------------------------------------------------------------- demo

@@ -9,6 +9,8 @@ and the enrolment index); each session's randomness comes from the participant's
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
+import threading
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -102,6 +104,8 @@ def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, 
         ctx = mp.get_context("spawn")
         ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
         futures = [(pid, ex.submit(_run_one, str(root), pid, resume, rerun)) for pid, resume in todo]
+        main = threading.current_thread() is threading.main_thread()
+        old_term = signal.signal(signal.SIGTERM, _term_stops_sessions) if main else None
         try:
             for pid, f in futures:
                 try:
@@ -114,7 +118,20 @@ def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, 
             stopped += [pid for pid, f in futures if pid not in stopped and (f.cancelled() or f.exception() is not None)]
         finally:
             ex.shutdown(wait=True, cancel_futures=True)
+            if main:
+                signal.signal(signal.SIGTERM, old_term)
     if stopped:
         raise SessionInterrupted(f"{len(stopped)} of {len(todo)} sessions did not finish "
                                  f"({', '.join(sorted(set(stopped)))}); finish them with "
                                  f"`ilsa-study simulate {root} --participants 0 --jobs {jobs}`")
+
+
+def _term_stops_sessions(signum, frame) -> None:
+    """SIGTERM to the process running sessions in parallel (`simulate`, `ablation`, `demo` with
+    --jobs > 1): passed on to the session processes (each closes its trial and stops as on Ctrl-C),
+    then raised here as a Ctrl-C. Without it the parent died at once and its session processes were
+    left behind, never ending."""
+    for p in mp.active_children():
+        p.terminate()
+    raise KeyboardInterrupt
+

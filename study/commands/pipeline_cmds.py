@@ -27,7 +27,8 @@ def ablation(
 ) -> None:
     """The ablation study of paper §IV-B in simulation, with one simulated researcher.
 
-    Every variant runs 4 trials per experiment, on the same layout sequence within an experiment."""
+    Every variant runs the protocol's trials per block (the paper: 4) in each experiment, on the same
+    layout sequence within an experiment."""
     from study.pipeline import run_ablation
     from study.session import SessionInterrupted
 

@@ -73,3 +73,34 @@ def test_in_parallel_the_sessions_with_updates_start_first_and_the_data_do_not_d
         return sorted(zip(t["participant"], t["condition"], t["trial"], t["completion_time_s"], t["model_hash"].fillna("")))
 
     assert times(runs[1][3]) == times(runs[2][3])
+
+
+def test_sigterm_to_a_parallel_simulate_stops_its_sessions_too_and_participants_0_finishes(tmp_path):
+    # `kill PID` or `timeout` signals the parent alone: it died at once and left its --jobs session
+    # processes running, never ending
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from study.logs.mcap_log import iter_trial_logs, read_trial
+    from tests.study.test_pretraining import all_gone, children_of
+
+    d = init_teleop_study(tmp_path, timeout=30.0)
+    cli = [sys.executable, "-m", "study.cli", "simulate", str(d)]
+    proc = subprocess.Popen(cli + ["--participants", "2", "--jobs", "2"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not list(d.glob("participants/*/trials/**/*.mcap")) and time.monotonic() < deadline:
+        time.sleep(0.2)  # the sessions have begun once a trial log exists
+    assert proc.poll() is None, proc.communicate()
+    kids = children_of(proc.pid)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert err.strip().splitlines()[-1].startswith("interrupted: ") and "--participants 0" in err, err
+    assert all_gone(kids, within_s=30)  # no session process outlives the simulate's
+    r = subprocess.run(cli + ["--participants", "0", "--jobs", "2"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    logs = [read_trial(p) for p in iter_trial_logs(d)]
+    assert len({log.metadata["participant"] for log in logs}) == 2 and all(log.summary for log in logs)
