@@ -107,10 +107,9 @@ def run_ablation(root: str | Path, protocol_path: str | Path | None = None, task
     `task`, `experiments` and `variants` replace the protocol's (None keeps them); the changed
     protocol is validated like any other (an unknown variant is one line listing the valid ones).
 
-    Every variant of the protocol runs `tasks.trials_per_block` trials (the paper: 4) per experiment on the
-    experiment's layout sequence
-    (shared by all variants), in a seeded interleaved order, with the same simulated researcher
-    (drawn from the study seed). Experiments are independent sessions, `jobs` at a time; the data
+    Every variant of the protocol runs `tasks.trials_per_block` trials (the paper: 4) per experiment
+    on the experiment's layout sequence (shared by all variants), in a seeded interleaved order,
+    with the same simulated researcher (drawn from the study seed). Experiments are independent sessions, `jobs` at a time; the data
     do not depend on `jobs`.
     """
     from study.management import enroll, open_study
