@@ -102,7 +102,8 @@ def main() -> None:
     secs, n = budget(args.study, args.tasks.split(","), args.conditions.split(","),
                      args.trials, args.near)
     if not n:
-        raise SystemExit(f"error: no trials of tasks {args.tasks} under conditions {args.conditions} in {args.study}")
+        raise SystemExit(f"error: no user-study trials of tasks {args.tasks} under conditions {args.conditions} in "
+                         f"{args.study} (ablation trials are not counted)")
     if args.summary:
         print("| task | condition | trial | n | time | " + " | ".join(MODES) + " | "
               + " | ".join(f"paused {r}" for r in REGIONS) + " |")
