@@ -72,7 +72,7 @@ class TasksSection(_Model):
             if n not in TASKS:
                 raise ValueError(f"unknown task {n!r}; allowed: {', '.join(TASKS.names())}")
         if len(set(v)) != len(v):
-            raise ValueError(f"tasks repeat: {v}")
+            raise ValueError(f"tasks repeat: {_repeats(v)}; each task may be run once")
         return v
 
 
@@ -88,7 +88,7 @@ class GroupSection(_Model):
             if n not in CONDITIONS:
                 raise ValueError(f"unknown condition {n!r}; allowed: {', '.join(CONDITIONS.names())}")
         if len(set(v)) != len(v):
-            raise ValueError(f"conditions repeat: {v}")
+            raise ValueError(f"conditions repeat: {_repeats(v)}; each condition may be listed once")
         return v
 
 
@@ -292,7 +292,7 @@ class AblationSection(_Model):
             if n not in allowed:
                 raise ValueError(f"unknown variant {n!r}; allowed: {', '.join(allowed)}")
         if len(set(v)) != len(v):
-            raise ValueError(f"variants repeat: {v}")
+            raise ValueError(f"variants repeat: {_repeats(v)}; each variant may be listed once")
         return v
 
 

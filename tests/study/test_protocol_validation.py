@@ -139,3 +139,23 @@ def test_a_questionnaire_after_the_last_trial_names_both_keys_and_the_allowed_ra
                    "(tasks.trials_per_block 1); allowed: 1..1 (set after_trial with trials_per_block)")
     load_protocol(_derive(tmp_path, "user_study.toml", ("trials_per_block = 4 ", "trials_per_block = 2 "),
                           ("after_trial = 4 ", "after_trial = 2 ")))
+
+
+@pytest.mark.parametrize(("shipped", "old", "new", "line"), [
+    ("user_study.toml", 'names = ["cereal", "pill"]', 'names = ["cereal", "pill", "cereal"]',
+     "key 'tasks.names': tasks repeat: 'cereal'; each task may be run once (got ['cereal', 'pill', 'cereal'])"),
+    ("user_study.toml", 'conditions = ["ilsa", "teleop"]', 'conditions = ["ilsa", "teleop", "ilsa"]',
+     "key 'groups.G1.conditions': conditions repeat: 'ilsa'; each condition may be listed once"),
+])
+def test_a_repeated_name_is_named_once_with_the_rule(tmp_path, shipped, old, new, line):
+    # it read "variants repeat: ['ilsa', 'ilsa', 'C2'] (got ['ilsa', 'ilsa', 'C2'])": the list twice
+    assert line in _refused(_derive(tmp_path, shipped, (old, new)), "repeat")
+
+
+def test_a_repeated_ablation_variant_is_named_once_with_the_rule(tmp_path):
+    text = (ROOT / "protocols" / "ablation.toml").read_text()
+    start = text.index("variants = [")
+    end = text.index("]", start) + 1
+    p = tmp_path / "ablation.toml"
+    p.write_text(text[:start] + 'variants = ["ilsa", "C2", "ilsa"]' + text[end:])
+    assert "variants repeat: 'ilsa'; each variant may be listed once" in _refused(p, "repeat")
