@@ -10,32 +10,6 @@ from pathlib import Path
 
 import pytest
 
-TELEOP_ONLY = """
-[study]
-kind = "user_study"
-name = "teleop only"
-[seeds]
-study = 4
-[tasks]
-names = ["cereal"]
-trials_per_block = 2
-timeout_s = 2.0
-[groups.G1]
-conditions = ["teleop"]
-[allocation]
-block_size = 1
-slots = 4
-[questionnaire]
-after_trial = 2
-[model]
-config = "test"
-train_config = "test"
-[pretrain]
-steps = 4
-n_trajectories = 3
-[logging]
-rerun = false
-"""
 CLI = [sys.executable, "-c", "from study.cli import main; main()"]
 
 
@@ -45,29 +19,13 @@ def headless(monkeypatch):
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
 
 
-@pytest.fixture(scope="module")
-def tiny_study(tmp_path_factory) -> Path:
-    """A tiny teleoperation-only study, made once; each test copies it."""
-    from typer.testing import CliRunner
-
-    from study.cli import app
-
-    tmp = tmp_path_factory.mktemp("liveview")
-    p = tmp / "p.toml"
-    p.write_text(TELEOP_ONLY)
-    r = CliRunner().invoke(app, ["init", str(tmp / "s"), "--protocol", str(p)], catch_exceptions=False)
-    assert r.exit_code == 0, r.output
-    return tmp / "s"
-
-
 @pytest.fixture
-def study_and_pid(tiny_study, tmp_path) -> tuple[Path, str]:
-    import shutil
-
+def study_and_pid(tmp_path) -> tuple[Path, str]:
+    """A tiny teleoperation-only study (2 trials of 2 s) and one enrolled participant."""
     from study.management import enroll
+    from tests.study.test_commands import init_teleop_study
 
-    d = tmp_path / "s"
-    shutil.copytree(tiny_study, d)
+    d = init_teleop_study(tmp_path, timeout=2.0)
     return d, enroll(d, "AB")["participant"]
 
 
