@@ -14,6 +14,7 @@ import pytest
 from study.logs.mcap_log import iter_trial_logs, read_trial
 from tests.study.test_pipeline import TINY_ABLATION
 from tests.study.test_pretraining import all_gone, children_of
+from tests.study.test_resume import _wait_for
 
 
 def _start_ablation(tmp_path: Path, study: Path, jobs: int) -> subprocess.Popen:
@@ -22,10 +23,7 @@ def _start_ablation(tmp_path: Path, study: Path, jobs: int) -> subprocess.Popen:
     proc = subprocess.Popen([sys.executable, "-m", "study.cli", "ablation", str(study), "--protocol", str(proto),
                              "--task", "cereal", "--experiments", "2", "--variants", "ilsa,static",
                              "--jobs", str(jobs)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while not list(study.glob("participants/*/trials/**/*.mcap")) and time.monotonic() < deadline:
-        time.sleep(0.2)  # the sessions have begun once a trial log exists
-    assert proc.poll() is None, proc.communicate()
+    _wait_for(lambda: any(study.glob("participants/*/trials/**/*.mcap")), 120, proc)  # the sessions have begun
     time.sleep(0.5)
     return proc
 

@@ -81,19 +81,16 @@ def test_sigterm_to_a_parallel_simulate_stops_its_sessions_too_and_participants_
     import signal
     import subprocess
     import sys
-    import time
 
     from study.logs.mcap_log import iter_trial_logs, read_trial
     from tests.study.test_pretraining import all_gone, children_of
+    from tests.study.test_resume import _wait_for
 
     d = init_teleop_study(tmp_path, timeout=30.0)
     cli = [sys.executable, "-m", "study.cli", "simulate", str(d)]
     proc = subprocess.Popen(cli + ["--participants", "2", "--jobs", "2"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while not list(d.glob("participants/*/trials/**/*.mcap")) and time.monotonic() < deadline:
-        time.sleep(0.2)  # the sessions have begun once a trial log exists
-    assert proc.poll() is None, proc.communicate()
+    _wait_for(lambda: any(d.glob("participants/*/trials/**/*.mcap")), 120, proc)  # the sessions have begun
     kids = children_of(proc.pid)
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
