@@ -109,8 +109,8 @@ def run_ablation(root: str | Path, protocol_path: str | Path | None = None, task
 
     Every variant of the protocol runs `tasks.trials_per_block` trials (the paper: 4) per experiment
     on the experiment's layout sequence (shared by all variants), in a seeded interleaved order,
-    with the same simulated researcher (drawn from the study seed). Experiments are independent sessions, `jobs` at a time; the data
-    do not depend on `jobs`.
+    with the same simulated researcher (drawn from the study seed). Experiments are independent
+    sessions, `jobs` at a time; the data do not depend on `jobs`.
     """
     from study.management import enroll, open_study
     from study.simulate import run_sessions
