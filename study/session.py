@@ -732,7 +732,9 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
             try:
                 v.close()
             except Exception as e:  # noqa: BLE001 - a viewer closed by hand must not cost the trial
-                con.print(f"[yellow]live view: {e}[/]", markup=True, highlight=False)
+                from rich.markup import escape
+
+                con.print(f"[yellow]live view: {escape(str(e))}[/]", highlight=False)
     end_line = getattr(operator, "end_status_line", None)
     if end_line is not None:  # the keyboard's live status line ends before the trial's summary
         end_line()
