@@ -22,7 +22,8 @@ Resume: the first trial not completed runs again, unless its log was finished an
 (`trial_end` with its SHA-256) before the state save was lost: then it counts as completed
 (`trial_recovered`). A partial log left by a kill is renamed
 `trial<k>.aborted<n>.mcap` (kept, hashed, audited as `trial_aborted`); an update that did not
-finish is redone from the logs; the model is the checkpoint of the last completed update.
+finish is redone from the logs; the model is the checkpoint of the last completed update. A
+questionnaire keeps every answer as it is given; a resumed one asks only the items not yet answered.
 """
 
 from __future__ import annotations
@@ -214,8 +215,11 @@ LikertSource = Callable[[str, str], str]
 """ask(item, prompt) -> the raw answer typed by the participant."""
 
 
-def ask_likert_terminal(items: list[str], ask: LikertSource, tell: Callable[[str], None]) -> dict[str, int]:
-    """Ask every item until a valid answer (1..7) is given; invalid answers are re-asked."""
+def ask_likert_terminal(items: list[str], ask: LikertSource, tell: Callable[[str], None],
+                        on_answer: Callable[[str, int], None] | None = None) -> dict[str, int]:
+    """Ask every item until a valid answer (1..7) is given; invalid answers are re-asked. Each
+    valid answer goes to `on_answer(item, value)` as soon as it is given (so that it is recorded
+    before the next item is asked)."""
     out: dict[str, int] = {}
     for item in items:
         while True:
@@ -225,6 +229,8 @@ def ask_likert_terminal(items: list[str], ask: LikertSource, tell: Callable[[str
                 break
             except ConfigError as e:
                 tell(f"{e}; please answer again")
+        if on_answer is not None:
+            on_answer(item, out[item])
     return out
 
 
@@ -836,6 +842,11 @@ def _update_model(study: Any, state: dict, bi: int, k: int, kinematic: dict, con
 
 
 def _questionnaire(study: Any, state: dict, bi: int, operator: Any, opts: SessionOptions, con: _Console) -> None:
+    """Ask (or, for the simulated participant, answer) the block's Likert items into its
+    questionnaire log. A person's answers are written and flushed one by one as they are given; a
+    questionnaire interrupted part-way keeps them: its file is set aside (renamed
+    `<condition>-<task>.aborted<n>.mcap.partial`, hashed into the manifest), its valid answers are
+    carried into the new file with their original times, and only the other items are asked."""
     from ilsa.operators.simulated import Experience
 
     paths, protocol, audit = study.paths, study.protocol, study.audit
@@ -843,33 +854,87 @@ def _questionnaire(study: Any, state: dict, bi: int, operator: Any, opts: Sessio
     pid = state["participant"]
     items = list(protocol.questionnaire.items)
     simulated = getattr(operator, "kind", "") == "simulated"
-    if simulated:
-        trials = _block_trials(study, state, block, block["trials"])
-        rng = np.random.default_rng(np.random.SeedSequence([state["seed"], 31, bi]))
-        answers_all = operator.answer_likert(Experience.from_results(block["condition"], trials), rng)
-        answers = {i: answers_all[i] for i in items}
-    else:
-        try:
-            operator.close()  # the terminal back to line mode for the answers
-        except Exception:  # noqa: BLE001
-            pass
-        con.print(f"[bold]Questionnaire[/] ({block['key']}): answer 1..7")
-        answers = ask_likert_terminal(items, opts.likert_ask or _input_ask, lambda m: con.print(f"[red]{m}[/]"))
+    condition = block["variant"] if block["experiment"] is not None else block["condition"]
     qpath = paths.questionnaire(pid, block["dir_name"] if block["experiment"] is None
                                 else f"exp{block['experiment']}-{block['dir_name']}", block["task"])
-    if qpath.exists():  # an interrupted earlier attempt
-        os.replace(qpath, qpath.with_name(qpath.stem + f".aborted{int(time.time())}.mcap.partial"))
+    kept, aborted_rel = _set_aside_questionnaire(study, state, block, qpath, items, condition, simulated)
     ql = QuestionnaireLogger(qpath, compression=protocol.logging.compression)
-    now = utc_now()
-    for item in items:
-        ql.answer(pid, state["group"], block["variant"] if block["experiment"] is not None else block["condition"],
-                  block["task"], item, answers[item], simulated, LIKERT_PROMPTS.get(item, ""), now)
+
+    def record(item: str, value: int, when: str) -> None:
+        ql.answer(pid, state["group"], condition, block["task"], item, value, simulated,
+                  LIKERT_PROMPTS.get(item, ""), when)
+
+    try:
+        for item in items:  # the kept answers first, in the protocol's order, as first given
+            if item in kept:
+                record(item, *kept[item])
+        if simulated:
+            trials = _block_trials(study, state, block, block["trials"])
+            rng = np.random.default_rng(np.random.SeedSequence([state["seed"], 31, bi]))
+            answers_all = operator.answer_likert(Experience.from_results(block["condition"], trials), rng)
+            now = utc_now()
+            for item in items:
+                record(item, answers_all[item], now)
+            answers = {i: answers_all[i] for i in items}
+        else:
+            try:
+                operator.close()  # the terminal back to line mode for the answers
+            except Exception:  # noqa: BLE001
+                pass
+            remaining = [i for i in items if i not in kept]
+            con.print(f"[bold]Questionnaire[/] ({block['key']}): answer 1..7")
+            if kept:
+                con.print(f"{len(kept)} answer{'' if len(kept) == 1 else 's'} kept from the interrupted "
+                          f"questionnaire ({', '.join(i for i in items if i in kept)}); "
+                          f"{len(remaining)} to go")
+            new = ask_likert_terminal(remaining, opts.likert_ask or _input_ask, lambda m: con.print(f"[red]{m}[/]"),
+                                      on_answer=lambda item, value: record(item, value, utc_now()))
+            answers = {i: (kept[i][0] if i in kept else new[i]) for i in items}
+    except BaseException:
+        ql.close_unfinished()  # the answers given so far stay in the file (no footer: cut, not finished)
+        raise
     ql.finish()
     entry = add_file(paths, qpath, "questionnaire", audit)
-    audit.append(EventType.QUESTIONNAIRE, {"participant": pid, "block": block["key"], "answers": answers,
-                                           "simulated": simulated, "sha256": entry["sha256"]})
+    data: dict[str, Any] = {"participant": pid, "block": block["key"], "answers": answers,
+                            "simulated": simulated, "sha256": entry["sha256"]}
+    if kept:
+        data["kept_from"] = {"path": aborted_rel, "items": [i for i in items if i in kept]}
+    audit.append(EventType.QUESTIONNAIRE, data)
     block["questionnaire_done"] = True
     save_state(paths, state)
+
+
+def _set_aside_questionnaire(study: Any, state: dict, block: dict, qpath: Path, items: list[str], condition: str,
+                             simulated: bool) -> tuple[dict[str, tuple[int, str]], str | None]:
+    """An earlier, interrupted attempt's questionnaire file: renamed aside and hashed into the
+    manifest (kept for the record). Returns its answers that the new attempt keeps (item ->
+    (response, answered_utc): this participant, block and kind of operator, a protocol item, a
+    valid response, the first answer per item) and the renamed file's study-relative path."""
+    if not qpath.exists():
+        return {}, None
+    from study.logs.mcap_log import read_questionnaire_log
+
+    try:
+        found, _cut = read_questionnaire_log(qpath)
+    except (DataError, OSError):  # unreadable: set aside all the same, nothing kept
+        found = []
+    n = 1
+    while (dst := qpath.with_name(f"{qpath.stem}.aborted{n}.mcap.partial")).exists():
+        n += 1
+    os.replace(qpath, dst)
+    entry = add_file(study.paths, dst, "questionnaire_aborted", study.audit)
+    kept: dict[str, tuple[int, str]] = {}
+    for a in found:
+        if (a["participant"] != state["participant"] or a["condition"] != condition or a["task"] != block["task"]
+                or bool(a["simulated"]) != simulated or a["item"] not in items or a["item"] in kept):
+            continue
+        try:
+            kept[a["item"]] = (parse_likert(a["item"], str(a["response"])), a["answered_utc"] or utc_now())
+        except ConfigError:
+            continue
+    if simulated:  # the simulated participant answers again from the same seed: nothing to keep
+        kept = {}
+    return kept, entry["path"]
 
 
 def _jsonable(obj: Any) -> Any:

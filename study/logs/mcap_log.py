@@ -555,10 +555,15 @@ class QuestionnaireLogger:
                               response=int(response), simulated=bool(simulated), prompt=prompt,
                               answered_utc=answered_utc)
         self._mc.write("/questionnaire", msg, time.time_ns())
-        self._mc.flush()
+        self._mc.flush(fsync=True)  # an answer given is an answer kept, whatever stops the session next
 
     def finish(self) -> Path:
         self._mc.finish()
+        return self.path
+
+    def close_unfinished(self) -> Path:
+        """Close the file without a footer: an interrupted questionnaire, its answers so far kept."""
+        self._mc.close_unfinished()
         return self.path
 
 

@@ -40,6 +40,24 @@ rerun = {rerun}
 runner = CliRunner()
 
 
+class StillKeyboard:
+    """A keyboard-kind operator that never pushes (each teleoperation trial runs to its time-out):
+    for tests of what a human operator's session does around the trials."""
+
+    kind = "keyboard"
+
+    def reset(self, task, layout, condition, control_dt, rng=None):
+        pass
+
+    def act(self, obs, events, last):
+        from ilsa.operators.base import UserInput
+
+        return UserInput()
+
+    def close(self):
+        pass
+
+
 def teleop_protocol(tmp: Path, timeout: float = 4.0, rerun: bool = False) -> Path:
     p = tmp / "teleop.toml"
     p.write_text(TELEOP_ONLY.format(timeout=timeout, rerun=str(rerun).lower()))

@@ -7,14 +7,13 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from ilsa.exceptions import DataError, StudyError
 from study.cli import app
 
-from .test_commands import TELEOP_ONLY, init_teleop_study
+from .test_commands import TELEOP_ONLY, StillKeyboard, init_teleop_study
 
 runner = CliRunner()
 WIDE = {"COLUMNS": "250"}  # rich's table at full width, so cells are not wrapped
@@ -153,27 +152,14 @@ TWO_TASKS = TELEOP_ONLY.replace('names = ["cereal"]', 'names = ["cereal", "pill"
 def test_status_shows_a_pending_questionnaire_as_next(tmp_path, monkeypatch):
     """Ctrl-C during a block's questionnaire: the resumed session asks it first, so status says so
     (not the next block's trial 1)."""
-    from ilsa.operators.base import UserInput
     from study import session as sess
-
-    class Scripted:
-        kind = "keyboard"
-
-        def reset(self, task, layout, condition, control_dt, rng=None):
-            pass
-
-        def act(self, obs, events, last):
-            return UserInput(translation=np.zeros(3))
-
-        def close(self):
-            pass
 
     def ctrl_c(item, prompt):  # the session stopped in the questionnaire (as on EOF at the prompt; a
         # KeyboardInterrupt leaves the same state file, but is not used here so that this test does
         # not depend on run_session's Ctrl-C handler)
         raise sess.SessionInterrupted("stopped in the questionnaire")
 
-    monkeypatch.setattr(sess, "make_operator", lambda kind, seed: Scripted())
+    monkeypatch.setattr(sess, "make_operator", lambda kind, seed: StillKeyboard())
     proto = tmp_path / "two.toml"
     proto.write_text(TWO_TASKS.format(timeout=1.0, rerun="false"))
     fake = tmp_path / "fake.pt"
