@@ -209,6 +209,9 @@ def audit(
         summary = "; ".join(f"{k}={data[k]}" for k in AUDIT_SHOWN_KEYS if data.get(k) not in (None, ""))
         if e["type"] == EventType.CORRECTION.value:
             summary += f"; changes={data.get('changes')}"
+        kept = data.get("kept_from")
+        if e["type"] == EventType.QUESTIONNAIRE.value and isinstance(kept, dict):
+            summary += f"; kept {len(kept.get('items') or [])} answer(s) from {kept.get('path')}"
         shown = summary.encode("unicode_escape").decode("ascii") if any(ord(c) < 32 for c in summary) else summary
         table.add_row(str(e["seq"]), str(e.get("time_utc", ""))[:19], e["type"], ", ".join(_concerns(e, trail)) or "-",
                       escape(shown[:300] + ("..." if len(shown) > 300 else "")))

@@ -77,6 +77,8 @@ def test_answers_given_before_an_interruption_are_kept_and_not_asked_again(study
     assert q["data"]["answers"] == {i: int(FIRST.get(i, "4")) for i in LIKERT_ITEMS}
     r = invoke("verify", d)
     assert r.exit_code == 0, r.output
+    r = invoke("audit", d, "--type", "questionnaire")
+    assert r.exit_code == 0 and f"kept 3 answer(s) from participants/{pid}/questionnaires/{aside.name}" in r.output
     r = invoke("analyze", d, "--out", d / "analysis")
     assert r.exit_code == 0, r.output
     likert = (d / "analysis" / "likert.csv").read_text().splitlines()
