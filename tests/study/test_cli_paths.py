@@ -76,11 +76,22 @@ def test_pretrain_checks_out_before_training(tmp_path, monkeypatch, capsys, no_t
     assert code == 2 and f"--save-data {out}" in one_line_error(err)
 
 
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc (a folder no user, root included, may add files to)")
+def test_pretrain_refuses_a_folder_that_refuses_files_even_to_root(tmp_path, monkeypatch, capsys, no_training):
+    out = Path("/proc") / "ilsa-m.pt"  # os.access says yes to root here; only a try tells
+    code, _, err = run_cli(monkeypatch, capsys, *PRETRAIN, "--out", out)
+    assert code == 2
+    line = one_line_error(err)
+    assert line.startswith(f"error: --out {out}: the folder /proc ")
+    assert "is not writable" in line or "refuses a new file" in line
+
+
 def test_pretrain_with_good_flags_still_trains_and_writes(tmp_path, monkeypatch, capsys):
     out = tmp_path / "new" / "m.pt"
     code, _, err = run_cli(monkeypatch, capsys, *PRETRAIN, "--out", out, "--seed", "3")
     assert code == 0, err
     assert out.is_file()
+    assert [f.name for f in tmp_path.rglob(".ilsa-write-check-*")] == []  # the write check leaves nothing
 
 
 def test_demo_checks_cache_and_its_directory_before_pretraining(tmp_path, monkeypatch, capsys, no_training):
