@@ -13,16 +13,19 @@
         trials/<cond>/<task>/trial<k>.mcap  one MCAP log per trial (+ trial<k>.rrd, Rerun)
         trials/<cond>/<task>/trial<k>.aborted<n>.mcap   an interrupted attempt, kept
         questionnaires/<cond>-<task>.mcap   Likert answers
+        questionnaires/<cond>-<task>.aborted<n>.mcap.partial   a questionnaire stopped part-way, kept
       private/identities.json    optional; names <-> IDs, owner-only (0600); never in any log
 """
 
 from __future__ import annotations
 
+import os
 import re
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from ilsa.exceptions import StudyError
+from ilsa.exceptions import ConfigError, StudyError
 
 PARTICIPANT_ID_RE = re.compile(r"^P[0-9A-HJ-NP-Z]{6}$")
 """Pseudonymous IDs: "P" + 6 characters of an unambiguous alphabet (no I, O)."""
@@ -143,3 +146,29 @@ def half_made_note(root: str | Path) -> str:
                 "data are in it, so it can be deleted and the command run again)")
     return ""
 
+
+
+def check_output_folder(path: Path, flag: str) -> None:
+    """Refuse, in one line (ConfigError, exit 2), an output path whose folder cannot take a new
+    file: a path through a file, or a folder this user may not write in. The nearest existing
+    folder is tried with a throwaway file (left nowhere), so that a folder refusing even root, such
+    as /proc, is caught before any work; the missing folders below it are created on writing."""
+    parent = Path(path).parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ConfigError(f"{flag} {path} lies under {parent}, which is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ConfigError(f"{flag} {path}: the folder {parent} is not writable")
+    try:
+        tempfile.NamedTemporaryFile(dir=parent, prefix=".ilsa-write-check-").close()
+    except OSError as e:
+        raise ConfigError(f"{flag} {path}: the folder {parent} refuses a new file "
+                          f"({e.strerror or type(e).__name__})") from None
+
+
+def check_output_file(path: Path, flag: str, example: str = "out.file") -> None:
+    """`check_output_folder`, and an existing folder at `path` itself is refused too."""
+    if Path(path).is_dir():
+        raise ConfigError(f"{flag} {path} is a folder; give a file path (e.g. {Path(path) / example})")
+    check_output_folder(path, flag)

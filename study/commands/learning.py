@@ -11,31 +11,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from study.cli import app, nonempty_path
-
-
-def check_output_file(path: Path, flag: str, example: str = "out.file") -> None:
-    """Refuse, in one line (ConfigError, exit 2), an output file path that cannot be written: an
-    existing folder, a path through a file, or a folder this user may not write in (tried with a
-    throwaway file, so that a folder refusing even root, such as /proc, is caught before any work)."""
-    import os
-    import tempfile
-
-    from ilsa.exceptions import ConfigError
-
-    if path.is_dir():
-        raise ConfigError(f"{flag} {path} is a folder; give a file path (e.g. {path / example})")
-    parent = path.parent
-    while not parent.exists() and parent != parent.parent:
-        parent = parent.parent  # the nearest existing folder: the missing ones are created on writing
-    if not parent.is_dir():
-        raise ConfigError(f"{flag} {path} lies under {parent}, which is a file, not a folder")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise ConfigError(f"{flag} {path}: the folder {parent} is not writable")
-    try:
-        tempfile.NamedTemporaryFile(dir=parent, prefix=".ilsa-write-check-").close()
-    except OSError as e:
-        raise ConfigError(f"{flag} {path}: the folder {parent} refuses a new file "
-                          f"({e.strerror or type(e).__name__})") from None
+from study.paths import check_output_file
 
 
 @app.command()

@@ -10,7 +10,7 @@ from pathlib import Path
 from ilsa.exceptions import ConfigError, DataError
 from study.logs.mcap_log import read_trial
 from study.logs.rerun_log import RerunTrialRecorder
-from study.paths import rrd_for
+from study.paths import check_output_folder, rrd_for
 
 
 def rebuild_rrd(mcap_path: Path, out: Path, warn: Callable[[str], None] | None = None) -> Path:
@@ -54,6 +54,7 @@ def _check_save(save: Path, src: Path | None) -> None:
     if study is not None:
         raise ConfigError(f"--save {str(save)!r} is inside the study {str(study)!r}, whose files are its records; "
                           "save the copy elsewhere")
+    check_output_folder(save, "--save")  # before the recording is rebuilt (a refused write would end it)
 
 
 def recording_for(trial: Path, save: Path | None = None, warn: Callable[[str], None] | None = None) -> Path:

@@ -176,7 +176,10 @@ def test_session_status_verify_and_replay_on_a_teleop_study(tmp_path):
                      (tmp_path / "x.txt", "must name a .rrd file"),
                      (out2 / "x.rrd", "is a file, not a folder"), (out2, "is the recording itself"),
                      (out, "exists; give a new file name"), (trial.with_name("trial2.rrd"), "exists; give a new file name"),
-                     (trial.with_name("new.rrd"), "is inside the study")):
+                     (trial.with_name("new.rrd"), "is inside the study"),
+                     # a folder that refuses new files even to root (os.access says yes there)
+                     *([(Path("/proc/x.rrd"), "the folder /proc (is not writable|refuses a new file)")]
+                       if Path("/proc").is_dir() else [])):
         with pytest.raises(ConfigError, match=why):
             recording_for(out2 if bad == out2 else trial, bad)
     cut = tmp_path / "cut.mcap"
