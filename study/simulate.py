@@ -11,7 +11,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import signal
 import threading
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
@@ -102,22 +102,29 @@ def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, 
                 break
     else:
         ctx = mp.get_context("spawn")
-        ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
-        futures = [(pid, ex.submit(_run_one, str(root), pid, resume, rerun)) for pid, resume in todo]
         main = threading.current_thread() is threading.main_thread()
+        # installed before the first session process exists: a SIGTERM at any moment is passed on
         old_term = signal.signal(signal.SIGTERM, _term_stops_sessions) if main else None
+        ex: ProcessPoolExecutor | None = None
+        futures: dict[str, Future] = {}
         try:
-            for pid, f in futures:
+            ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+            for pid, resume in todo:
+                futures[pid] = ex.submit(_run_one, str(root), pid, resume, rerun)
+            for pid, f in futures.items():
                 try:
                     f.result()
                 except (SessionInterrupted, BrokenProcessPool):
                     stopped.append(pid)
                     raise KeyboardInterrupt from None  # the others stop too
         except KeyboardInterrupt:  # Ctrl-C (the workers got it too): running sessions end, queued ones never start
-            ex.shutdown(wait=True, cancel_futures=True)
-            stopped += [pid for pid, f in futures if pid not in stopped and (f.cancelled() or f.exception() is not None)]
+            if ex is not None:
+                ex.shutdown(wait=True, cancel_futures=True)
+            stopped += [pid for pid, _ in todo if pid not in stopped and (
+                pid not in futures or futures[pid].cancelled() or futures[pid].exception() is not None)]
         finally:
-            ex.shutdown(wait=True, cancel_futures=True)
+            if ex is not None:
+                ex.shutdown(wait=True, cancel_futures=True)
             if main:
                 signal.signal(signal.SIGTERM, old_term)
     if stopped:
