@@ -12,7 +12,8 @@ Keys (translation mode; in rotation mode the same keys command roll, pitch and y
 A terminal reports key presses, not releases, so a press moves its axis for `hold_s`; holding the
 key down keeps it moving through the terminal's auto-repeat (`KEY_HOLD_S` covers the usual
 auto-repeat delays). The terminal is put in cbreak mode (no echo, no line buffering) for the trial
-and restored on `close()`, also after an exception.
+and restored on `close()`, also after an exception; a terminal that a killed session left in cbreak
+mode is given back in line mode with echo by the next session's `close()`.
 """
 
 from __future__ import annotations
@@ -83,7 +84,12 @@ class KeyboardOperator:
         import termios
         import tty
 
-        self._saved = termios.tcgetattr(self.fd)
+        saved = termios.tcgetattr(self.fd)
+        if not saved[3] & termios.ICANON:
+            # left in cbreak by a session that was killed (kill -9 runs no clean-up): what to give
+            # back at the end is line mode with echo, not the state the killed session left
+            saved[3] |= termios.ICANON | termios.ECHO
+        self._saved = saved
         tty.setcbreak(self.fd)
 
     def close(self) -> None:

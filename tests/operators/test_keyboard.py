@@ -156,3 +156,26 @@ def test_the_status_line_fits_an_80_column_terminal_so_it_is_rewritten_in_place(
 def test_a_wide_terminal_shows_the_key_help_on_the_status_line():
     shown = _status_lines_on_a_terminal(200)
     assert shown.count("w/s x") == 3 and shown.count("\n") == 1  # only close() ends the line
+
+
+def test_a_terminal_left_in_cbreak_by_a_killed_session_is_given_back_in_line_mode():
+    """kill -9 in a keyboard trial runs no clean-up, so the terminal stays in cbreak mode (no echo).
+    The resumed session's operator must not save that state and restore it at the end."""
+    import os
+    import termios
+    import tty
+    from types import SimpleNamespace
+
+    master, slave = os.openpty()
+    try:
+        tty.setcbreak(slave)  # what the killed session left
+        op = KeyboardOperator(fd=slave, realtime=False, status=False)
+        op.reset(SimpleNamespace(phase_names=("reach_cup",)), None, "teleop", 0.05)
+        op.act(SimpleNamespace(phase=0, time_s=0.0, ee_pos=np.zeros(3), gripper=0.0), None, None)
+        assert not termios.tcgetattr(slave)[3] & termios.ICANON  # cbreak during the trial
+        op.close()
+        lflag = termios.tcgetattr(slave)[3]
+        assert lflag & termios.ICANON and lflag & termios.ECHO
+    finally:
+        os.close(slave)
+        os.close(master)
