@@ -857,6 +857,8 @@ def _questionnaire(study: Any, state: dict, bi: int, operator: Any, opts: Sessio
     condition = block["variant"] if block["experiment"] is not None else block["condition"]
     qpath = paths.questionnaire(pid, block["dir_name"] if block["experiment"] is None
                                 else f"exp{block['experiment']}-{block['dir_name']}", block["task"])
+    if _adopt_finished_questionnaire(study, state, block, qpath, items, con):
+        return
     kept, aborted_rel = _set_aside_questionnaire(study, state, block, qpath, items, condition, simulated)
     ql = QuestionnaireLogger(qpath, compression=protocol.logging.compression)
 
@@ -902,6 +904,38 @@ def _questionnaire(study: Any, state: dict, bi: int, operator: Any, opts: Sessio
     audit.append(EventType.QUESTIONNAIRE, data)
     block["questionnaire_done"] = True
     save_state(paths, state)
+
+
+def _adopt_finished_questionnaire(study: Any, state: dict, block: dict, qpath: Path, items: list[str],
+                                  con: _Console) -> bool:
+    """A questionnaire file finished and hashed into the manifest before the process died, but whose
+    state save (or audit event) was lost: counted as done, not set aside and asked again (which
+    would leave the manifest's entry naming a file that is gone). False (nothing done) otherwise."""
+    if not qpath.is_file():
+        return False
+    from study.logs.mcap_log import read_questionnaire_log
+    from study.manifest import read_manifest
+
+    paths, audit, pid = study.paths, study.audit, state["participant"]
+    digest = sha256_file(qpath)
+    if not any(e.get("path") == paths.rel(qpath) and e.get("sha256") == digest for e in read_manifest(paths)):
+        return False
+    try:
+        found, cut = read_questionnaire_log(qpath)
+    except DataError:
+        return False
+    answers = {a["item"]: a["response"] for a in found if a["participant"] == pid}
+    if cut or set(items) - set(answers):
+        return False
+    if not any(e["data"].get("sha256") == digest for e in audit.events(EventType.QUESTIONNAIRE)):
+        audit.append(EventType.QUESTIONNAIRE, {
+            "participant": pid, "block": block["key"], "answers": {i: answers[i] for i in items},
+            "simulated": bool(found[0]["simulated"]), "sha256": digest,
+            "note": "finished before the session stopped; its audit event was lost"})
+    block["questionnaire_done"] = True
+    save_state(paths, state)
+    con.print(f"{pid} {block['key']} questionnaire: finished before the session stopped; kept, not asked again")
+    return True
 
 
 def _set_aside_questionnaire(study: Any, state: dict, block: dict, qpath: Path, items: list[str], condition: str,

@@ -121,3 +121,22 @@ def test_a_kill_during_the_questionnaire_keeps_the_answers_given(study, tmp_path
     final, incomplete = read_questionnaire_log(d / "participants" / pid / "questionnaires" / "teleop-cereal.mcap")
     assert not incomplete
     assert [a["response"] for a in final] == [3, 3] + [5] * (len(LIKERT_ITEMS) - 2)
+
+
+def test_a_questionnaire_finished_before_its_state_save_was_lost_is_kept_not_asked_again(study):
+    """Killed after the questionnaire's file was finished and hashed, before the state said so: the
+    resumed session keeps that file (rewriting it would leave the manifest naming a file gone)."""
+    d, pid = study
+    sess.run_session(d, pid, sess.SessionOptions(likert_ask=lambda item, prompt: "6", **OPTS))
+    state_path = d / "participants" / pid / "state.json"
+    st = json.loads(state_path.read_text())
+    st["status"], st["blocks"][0]["questionnaire_done"] = "in_progress", False  # the lost save
+    st.pop("completed_utc", None)
+    state_path.write_text(json.dumps(st))
+    asked = []
+    sess.run_session(d, pid, sess.SessionOptions(resume=True, likert_ask=lambda i, p: asked.append(i) or "1", **OPTS))
+    assert asked == []
+    assert not list((d / "participants" / pid / "questionnaires").glob("*.partial"))
+    assert len(_events(d, "questionnaire")) == 1  # its event was recorded before the kill: not twice
+    r = invoke("verify", d)
+    assert r.exit_code == 0, r.output
