@@ -39,6 +39,20 @@ def rebuild_rrd(mcap_path: Path, out: Path, warn: Callable[[str], None] | None =
         raise DataError(f"cannot write the recording {str(out)!r}: {e}") from None
 
 
+def recording_complete(rrd: Path) -> bool:
+    """Whether a Rerun recording was written to its end: the SDK closes a recording with an RRD
+    footer, which one cut while it was being written (a kill at the end of a trial) lacks. True
+    when the installed Rerun cannot tell (no footer check in its bindings)."""
+    try:
+        from rerun_bindings import check_for_rrd_footer
+    except ImportError:  # pragma: no cover - a Rerun without the check: trust the file
+        return True
+    try:
+        return bool(check_for_rrd_footer(str(rrd)))
+    except Exception:  # noqa: BLE001 - an unreadable file is not a complete recording
+        return False
+
+
 def _check_save(save: Path, src: Path | None) -> None:
     if save.suffix != ".rrd":
         raise ConfigError(f"--save {str(save)!r} must name a .rrd file")
@@ -58,8 +72,9 @@ def _check_save(save: Path, src: Path | None) -> None:
 
 
 def recording_for(trial: Path, save: Path | None = None, warn: Callable[[str], None] | None = None) -> Path:
-    """The .rrd for `trial` (.rrd or .mcap); with `save`, a copy written there. A recording rebuilt
-    from a cut or damaged log is reported through `warn`."""
+    """The .rrd for `trial` (.rrd or .mcap); with `save`, a copy written there. A recording beside
+    the log that was cut while written (no RRD footer) is rebuilt from the log instead; that, a
+    recording rebuilt from a cut or damaged log, and a cut .rrd given itself are reported through `warn`."""
     trial = Path(trial)
     if not trial.exists():
         raise DataError(f"no such trial file: {trial}")
@@ -67,9 +82,15 @@ def recording_for(trial: Path, save: Path | None = None, warn: Callable[[str], N
         raise DataError(f"{trial} is a folder; give a trial's .mcap log or .rrd recording")
     if trial.suffix == ".rrd":
         src = trial
+        if warn is not None and not recording_complete(src):
+            warn(f"warning: {src} is incomplete (no RRD footer: cut while it was written); "
+                 f"`replay` of the trial's .mcap log rebuilds it whole")
     elif trial.suffix == ".mcap":
         src = rrd_for(trial)
-        if not src.exists():
+        cut = src.exists() and not recording_complete(src)  # rebuilt whole from the log, never passed on cut
+        if cut and warn is not None:
+            warn(f"warning: {src} is incomplete (no RRD footer: cut while it was written); rebuilt from {trial}")
+        if cut or not src.exists():
             if save is None:  # for the viewer: a temporary file (the viewer reads it whole at start)
                 return rebuild_rrd(trial, Path(tempfile.mkdtemp(prefix="ilsa-replay-")) / (trial.stem + ".rrd"), warn)
             _check_save(save, None)
