@@ -32,6 +32,7 @@ import collections
 import json
 import math
 import os
+import struct
 import threading
 import time
 from collections.abc import Iterator
@@ -44,6 +45,7 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from mcap.exceptions import EndOfFile
 from mcap.records import Footer, Message, Schema, Channel
 from mcap.stream_reader import StreamReader
 from mcap.well_known import MessageEncoding
@@ -592,6 +594,24 @@ def _error_name(e: BaseException) -> str:
     return cls.__name__ if cls.__module__ in ("builtins", "mcap.exceptions") else f"{cls.__module__}.{cls.__name__}"
 
 
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _cut_short(f: Any, e: BaseException) -> int | None:
+    """The file's size when the reader's error `e` is the end of a file cut short (a crash while it
+    was written): the reader ran out of bytes, the file opens with the MCAP magic (or a part of
+    it) and does not end with the closing magic a finished file ends with. None otherwise."""
+    if not isinstance(e, (EndOfFile, struct.error)):
+        return None
+    f.seek(0)
+    head = f.read(len(_MCAP_MAGIC))
+    size = f.seek(0, os.SEEK_END)
+    f.seek(max(0, size - len(_MCAP_MAGIC)))
+    if not _MCAP_MAGIC.startswith(head) or (size >= 2 * len(_MCAP_MAGIC) and f.read(len(_MCAP_MAGIC)) == _MCAP_MAGIC):
+        return None
+    return size
+
+
 def _scan(path: Path, recover: bool, kind: str = "trial log") -> tuple[list[tuple[str, Any, int]], bool]:
     """(topic, decoded message, log_time) for our topics, and whether the file was incomplete.
     `kind` names the file in error messages ("trial log", "questionnaire")."""
@@ -618,10 +638,17 @@ def _scan(path: Path, recover: bool, kind: str = "trial log") -> tuple[list[tupl
                 elif isinstance(rec, Footer):
                     complete = True
         except Exception as e:  # noqa: BLE001 - a cut or damaged tail raises many kinds (McapError, EOF, struct)
+            size = _cut_short(f, e)
             if not recover:
+                if size is not None:
+                    raise DataError(f"{kind} {path} is cut short (it ends after {size} bytes, inside a record; "
+                                    "no footer); read it with recover=True") from None
                 raise DataError(f"{kind} {path} is damaged ({_error_name(e)}: {e}); "
                                 "read it with recover=True") from None
             if not out and not channels:
+                if size is not None:
+                    raise DataError(f"{kind} {path} is cut short: it ends after {size} bytes, before its first "
+                                    "complete chunk (a crash as the file was created; nothing to recover)") from None
                 raise DataError(f"{kind} {path} is not a readable MCAP file ({_error_name(e)})") from None
     if not complete and not recover:
         raise DataError(f"{kind} {path} has no footer (cut by a crash); read it with recover=True")

@@ -46,3 +46,39 @@ def test_replay_rebuilds_a_recording_cut_while_written_instead_of_copying_it(tri
     said.clear()
     recording_for(rrd, tmp_path / "copy.rrd", warn=said.append)  # the cut file given itself: copied, but said
     assert len(said) == 1 and "is incomplete" in said[0]
+
+
+@pytest.mark.parametrize("keep", [0, 4, 30, 1000])
+def test_a_log_cut_before_its_first_chunk_is_named_cut_short_not_a_non_mcap_file(trial, keep):
+    """A crash as a trial log was created leaves the magic and the header, or a part of them: the
+    reason says the file was cut short (and where), not that it is no MCAP file at all."""
+    from analysis.load import load_study
+    from ilsa.exceptions import DataError
+    from study.logs.mcap_log import read_trial
+
+    trial.write_bytes(trial.read_bytes()[:keep])
+    with pytest.raises(DataError, match=f"is cut short: it ends after {keep} bytes, before its first complete chunk"):
+        read_trial(trial)
+    [exc] = [e for e in load_study(trial.parents[5]).exclusions if e.path.endswith("trial1.mcap")]
+    assert exc.reason.startswith("unreadable: the file is cut short") and "not a readable MCAP file" not in exc.reason
+
+
+def test_a_cut_log_read_without_recovery_is_named_cut_short_not_damaged(trial):
+    from ilsa.exceptions import DataError
+    from study.logs.mcap_log import read_trial
+
+    data = trial.read_bytes()
+    trial.write_bytes(data[: len(data) - 20])  # the footer lost
+    with pytest.raises(DataError, match=rf"is cut short \(it ends after {len(data) - 20} bytes, inside a record; "
+                                        r"no footer\); read it with recover=True"):
+        read_trial(trial, recover=False)
+    assert read_trial(trial).recovered
+
+
+def test_garbage_is_still_not_a_readable_mcap_file(trial):
+    from ilsa.exceptions import DataError
+    from study.logs.mcap_log import read_trial
+
+    trial.write_bytes(b"not an MCAP file at all, just text")
+    with pytest.raises(DataError, match=r"is not a readable MCAP file \(InvalidMagic\)"):
+        read_trial(trial)
