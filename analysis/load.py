@@ -725,8 +725,10 @@ def missing_data(trials: pd.DataFrame, likert: pd.DataFrame, exclusions: Iterabl
         own = {(c, v, t) for c, v, _ in cells for t in tasks[kind]}  # each condition it ran, on every task
         for cell in sorted((peers[unit[:2]] | own) - set(cells), key=str):
             where = f"/exp{exp}/{cell[1]}/{cell[2]}" if kind == ABLATION else f"/{cell[0]}/{cell[2]}"
-            if any(p.startswith(folder + "/") and (where + "/" in p or p.endswith(where)) for p in excluded):
-                continue  # already reported: a file in it excluded, or the folder itself unlistable
+            cell_dir = f"{folder}/trials{where}"
+            if any(p.startswith(folder + "/") and (where + "/" in p or p.endswith(where) or cell_dir.startswith(p + "/"))
+                   for p in excluded):
+                continue  # already reported: a file in it excluded, or the folder itself or one above it unlistable
             why = others if cell in peers[unit[:2]] - own else f"it ran {_cell_label(*cell).split('/')[0]} on the other tasks"
             out.append(Exclusion(folder, f"missing: no trial log of {_cell_label(*cell)} for {who} ({why})"))
         for cell, found in sorted(cells.items(), key=lambda kv: str(kv[0])):

@@ -82,3 +82,27 @@ def test_garbage_is_still_not_a_readable_mcap_file(trial):
     trial.write_bytes(b"not an MCAP file at all, just text")
     with pytest.raises(DataError, match=r"is not a readable MCAP file \(InvalidMagic\)"):
         read_trial(trial)
+
+
+@pytest.mark.parametrize("hidden", ["trials/teleop", "trials/teleop/cereal"])
+def test_cells_under_an_unlistable_condition_folder_are_not_also_reported_missing(tmp_path, monkeypatch, hidden):
+    """A folder that cannot be listed is named once; the cells whose logs it hides are unseen, not
+    missing (as for the cell's own folder)."""
+    import os
+
+    from analysis.load import load_study
+
+    root = write_synthetic_study(tmp_path / "study", participants=3, tasks=("cereal", "pill"), trials=2,
+                                 steps_per_trial=5, seed=4, questionnaires=False)
+    folder = (root / "participants" / "P000000" / hidden).resolve()
+    real = os.scandir
+
+    def scandir(path="."):
+        if Path(path).resolve() == folder:
+            raise PermissionError(13, "Permission denied", str(path))
+        return real(path)
+
+    monkeypatch.setattr(os, "scandir", scandir)
+    loaded = load_study(root)
+    assert [e.path for e in loaded.exclusions] == [f"participants/P000000/{hidden}"]
+    assert loaded.exclusions[0].reason.startswith("unreadable folder (Permission denied)")
