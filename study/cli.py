@@ -66,6 +66,9 @@ def usage_line(e: Exception, argv: list[str]) -> str:
     """A Click/Typer usage error as one line, naming the value given and where to read more."""
     ctx = getattr(e, "ctx", None)
     where = f" (see `{ctx.command_path} --help`)" if ctx is not None else ""
+    if ctx is None and argv:  # the parser's own errors (an option without its value) carry no context
+        names = getattr(typer.main.get_command(app), "commands", {})
+        where = f" (see `ilsa-study {argv[0]} --help`)" if argv[0] in names else ""
     param = getattr(e, "param", None)
     opts = list(getattr(param, "opts", None) or [])
     given = _given_value(opts, argv) if opts and getattr(param, "param_type_name", "") == "option" else None

@@ -21,6 +21,8 @@ CLI = [sys.executable, "-c", "from study.cli import main; main()"]
     (["analyze", "x", "--out="], "error: invalid value '' for --out: an empty path"),
     (["status", ""], "error: Invalid value for 'directory': an empty path"),
     (["init", "x", "--protocol", ""], "error: invalid value '' for --protocol: an empty path"),
+    # an option without its value (the parser's own error, which carries no command context)
+    (["analyze", "x", "--out"], "error: Option '--out' requires an argument. (see `ilsa-study analyze --help`)"),
 ])
 def test_a_usage_error_is_one_line_naming_the_value_with_exit_code_2(args, line):
     r = subprocess.run(CLI + args, capture_output=True, text=True, timeout=120)
