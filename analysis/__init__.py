@@ -4,8 +4,9 @@
 and writes, under `out_dir`:
 
 - `trials.csv`, `likert.csv`, `tests.csv`, `exclusions.csv`, `key_findings.csv` (the paper's
-  headline numbers next to this study's), `summary_completion_time.csv`, `summary_likert.csv`
-  and (ablation data) `summary_ablation.csv`, each with a JSON codebook beside it;
+  headline numbers next to this study's), `checks.csv` (issue 5's acceptance checks, met or not),
+  `summary_completion_time.csv`, `summary_likert.csv` and (ablation data) `summary_ablation.csv`,
+  each with a JSON codebook beside it;
 - `report.md` (the paper's tables, the tests, exclusions, methods and library versions);
 - `tables/*.tex` and `figures/*.png` (Fig. 4 completion times, Fig. 5 Likert medians, Fig. 3
   ablation curves when the directory holds ablation data).

@@ -21,7 +21,7 @@ def analyze(
 ) -> None:
     """Analyse a study from its MCAP logs alone: CSVs with codebooks, tests, report, tables, figures.
 
-    Writes trials.csv, likert.csv and tests.csv (each with a JSON codebook), report.md, tables/*.tex and figures/*.png under OUT. Excluded or recovered log files are listed on stderr and in the report."""
+    Writes under OUT trials.csv, likert.csv, tests.csv, exclusions.csv, key_findings.csv, checks.csv and summary_*.csv (each with a JSON codebook), report.md, tables/*.tex and figures/*.png. Excluded or recovered log files are listed on stderr and in the report."""
     from analysis import analyze as run_analysis
 
     try:
