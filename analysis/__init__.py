@@ -176,6 +176,8 @@ def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_lab
         tex_specs["ablation"] = (tables.ablation_table(res.ablation_descriptives, res.ablation_reductions), "Ablation: completion time [s], mean $\\pm$ SD per trial", "tab:ablation")
     tex_rel: dict[str, str] = {}
     for key, (frame, caption, label) in tex_specs.items():
+        if not len(frame):  # no data for it (a user study's tables for an ablation): no empty table
+            continue
         p = out / "tables" / f"{key}.tex"
         text = tables.to_latex(frame, caption=caption, label=label, caption_is_latex=True)
         p.write_text(text, encoding="utf-8")
@@ -201,10 +203,12 @@ def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_lab
     return AnalysisResult(out_dir=out, loaded=loaded, results=res, files=files)
 
 
-OPTIONAL_OUTPUTS = ("summary_ablation.csv", "tables/ablation.tex", "figures/fig3_ablation.png",
-                    "figures/fig4_completion_times.png", "figures/fig5_likert_medians.png")
+OPTIONAL_OUTPUTS = ("summary_ablation.csv", "figures/fig3_ablation.png", "figures/fig4_completion_times.png",
+                    "figures/fig5_likert_medians.png",
+                    *(f"tables/{t}.tex" for t in ("ablation", "completion_times", "reductions", "differences", "tests",
+                                                  "likert")))
 """Outputs written only when the logs hold the data for them (ablation trials, user-study trials,
-Likert answers), relative to the output directory; a CSV's codebook goes with it."""
+Likert answers, tests), relative to the output directory; a CSV's codebook goes with it."""
 
 
 def _remove_stale_outputs(out: Path, written: object) -> None:

@@ -301,6 +301,13 @@ def test_an_analysis_into_a_used_directory_leaves_nothing_of_the_earlier_one(tmp
     assert all(p.is_file() for p in ablation_files)
     analyze(users, out, log=None)  # no ablation, no questionnaires
     assert [p for p in ablation_files if p.exists()] == []
+    assert not (out / "tables" / "likert.tex").exists()  # no answers: no empty table (nor the earlier one)
+    assert (out / "tables" / "completion_times.tex").is_file()
+    abl = tmp_path / "abl"
+    write_synthetic_ablation(abl, experiments=2, variants=("ilsa", "C1"), trials=2, steps_per_trial=3, seed=3)
+    analyze(abl, tmp_path / "o_abl", log=None)
+    assert sorted(p.name for p in (tmp_path / "o_abl" / "tables").iterdir()) == ["ablation.tex", "tests.tex"]
+    assert "tables/completion_times.tex" not in (tmp_path / "o_abl" / "report.md").read_text()
     assert (out / "figures" / "fig4_completion_times.png").is_file() and (out / "figures" / "mine.png").is_file()
     own = tmp_path / "paper"  # a folder no analysis wrote: its files are never removed
     (own / "figures").mkdir(parents=True)
