@@ -274,7 +274,7 @@ def reproduction_checks(res: StudyResults) -> pd.DataFrame:
         r = _value(red, "reduction_pct", task=task, group=G1, condition=ILSA)
         rows.append(("ILSA reduction trial 1 to last >= 35 %", task, fmt_num(r), None if np.isnan(r) else bool(r >= ILSA_MIN_REDUCTION_PCT)))
         s = _value(red, "reduction_pct", task=task, group=G2, condition=STATIC)
-        rows.append(("static change trial 1 to last within +-10 %", task, fmt_num(s), None if np.isnan(s) else bool(abs(s) <= STATIC_MAX_ABS_CHANGE_PCT)))
+        rows.append(("static reduction trial 1 to last within +-10 %", task, fmt_num(s), None if np.isnan(s) else bool(abs(s) <= STATIC_MAX_ABS_CHANGE_PCT)))
         p = _value(tests, "p_value", test="time_pooled_wilcoxon", task=task)
         d = _value(res.differences, "diff", task=task)
         met = None if np.isnan(p) else bool(p < POOLED_P_MAX and d < 0)

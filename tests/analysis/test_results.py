@@ -89,7 +89,7 @@ def test_ablation_summary_and_ranking_and_checks(results):
     checks = results.checks.set_index(["check", "task"])["met"]
     assert checks.loc[("ablation: ILSA has the lowest mean in every trial from 2 on", "cereal")] == True  # noqa: E712 (numpy bool)
     assert checks.loc[("ILSA reduction trial 1 to last >= 35 %", "cereal")] == True  # noqa: E712 (numpy bool)
-    assert checks.loc[("static change trial 1 to last within +-10 %", "pill")] == True  # noqa: E712 (numpy bool)
+    assert checks.loc[("static reduction trial 1 to last within +-10 %", "pill")] == True  # noqa: E712 (numpy bool)
     # only 12 pairs: p = 2/4096 = 0.00049 < 0.001 -> met
     assert checks.loc[("ILSA faster than teleop, pooled Wilcoxon p < 0.001", "cereal")] == True  # noqa: E712 (numpy bool)
 
