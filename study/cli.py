@@ -1,7 +1,8 @@
 """The `ilsa-study` command line.
 
 Commands live in `study.commands.*` (one module per area); each parses its options and hands off
-to the library. Every `IlsaError` becomes a one-line message on stderr with exit code 2.
+to the library. Every error is one line on stderr (`main`): a usage error or an `IlsaError` exits
+2, a file-system refusal (`OSError`) 1, a Ctrl-C 130.
 """
 
 from __future__ import annotations

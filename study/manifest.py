@@ -1,8 +1,9 @@
 """The SHA-256 manifest of completed files (DIR/manifest.jsonl, append-only, one JSON per line).
 
-A file enters the manifest once it is complete (a finished trial log, an aborted attempt kept for
-the record, a checkpoint, a questionnaire); every entry is also an audit event, so a manifest line
-cannot be altered without breaking the audit chain. `verify_manifest` re-hashes every listed file.
+A file enters the manifest once it is complete (the protocol copy, the allocation table, a base
+model, a finished trial log and its Rerun recording, an aborted attempt kept for the record, a
+checkpoint, a questionnaire or a stopped one's kept part); every entry is also an audit event, so
+a manifest line cannot be altered without breaking the audit chain. `verify_manifest` re-hashes every listed file.
 An append cut by a crash is moved to manifest.jsonl.torn by the next one (as the audit trail's).
 """
 

@@ -5,16 +5,23 @@
       study.json                 study record: protocol SHA-256, seed, allocation SHA-256, base models
       allocation.json            the pre-generated allocation table (its SHA-256 is in study.json)
       audit.jsonl                append-only, hash-chained audit trail (study.audit)
+      audit.head                 seq and hash of the trail's last event (atomic), so a cut trail is refused
       manifest.jsonl             SHA-256 of every completed file (study.manifest)
+      audit.jsonl.torn, manifest.jsonl.torn   only after a crash cut an append: its bytes, moved aside
+      .study.lock                flock serialising enrolments (the allocation draws)
       models/base/<task>.pt      pretrained base models
       participants/<ID>/
         state.json               session state (atomic), what `--resume` continues from
+        .session.lock            flock of the process running the session (its PID while it runs)
         models/<cond>-<task>/update<k>.pt   checkpoint after the k-th update (atomic)
         trials/<cond>/<task>/trial<k>.mcap  one MCAP log per trial (+ trial<k>.rrd, Rerun)
-        trials/<cond>/<task>/trial<k>.aborted<n>.mcap   an interrupted attempt, kept
+        trials/<cond>/<task>/trial<k>.aborted<n>.mcap   an interrupted attempt, kept (+ its .rrd)
         questionnaires/<cond>-<task>.mcap   Likert answers
         questionnaires/<cond>-<task>.aborted<n>.mcap.partial   a questionnaire stopped part-way, kept
       private/identities.json    optional; names <-> IDs, owner-only (0600); never in any log
+
+An ablation's runs put the experiment in front: trials/exp<e>/<variant>/<task>/trial<k>.mcap and
+models/exp<e>-<variant>-<task>/update<k>.pt (`StudyPaths.trial_dir`, `session.model_dir_name`).
 """
 
 from __future__ import annotations

@@ -154,7 +154,8 @@ def _plain_pretrain(root: Path) -> BaseMaker:
 
 
 def base_cache_key(proto: Protocol) -> str:
-    """What a base model depends on: the pretraining and model sections, the tasks and the software."""
+    """What a base model depends on: the protocol's pretrain, model and sim sections and the
+    software version (the key of a cache folder holding one <task>.pt per task)."""
     from study.management import software_version
 
     d = protocol_dict(proto)
@@ -167,8 +168,9 @@ def run_demo(root: str | Path, cache: str | Path, participants: int = DEMO_PARTI
              protocol_path: str | Path | None = None):
     """The README's main job: a small simulated user study end to end; returns the AnalysisResult.
 
-    Base models come from `cache/base-<key>/` when an earlier demo (same protocol pretraining
-    section and software version) left them there; otherwise they are pretrained and cached.
+    Base models come from `cache/base-<key>/` when an earlier demo (same protocol pretrain, model
+    and sim sections and software version: `base_cache_key`) left them there; otherwise they are
+    pretrained and cached.
     """
     from analysis import analyze
     from study.simulate import simulate_study

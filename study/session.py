@@ -367,7 +367,8 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
     robots: dict[str, Any] = {}
     kinematic: dict[str, Any] = {}
     trials_run = 0
-    # SIGTERM behaves like Ctrl-C: the partial log is closed cleanly and kept. Both are latched
+    # SIGTERM behaves like Ctrl-C: the partial log is closed (a "trial aborted" event, no summary,
+    # no footer: `TrialLogger.close_aborted`) and kept. Both are latched
     # (`_interrupted`), so an interrupt that some library code catches and drops still stops the
     # session at the next control step or between trials
     global _interrupted

@@ -1,6 +1,7 @@
-"""Study commands: init, enroll, session, deviation, status, verify, replay, simulate.
+"""Study commands: init, enroll, session, deviation, status, audit, verify, replay, simulate, correction.
 
-Each parses its options and hands off to `study.management`, `study.session` or `study.simulate`.
+Each parses its options and hands off to `study.management`, `study.session`, `study.simulate`,
+`study.audit` or `study.logs.replay`.
 """
 
 from __future__ import annotations
