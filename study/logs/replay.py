@@ -21,7 +21,11 @@ def rebuild_rrd(mcap_path: Path, out: Path, warn: Callable[[str], None] | None =
 
     log = read_trial(mcap_path, recover=True)
     if warn is not None and (log.recovered or log.summary is None):
-        how = "cut or damaged" if log.recovered else "without a trial summary (an aborted attempt)"
+        stopped = next((text for _, text in log.events if str(text).startswith("trial aborted")), None)
+        if stopped is not None:  # closed at an interruption (Ctrl-C, SIGTERM, q): no footer by design
+            how = f"an interrupted attempt ({stopped})"
+        else:
+            how = "cut or damaged" if log.recovered else "without a trial summary (an aborted attempt)"
         warn(f"warning: {mcap_path} is {how}: the recording holds its {len(log.steps)} readable steps "
              f"{'and its summary' if log.summary is not None else 'and no summary'}")
     obstacles = []

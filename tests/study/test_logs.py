@@ -223,3 +223,16 @@ def test_arm_forward_kinematics_matches_the_mujoco_bodies():
     want = np.array([d.xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n)] for n in names])
     np.testing.assert_allclose(pts, want, atol=1e-9)
     robot.close()
+
+
+def test_replay_of_an_interrupted_trial_says_it_was_interrupted_not_damaged(tmp_path, records):
+    """A trial stopped by Ctrl-C is closed without a footer on purpose; rebuilding its recording
+    names the interruption, not a cut or damaged file."""
+    from study.logs.replay import rebuild_rrd
+
+    p = tmp_path / "trial1.mcap"
+    _write(p, records[:10], summary=False).close_aborted("interrupted (Ctrl-C)")
+    said: list[str] = []
+    rebuild_rrd(p, tmp_path / "trial1.rrd", warn=said.append)
+    assert len(said) == 1 and "is an interrupted attempt (trial aborted: interrupted (Ctrl-C))" in said[0], said
+    assert "cut or damaged" not in said[0] and "holds its 10 readable steps and no summary" in said[0]
