@@ -278,7 +278,7 @@ def replay(
 def simulate(
     directory: Annotated[Path, typer.Argument(parser=nonempty_path, help="study directory (initialised with `init`)")],
     participants: Annotated[int, typer.Option(help="number of simulated participants to enrol and run; 0: only finish the unfinished sessions (after a kill or Ctrl-C)")],
-    jobs: Annotated[int, typer.Option(help="parallel processes")] = 1,
+    jobs: Annotated[int, typer.Option(help="sessions run in parallel processes", min=1)] = 1,
     rerun: Annotated[Optional[bool], typer.Option("--rerun/--no-rerun", help="write Rerun recordings (default: protocol)")] = None,
 ) -> None:
     """A whole simulated study: enrolment and sessions of simulated participants, in parallel."""
@@ -288,8 +288,6 @@ def simulate(
 
     if participants < 0:
         raise ConfigError(f"--participants must be >= 0 (0: finish the unfinished sessions only), got {participants}")
-    if jobs < 1:
-        raise ConfigError(f"--jobs must be >= 1, got {jobs}")
     try:
         ids = simulate_study(directory, participants, jobs=jobs, rerun=rerun)
     except SessionInterrupted as e:
