@@ -80,6 +80,25 @@ UNCORRECTABLE = (EventType.STUDY_CREATED.value, EventType.ALLOCATION_GENERATED.v
 """Events `verify` checks against study.json: a correction of them could change nothing, so it is refused."""
 
 
+def withdrawal_of(events: list[dict], participant: str) -> dict | None:
+    """The participant's first `withdrawal` deviation, as its corrections leave it (the last
+    correction of a top-level `kind` or `participant` wins; a withdrawal recorded by mistake and
+    corrected to another kind no longer counts), or None. Pure: reads the given events only."""
+    fixed: dict[int, dict] = {}
+    for e in events:
+        d = e.get("data") if isinstance(e.get("data"), dict) else {}
+        if e.get("type") == EventType.CORRECTION.value and isinstance(d.get("changes"), dict):
+            fixed.setdefault(d.get("corrects_seq"), {}).update(
+                {k: v for k, v in d["changes"].items() if k in ("kind", "participant")})
+    for e in events:
+        if e.get("type") != EventType.DEVIATION.value or not isinstance(e.get("data"), dict):
+            continue
+        d = {**e["data"], **fixed.get(e.get("seq"), {})}
+        if d.get("kind") == DeviationKind.WITHDRAWAL.value and d.get("participant") == participant:
+            return {"seq": e.get("seq"), "time_utc": e.get("time_utc"), "note": d.get("note")}
+    return None
+
+
 def check_correctable(event: dict) -> None:
     """Refuse, in one line (ConfigError), a correction of an event in `UNCORRECTABLE`."""
     if event.get("type") in UNCORRECTABLE:

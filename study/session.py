@@ -348,6 +348,7 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
         raise StudyError(f"the session of {pid} was started before; continue it with --resume")
     if state["status"] == "enrolled" and opts.resume:
         raise StudyError(f"the session of {pid} has not started; run it without --resume")
+    _refuse_withdrawn(study, pid)
     op_name = session_operator(state, opts)
     check_study_files(study, state)
     if opts.view is not None:  # no display and no viewer: one line now, not an aborted first trial
@@ -424,6 +425,18 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
             pass
 
 
+def _refuse_withdrawn(study: Any, pid: str) -> None:
+    """No session runs for a participant who withdrew (a `withdrawal` deviation in the audit trail)."""
+    from study.audit import withdrawal_of
+
+    w = withdrawal_of(study.audit.events(), pid)
+    if w is not None:
+        raise StudyError(f"{pid} withdrew from the study (deviation {w['seq']}, {str(w['time_utc'])[:19]} UTC: "
+                         f"{w['note']}); no session runs for them. Their recorded data are kept as they are; "
+                         f"a withdrawal recorded by mistake is undone with `ilsa-study correction "
+                         f"{study.paths.root} --event {w['seq']} --set kind=KIND --reason ...`")
+
+
 def session_operator(state: dict, opts: SessionOptions) -> str:
     """The `--operator` a session runs with: the one given, else the one the session was started
     with (sim for a new session); a resume with another operator than the session's is refused."""
@@ -495,6 +508,7 @@ def _between_trials(study: Any, state: dict, block: dict, k: int, operator: Any,
     except Exception:  # noqa: BLE001
         pass
     while True:
+        _stop_if_withdrawn(study, state)  # recorded here or, while the session waited, from another terminal
         ans = ask(f"{block['key']} trial {k}/{block['trials']}: Enter = start, d = record a deviation, q = stop > ")
         ans = ans.strip().lower()
         if ans == "":
@@ -516,6 +530,16 @@ def _between_trials(study: Any, state: dict, block: dict, k: int, operator: Any,
             con.print("deviation recorded")
             continue
         con.print(f"[red]unknown answer {ans!r}; press Enter, d or q[/]")
+
+
+def _stop_if_withdrawn(study: Any, state: dict) -> None:
+    from study.audit import withdrawal_of
+
+    pid = state["participant"]
+    w = withdrawal_of(study.audit.events(), pid)
+    if w is not None:
+        raise SessionInterrupted(f"{pid} withdrew from the study (deviation {w['seq']}); session stopped, "
+                                 "everything recorded so far is kept", exit_code=0)
 
 
 def _input_prompt(text: str) -> str:

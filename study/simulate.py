@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ilsa.exceptions import ConfigError
-from study.audit import EventType
+from study.audit import EventType, withdrawal_of
 from study.management import enroll, enrolled_ids, open_study, participant_states
 from study.session import SessionInterrupted
 
@@ -54,8 +54,10 @@ def simulate_study(root: str | Path, participants: int, jobs: int = 1, rerun: bo
     for i in range(participants):
         rng = np.random.default_rng(np.random.SeedSequence([study.seed, SEED_DOMAIN_IDS, before + i]))
         new_ids.append(enroll(root, staff=SIM_STAFF, id_rng=rng, simulated=True)["participant"])
+    trail = study.audit.events()
     todo = [(s["participant"], s["status"] == "in_progress") for s in participant_states(open_study(root))
-            if s["status"] != "completed" and (s["participant"] in new_ids or s.get("simulated"))]
+            if s["status"] != "completed" and (s["participant"] in new_ids or s.get("simulated"))
+            and withdrawal_of(trail, s["participant"]) is None]  # no session runs for one who withdrew
     run_sessions(root, todo, jobs, rerun)
     return new_ids
 

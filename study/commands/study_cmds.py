@@ -143,8 +143,11 @@ def status(directory: Annotated[Path, typer.Argument(parser=nonempty_path, help=
     from ilsa.exceptions import IlsaError
     from study.management import next_step, open_study, participant_records, progress_of
 
+    from study.audit import withdrawal_of
+
     study = open_study(directory)
     records = participant_records(study)
+    trail = study.audit.events()
     table = Table(title=f"{study.protocol.study.name} ({study.paths.root})")
     for col in ("participant", "group", "order", "status", "trials", "next"):
         table.add_column(col)
@@ -159,9 +162,13 @@ def status(directory: Annotated[Path, typer.Argument(parser=nonempty_path, help=
             nxt = next_step(s, study.protocol)
         except IlsaError as e:  # e.g. a block variant this software does not know
             nxt = f"? ({str(e).splitlines()[0]})"
+        shown = s["status"]
+        w = withdrawal_of(trail, s["participant"])
+        if w is not None:  # no session runs for them any more
+            shown, nxt = f"withdrawn (event {w['seq']})", "-"
         table.add_row(s["participant"], s["group"], " -> ".join(map(str, s["order"]))
                       if study.protocol.study.kind == "user_study" else f"{len(s['order'])} variants",
-                      s["status"], f"{done}/{total}", nxt)
+                      shown, f"{done}/{total}", nxt)
     Console().print(table)
     for rec in records:
         if rec.problem is not None:
