@@ -396,6 +396,8 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
                     _update_model(study, state, bi, k, kinematic, con)
                 if (protocol.study.kind == "user_study" and k == protocol.questionnaire.after_trial
                         and not block["questionnaire_done"]):
+                    if op_name != "sim":  # a withdrawal recorded during the trial: no questions asked
+                        _stop_if_withdrawn(study, state)
                     _questionnaire(study, state, bi, operator, opts, con)
         _check_interrupt()
         state["status"], state["completed_utc"] = "completed", utc_now()
@@ -512,6 +514,8 @@ def _between_trials(study: Any, state: dict, block: dict, k: int, operator: Any,
         ans = ask(f"{block['key']} trial {k}/{block['trials']}: Enter = start, d = record a deviation, q = stop > ")
         ans = ans.strip().lower()
         if ans == "":
+            # a withdrawal recorded from another terminal while this prompt waited: no trial starts
+            _stop_if_withdrawn(study, state)
             return
         if ans == "q":
             raise SessionInterrupted(f"stopped by the coordinator before {block['key']} trial {k}; continue with --resume")

@@ -1,0 +1,55 @@
+"""A coordinator's review of the withdrawal, the questionnaire resume and the keyboard terminal:
+what a session must do when a withdrawal is recorded from another terminal while it runs, and how
+a keyboard session gives a terminal that a killed session left blind back before its first prompt."""
+
+from __future__ import annotations
+
+import pytest
+
+from study import session as sess
+from study.management import record_deviation
+
+from .test_commands import StillKeyboard
+from .test_state_robustness import enrol, init_teleop_study
+
+
+def test_a_withdrawal_recorded_while_the_prompt_waits_starts_no_trial(tmp_path, monkeypatch):
+    """The withdrawal comes from a second terminal while the between-trials prompt waits; the
+    coordinator then presses Enter: no trial may start for the participant who withdrew."""
+    monkeypatch.setattr(sess, "make_operator", lambda kind, seed: StillKeyboard())
+    d = init_teleop_study(tmp_path, timeout=0.5)
+    (pid,) = enrol(d, 1)
+
+    def prompt(_text):  # the other terminal records the withdrawal, then Enter is pressed here
+        record_deviation(d, pid, "no longer wishes to take part", kind="withdrawal")
+        return ""
+
+    with pytest.raises(sess.SessionInterrupted, match=f"{pid} withdrew from the study") as e:
+        sess.run_session(d, pid, sess.SessionOptions(operator="keyboard", prompt=prompt, quiet=True))
+    assert e.value.exit_code == 0
+    assert not list(d.rglob("trial*.mcap"))  # no trial ran after the withdrawal
+
+
+def test_a_withdrawal_recorded_during_the_last_trial_asks_no_questionnaire(tmp_path, monkeypatch):
+    d = init_teleop_study(tmp_path, timeout=0.5)
+    (pid,) = enrol(d, 1)
+
+    class WithdrawsInTrial2(StillKeyboard):
+        trials = 0
+
+        def reset(self, task, layout, condition, control_dt, rng=None):
+            type(self).trials += 1
+            if self.trials == 2:  # recorded from another terminal while trial 2 runs
+                record_deviation(d, pid, "asked to stop", kind="withdrawal")
+
+    monkeypatch.setattr(sess, "make_operator", lambda kind, seed: WithdrawsInTrial2())
+
+    def likert(item, prompt):
+        raise AssertionError(f"a withdrawn participant was asked {item}")
+
+    with pytest.raises(sess.SessionInterrupted, match=f"{pid} withdrew from the study") as e:
+        sess.run_session(d, pid, sess.SessionOptions(operator="keyboard", prompt=lambda _t: "", likert_ask=likert,
+                                                     quiet=True))
+    assert e.value.exit_code == 0
+    assert len(list(d.rglob("trial*.mcap"))) == 2  # both trials kept as recorded
+    assert not list(d.rglob("questionnaires/*"))
