@@ -93,13 +93,31 @@ class KeyboardOperator:
         tty.setcbreak(self.fd)
 
     def close(self) -> None:
-        """Restore the terminal settings and end the status line."""
+        """Restore the terminal settings and end the status line. Outside a trial, a terminal that
+        a killed session left in cbreak mode is given back in line mode with echo (the session
+        calls this before its prompts, which would otherwise be typed blind, without line editing)."""
         if self._saved is not None:
             import termios
 
             termios.tcsetattr(self.fd, termios.TCSADRAIN, self._saved)
             self._saved = None
             self.end_status_line()
+        else:
+            self._line_mode_if_left_in_cbreak()
+
+    def _line_mode_if_left_in_cbreak(self) -> None:
+        fd = getattr(self, "fd", None)  # None: an operator whose __init__ did not get that far
+        if fd is None:
+            return
+        import termios
+
+        try:
+            attrs = termios.tcgetattr(fd)
+            if not attrs[3] & termios.ICANON:  # as `_enter` does for the state it saves
+                attrs[3] |= termios.ICANON | termios.ECHO
+                termios.tcsetattr(fd, termios.TCSADRAIN, attrs)
+        except (termios.error, OSError):  # not a terminal any more (closed, hung up)
+            pass
 
     def end_status_line(self) -> None:
         """End the status line (once) so that what is printed next starts on a line of its own."""

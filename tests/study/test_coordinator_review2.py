@@ -53,3 +53,29 @@ def test_a_withdrawal_recorded_during_the_last_trial_asks_no_questionnaire(tmp_p
     assert e.value.exit_code == 0
     assert len(list(d.rglob("trial*.mcap"))) == 2  # both trials kept as recorded
     assert not list(d.rglob("questionnaires/*"))
+
+
+def test_a_terminal_left_in_cbreak_by_a_killed_session_is_in_line_mode_for_the_first_prompt():
+    """kill -9 mid-trial leaves the terminal in cbreak mode. The resumed session's first prompt
+    (Enter / d / q, a deviation's note, or the questionnaire) must not be typed blind with no line
+    editing (a backspace went into the answer as '\\x7f'): the session calls the operator's close()
+    before every prompt, and that gives the terminal back in line mode with echo."""
+    import os
+    import termios
+    import tty
+
+    from ilsa.operators.keyboard import KeyboardOperator
+
+    master, slave = os.openpty()
+    try:
+        tty.setcbreak(slave)  # what the killed session left
+        op = KeyboardOperator(fd=slave, realtime=False, status=False)
+        op.close()  # as `_between_trials` does before its prompt, no trial run yet
+        lflag = termios.tcgetattr(slave)[3]
+        assert lflag & termios.ICANON and lflag & termios.ECHO
+        before = termios.tcgetattr(slave)
+        op.close()  # a terminal in line mode is left as it is
+        assert termios.tcgetattr(slave) == before
+    finally:
+        os.close(slave)
+        os.close(master)
