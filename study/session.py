@@ -407,6 +407,11 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
         return state
     except KeyboardInterrupt:
         audit.append(EventType.SESSION_END, {"participant": pid, "status": "interrupted"})
+        from study.audit import withdrawal_of
+
+        if withdrawal_of(audit.events(), pid) is not None:  # no --resume to advise: it would be refused
+            raise SessionInterrupted(f"session of {pid} interrupted; {pid} has withdrawn, so no session runs "
+                                     "for them again (everything recorded is kept)") from None
         raise SessionInterrupted(f"session of {pid} interrupted; continue with "
                                  f"`ilsa-study session {paths.root} --participant {pid} --resume`") from None
     except SessionInterrupted:
@@ -625,8 +630,9 @@ def _adopt_finished_trial(study: Any, state: dict, block: dict, k: int, con: _Co
     return True
 
 
-def _keep_aborted(study: Any, state: dict, block: dict, k: int) -> None:
-    """A trial log left behind by an interruption: rename to .aborted<n>, hash, audit."""
+def _keep_aborted(study: Any, state: dict, block: dict, k: int, con: _Console | None = None) -> None:
+    """A trial log left behind by an interruption: rename to .aborted<n>, hash, audit (and, with
+    `con`, say so before the trial runs again)."""
     paths = study.paths
     path = _trial_path(paths, state["participant"], block, k)
     if not path.exists():
@@ -647,6 +653,9 @@ def _keep_aborted(study: Any, state: dict, block: dict, k: int) -> None:
                                                  "trial": k, "path": entry["path"], "steps_kept": steps})
     block["aborted_attempts"][str(k)] = n
     save_state(paths, state)
+    if con is not None:
+        con.print(f"{state['participant']} {block['key']} trial {k}: the interrupted attempt is kept as "
+                  f"{dst.name} ({steps} steps); the trial runs again")
 
 
 def _policy_for(study: Any, block: dict) -> tuple[Any, str | None]:
@@ -701,7 +710,7 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
     paths, protocol, audit = study.paths, study.protocol, study.audit
     block = state["blocks"][bi]
     pid = state["participant"]
-    _keep_aborted(study, state, block, k)
+    _keep_aborted(study, state, block, k, con)
     task = get_task(block["task"])
     layout = task.sample_layouts(block["layout_seed"], block["trials"])[k - 1]
     if block["task"] not in robots:
@@ -913,8 +922,12 @@ def _questionnaire(study: Any, state: dict, bi: int, operator: Any, opts: Sessio
             except Exception:  # noqa: BLE001
                 pass
             remaining = [i for i in items if i not in kept]
-            con.print(f"[bold]Questionnaire[/] ({block['key']}): answer 1..7")
-            if kept:
+            if not remaining:
+                con.print(f"[bold]Questionnaire[/] ({block['key']}): all {len(kept)} answers kept from the "
+                          "interrupted questionnaire; nothing to ask")
+            else:
+                con.print(f"[bold]Questionnaire[/] ({block['key']}): answer 1..7")
+            if kept and remaining:
                 con.print(f"{len(kept)} answer{'' if len(kept) == 1 else 's'} kept from the interrupted "
                           f"questionnaire ({', '.join(i for i in items if i in kept)}); "
                           f"{len(remaining)} to go")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import signal
+import sys
 import threading
 from concurrent.futures import Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -55,9 +56,12 @@ def simulate_study(root: str | Path, participants: int, jobs: int = 1, rerun: bo
         rng = np.random.default_rng(np.random.SeedSequence([study.seed, SEED_DOMAIN_IDS, before + i]))
         new_ids.append(enroll(root, staff=SIM_STAFF, id_rng=rng, simulated=True)["participant"])
     trail = study.audit.events()
-    todo = [(s["participant"], s["status"] == "in_progress") for s in participant_states(open_study(root))
-            if s["status"] != "completed" and (s["participant"] in new_ids or s.get("simulated"))
-            and withdrawal_of(trail, s["participant"]) is None]  # no session runs for one who withdrew
+    unfinished = [s for s in participant_states(open_study(root))
+                  if s["status"] != "completed" and (s["participant"] in new_ids or s.get("simulated"))]
+    withdrawn = [s["participant"] for s in unfinished if withdrawal_of(trail, s["participant"]) is not None]
+    if withdrawn:  # no session runs for one who withdrew
+        print(f"left out (withdrawn): {', '.join(withdrawn)}", file=sys.stderr)
+    todo = [(s["participant"], s["status"] == "in_progress") for s in unfinished if s["participant"] not in withdrawn]
     run_sessions(root, todo, jobs, rerun)
     return new_ids
 

@@ -64,6 +64,7 @@ def kill_and_resume(d: Path, pid: str, trial_dir: Path, first_block_trials: int 
         assert sha256_file(trial_dir / name) == sha  # completed trials untouched
     kept = trial_dir / f"trial{first_block_trials + 1}.aborted1.mcap"
     assert kept.exists() and read_trial(kept).aborted
+    assert f"the interrupted attempt is kept as {kept.name} (" in " ".join(r.stderr.split())  # said before it reruns
     assert not read_trial(t2).aborted and read_trial(t2).summary is not None
     state = json.loads(state_path.read_text())
     assert state["status"] == "completed"

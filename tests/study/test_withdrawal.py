@@ -54,6 +54,7 @@ def test_a_withdrawn_participant_gets_no_session_and_status_says_so(tmp_path):
     state.write_text(json.dumps({**st, "simulated": True}))  # as if `simulate` had enrolled a
     r = invoke("simulate", d, "--participants", "0")  # finishes the unfinished simulated sessions: not a's
     assert r.exit_code == 0, r.output
+    assert f"left out (withdrawn): {a}" in r.output
     assert json.loads(state.read_text())["status"] == "in_progress"
     state.write_text(json.dumps(st))
     r = invoke("correction", d, "--event", seq, "--set", "kind=participant", "--reason", "recorded for the wrong kind")
@@ -74,3 +75,17 @@ def test_a_withdrawal_recorded_between_trials_stops_the_session(tmp_path, monkey
     assert not list(d.rglob("trial*.mcap"))  # stopped before trial 1 began
     with pytest.raises(StudyError, match="withdrew"):
         sess.run_session(d, pid, sess.SessionOptions(operator="keyboard", resume=True, quiet=True))
+
+
+def test_ctrl_c_after_a_withdrawal_does_not_advise_a_resume(tmp_path, monkeypatch):
+    monkeypatch.setattr(sess, "make_operator", lambda kind, seed: StillKeyboard())
+    d = init_teleop_study(tmp_path, timeout=0.5)
+    (pid,) = enrol(d, 1)
+
+    def withdraw_then_ctrl_c(_text):
+        _withdraw(d, pid)  # from another terminal, while the prompt waits
+        raise KeyboardInterrupt
+
+    with pytest.raises(sess.SessionInterrupted) as e:
+        sess.run_session(d, pid, sess.SessionOptions(operator="keyboard", prompt=withdraw_then_ctrl_c, quiet=True))
+    assert "has withdrawn, so no session runs for them again" in str(e.value) and "--resume" not in str(e.value)
