@@ -504,10 +504,11 @@ def participant_states(study: Study, problems: list[str] | None = None) -> list[
     return states
 
 
-def next_step(state: dict, protocol: Protocol) -> str:
+def next_step(state: dict, protocol: Protocol, paths: StudyPaths | None = None) -> str:
     """What a resumed session of `state` does first, in the session runner's order (see
-    `study.session.run_session`): a trial, a model update left unfinished, or a questionnaire."""
-    from study.session import update_due
+    `study.session.run_session`): a trial, a model update left unfinished, or a questionnaire
+    (with `paths`, also how many of its answers an interrupted attempt already holds)."""
+    from study.session import answers_kept, update_due
 
     if state.get("status") == "completed":
         return "-"
@@ -519,7 +520,9 @@ def next_step(state: dict, protocol: Protocol) -> str:
                 return f"{block['key']} model update after trial {k}"
             if (protocol.study.kind == "user_study" and k == protocol.questionnaire.after_trial
                     and not block["questionnaire_done"]):
-                return f"{block['key']} questionnaire"
+                items = list(protocol.questionnaire.items)
+                n = answers_kept(paths, state["participant"], block, items) if paths is not None else 0
+                return f"{block['key']} questionnaire" + (f" ({n} of {len(items)} answered)" if n else "")
     return "-"
 
 

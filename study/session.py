@@ -893,8 +893,7 @@ def _questionnaire(study: Any, state: dict, bi: int, operator: Any, opts: Sessio
     items = list(protocol.questionnaire.items)
     simulated = getattr(operator, "kind", "") == "simulated"
     condition = block["variant"] if block["experiment"] is not None else block["condition"]
-    qpath = paths.questionnaire(pid, block["dir_name"] if block["experiment"] is None
-                                else f"exp{block['experiment']}-{block['dir_name']}", block["task"])
+    qpath = questionnaire_path(paths, pid, block)
     if _adopt_finished_questionnaire(study, state, block, qpath, items, con):
         return
     kept, aborted_rel = _set_aside_questionnaire(study, state, block, qpath, items, condition, simulated)
@@ -946,6 +945,27 @@ def _questionnaire(study: Any, state: dict, bi: int, operator: Any, opts: Sessio
     audit.append(EventType.QUESTIONNAIRE, data)
     block["questionnaire_done"] = True
     save_state(paths, state)
+
+
+def questionnaire_path(paths: StudyPaths, pid: str, block: dict) -> Path:
+    """The questionnaire file of participant `pid`'s `block`."""
+    return paths.questionnaire(pid, block["dir_name"] if block["experiment"] is None
+                               else f"exp{block['experiment']}-{block['dir_name']}", block["task"])
+
+
+def answers_kept(paths: StudyPaths, pid: str, block: dict, items: list[str]) -> int:
+    """How many of `items` an unfinished questionnaire of the block already holds (0 without one):
+    what a resumed session will not ask again."""
+    from study.logs.mcap_log import read_questionnaire_log
+
+    qpath = questionnaire_path(paths, pid, block)
+    if not qpath.is_file():
+        return 0
+    try:
+        found, _cut = read_questionnaire_log(qpath)
+    except (DataError, OSError):
+        return 0
+    return len({a["item"] for a in found if a["participant"] == pid and a["item"] in items})
 
 
 def _adopt_finished_questionnaire(study: Any, state: dict, block: dict, qpath: Path, items: list[str],

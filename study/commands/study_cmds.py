@@ -159,7 +159,7 @@ def status(directory: Annotated[Path, typer.Argument(parser=nonempty_path, help=
             continue
         done, total = progress_of(s)
         try:
-            nxt = next_step(s, study.protocol)
+            nxt = next_step(s, study.protocol, study.paths)
         except IlsaError as e:  # e.g. a block variant this software does not know
             nxt = f"? ({str(e).splitlines()[0]})"
         shown = s["status"]

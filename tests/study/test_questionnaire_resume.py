@@ -51,6 +51,8 @@ def test_answers_given_before_an_interruption_are_kept_and_not_asked_again(study
     qdir = d / "participants" / pid / "questionnaires"
     cut, _ = read_questionnaire_log(qdir / "teleop-cereal.mcap")  # the answers are in the file already
     assert {a["item"]: a["response"] for a in cut} == {k: int(v) for k, v in FIRST.items()}
+    row = next(line for line in invoke("status", d).output.splitlines() if pid in line)
+    assert f"teleop/cereal questionnaire (3 of {len(LIKERT_ITEMS)} answered)" in row
 
     asked = []
 
