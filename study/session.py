@@ -407,9 +407,7 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
         return state
     except KeyboardInterrupt:
         audit.append(EventType.SESSION_END, {"participant": pid, "status": "interrupted"})
-        from study.audit import withdrawal_of
-
-        if withdrawal_of(audit.events(), pid) is not None:  # no --resume to advise: it would be refused
+        if _withdrawal(study, pid) is not None:  # no --resume to advise: it would be refused
             raise SessionInterrupted(f"session of {pid} interrupted; {pid} has withdrawn, so no session runs "
                                      "for them again (everything recorded is kept)") from None
         raise SessionInterrupted(f"session of {pid} interrupted; continue with "
@@ -432,11 +430,16 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
             pass
 
 
-def _refuse_withdrawn(study: Any, pid: str) -> None:
-    """No session runs for a participant who withdrew (a `withdrawal` deviation in the audit trail)."""
+def _withdrawal(study: Any, pid: str) -> dict | None:
+    """`pid`'s withdrawal deviation as the audit trail now holds it (`study.audit.withdrawal_of`)."""
     from study.audit import withdrawal_of
 
-    w = withdrawal_of(study.audit.events(), pid)
+    return withdrawal_of(study.audit.events(), pid)
+
+
+def _refuse_withdrawn(study: Any, pid: str) -> None:
+    """No session runs for a participant who withdrew (a `withdrawal` deviation in the audit trail)."""
+    w = _withdrawal(study, pid)
     if w is not None:
         raise StudyError(f"{pid} withdrew from the study (deviation {w['seq']}, {str(w['time_utc'])[:19]} UTC: "
                          f"{w['note']}); no session runs for them. Their recorded data are kept as they are; "
@@ -542,10 +545,8 @@ def _between_trials(study: Any, state: dict, block: dict, k: int, operator: Any,
 
 
 def _stop_if_withdrawn(study: Any, state: dict) -> None:
-    from study.audit import withdrawal_of
-
     pid = state["participant"]
-    w = withdrawal_of(study.audit.events(), pid)
+    w = _withdrawal(study, pid)
     if w is not None:
         raise SessionInterrupted(f"{pid} withdrew from the study (deviation {w['seq']}); session stopped, "
                                  "everything recorded so far is kept", exit_code=0)
@@ -894,9 +895,11 @@ def _questionnaire(study: Any, state: dict, bi: int, operator: Any, opts: Sessio
     simulated = getattr(operator, "kind", "") == "simulated"
     condition = block["variant"] if block["experiment"] is not None else block["condition"]
     qpath = questionnaire_path(paths, pid, block)
-    if _adopt_finished_questionnaire(study, state, block, qpath, items, con):
+    attempt = _read_attempt(qpath)
+    if attempt is not None and _adopt_finished_questionnaire(study, state, block, qpath, items, attempt, con):
         return
-    kept, aborted_rel = _set_aside_questionnaire(study, state, block, qpath, items, condition, simulated)
+    kept, aborted_rel = _set_aside_questionnaire(study, state, block, qpath, items, condition, simulated,
+                                                 attempt[0] if attempt is not None else [])
     ql = QuestionnaireLogger(qpath, compression=protocol.logging.compression)
 
     def record(item: str, value: int, when: str) -> None:
@@ -953,41 +956,41 @@ def questionnaire_path(paths: StudyPaths, pid: str, block: dict) -> Path:
                                else f"exp{block['experiment']}-{block['dir_name']}", block["task"])
 
 
+def _read_attempt(qpath: Path) -> tuple[list[dict], bool] | None:
+    """The answers in a questionnaire file left by an earlier attempt, and whether it was cut; None
+    when there is no file or it cannot be read."""
+    from study.logs.mcap_log import read_questionnaire_log
+
+    if not qpath.is_file():
+        return None
+    try:
+        return read_questionnaire_log(qpath)
+    except (DataError, OSError):
+        return None
+
+
 def answers_kept(paths: StudyPaths, pid: str, block: dict, items: list[str]) -> int:
     """How many of `items` an unfinished questionnaire of the block already holds (0 without one):
     what a resumed session will not ask again."""
-    from study.logs.mcap_log import read_questionnaire_log
-
-    qpath = questionnaire_path(paths, pid, block)
-    if not qpath.is_file():
-        return 0
-    try:
-        found, _cut = read_questionnaire_log(qpath)
-    except (DataError, OSError):
-        return 0
+    found, _cut = _read_attempt(questionnaire_path(paths, pid, block)) or ([], False)
     return len({a["item"] for a in found if a["participant"] == pid and a["item"] in items})
 
 
 def _adopt_finished_questionnaire(study: Any, state: dict, block: dict, qpath: Path, items: list[str],
-                                  con: _Console) -> bool:
-    """A questionnaire file finished and hashed into the manifest before the process died, but whose
-    state save (or audit event) was lost: counted as done, not set aside and asked again (which
-    would leave the manifest's entry naming a file that is gone). False (nothing done) otherwise."""
-    if not qpath.is_file():
-        return False
-    from study.logs.mcap_log import read_questionnaire_log
+                                  attempt: tuple[list[dict], bool], con: _Console) -> bool:
+    """A questionnaire file (`attempt`: its answers and whether it was cut) finished and hashed into
+    the manifest before the process died, but whose state save (or audit event) was lost: counted
+    as done, not set aside and asked again (which would leave the manifest's entry naming a file
+    that is gone). False (nothing done) otherwise."""
     from study.manifest import read_manifest
 
     paths, audit, pid = study.paths, study.audit, state["participant"]
-    digest = sha256_file(qpath)
-    if not any(e.get("path") == paths.rel(qpath) and e.get("sha256") == digest for e in read_manifest(paths)):
-        return False
-    try:
-        found, cut = read_questionnaire_log(qpath)
-    except DataError:
-        return False
+    found, cut = attempt
     answers = {a["item"]: a["response"] for a in found if a["participant"] == pid}
     if cut or set(items) - set(answers):
+        return False
+    digest = sha256_file(qpath)
+    if not any(e.get("path") == paths.rel(qpath) and e.get("sha256") == digest for e in read_manifest(paths)):
         return False
     if not any(e["data"].get("sha256") == digest for e in audit.events(EventType.QUESTIONNAIRE)):
         audit.append(EventType.QUESTIONNAIRE, {
@@ -1001,35 +1004,31 @@ def _adopt_finished_questionnaire(study: Any, state: dict, block: dict, qpath: P
 
 
 def _set_aside_questionnaire(study: Any, state: dict, block: dict, qpath: Path, items: list[str], condition: str,
-                             simulated: bool) -> tuple[dict[str, tuple[int, str]], str | None]:
-    """An earlier, interrupted attempt's questionnaire file: renamed aside and hashed into the
-    manifest (kept for the record). Returns its answers that the new attempt keeps (item ->
-    (response, answered_utc): this participant, block and kind of operator, a protocol item, a
-    valid response, the first answer per item) and the renamed file's study-relative path."""
+                             simulated: bool, found: list[dict]) -> tuple[dict[str, tuple[int, str]], str | None]:
+    """An earlier, interrupted attempt's questionnaire file (`found`: its readable answers, [] when
+    unreadable): renamed aside and hashed into the manifest (kept for the record). Returns its
+    answers that the new attempt keeps (item -> (response, answered_utc): this participant, block
+    and kind of operator, a protocol item, a valid response, the first answer per item; none for
+    the simulated participant, who answers again from the same seed) and the renamed file's
+    study-relative path."""
     if not qpath.exists():
         return {}, None
-    from study.logs.mcap_log import read_questionnaire_log
-
-    try:
-        found, _cut = read_questionnaire_log(qpath)
-    except (DataError, OSError):  # unreadable: set aside all the same, nothing kept
-        found = []
     n = 1
     while (dst := qpath.with_name(f"{qpath.stem}.aborted{n}.mcap.partial")).exists():
         n += 1
     os.replace(qpath, dst)
     entry = add_file(study.paths, dst, "questionnaire_aborted", study.audit)
+    if simulated:
+        return {}, entry["path"]
     kept: dict[str, tuple[int, str]] = {}
     for a in found:
         if (a["participant"] != state["participant"] or a["condition"] != condition or a["task"] != block["task"]
-                or bool(a["simulated"]) != simulated or a["item"] not in items or a["item"] in kept):
+                or a["simulated"] or a["item"] not in items or a["item"] in kept):
             continue
         try:
             kept[a["item"]] = (parse_likert(a["item"], str(a["response"])), a["answered_utc"] or utc_now())
         except ConfigError:
             continue
-    if simulated:  # the simulated participant answers again from the same seed: nothing to keep
-        kept = {}
     return kept, entry["path"]
 
 

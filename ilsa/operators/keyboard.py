@@ -46,6 +46,16 @@ AXIS_KEYS: dict[str, tuple[int, float]] = {
 HELP = "w/s x  a/d y  r/f z  space grip  tab rot  1-0 speed  x stop  q quit"
 
 
+def _line_mode(attrs: list) -> list:
+    """Terminal attributes (`termios.tcgetattr`) with line mode and echo on: a terminal left in
+    cbreak mode by a killed session is given back usable."""
+    import termios
+
+    attrs = list(attrs)
+    attrs[3] |= termios.ICANON | termios.ECHO
+    return attrs
+
+
 class KeyboardOperator:
     """Reads keys from a terminal without blocking; `act` waits out the rest of the control period.
 
@@ -84,12 +94,9 @@ class KeyboardOperator:
         import termios
         import tty
 
-        saved = termios.tcgetattr(self.fd)
-        if not saved[3] & termios.ICANON:
-            # left in cbreak by a session that was killed (kill -9 runs no clean-up): what to give
-            # back at the end is line mode with echo, not the state the killed session left
-            saved[3] |= termios.ICANON | termios.ECHO
-        self._saved = saved
+        # what to give back at the end is line mode with echo, also when a killed session (kill -9
+        # runs no clean-up) left the terminal in cbreak
+        self._saved = _line_mode(termios.tcgetattr(self.fd))
         tty.setcbreak(self.fd)
 
     def close(self) -> None:
@@ -113,9 +120,8 @@ class KeyboardOperator:
 
         try:
             attrs = termios.tcgetattr(fd)
-            if not attrs[3] & termios.ICANON:  # as `_enter` does for the state it saves
-                attrs[3] |= termios.ICANON | termios.ECHO
-                termios.tcsetattr(fd, termios.TCSADRAIN, attrs)
+            if not attrs[3] & termios.ICANON:
+                termios.tcsetattr(fd, termios.TCSADRAIN, _line_mode(attrs))
         except (termios.error, OSError):  # not a terminal any more (closed, hung up)
             pass
 
