@@ -97,9 +97,10 @@ the way the paper's users did, through the same 3-D stick input a person produce
 
 - **Mapping errors** (off by default). With probability `mapping_error` the first push of a route
   segment has the x-y axes confused, a quarter turn either way, for `mapping_error_s`; then the
-  participant sees the hand go wrong and pushes the right way. `sample` leaves it at 0: it exists
-  to measure what an assistance that obeys every push costs a user who is sometimes wrong
-  (docs/bench/e2e.md, round 14).
+  participant sees the hand go wrong and pushes the right way. A participant who sees the robot
+  already carrying the hand its way pushes along with that motion and makes no such error
+  (`GOING_SPEED`). `sample` leaves it at 0: it exists to measure what an assistance that obeys every
+  push costs a user who is sometimes wrong (docs/bench/e2e.md, rounds 14, 18 and 20).
 
 `ParticipantProfile.sample(rng)` draws the parameters of one simulated person; the ranges are stated
 next to each field. Every record the participant makes carries `kind = "simulated"`.
@@ -150,6 +151,10 @@ have handed the participant the override: a 60 s cycle in a 103.2 s trial)."""
 COUNTER_GAIN = 1.0
 """Counter-steering: the participant pushes against the noticed sideways drift this strongly (a
 person corrects a drifting vehicle by steering against the drift; 1 = cancels it)."""
+GOING_SPEED = 0.25
+"""Hand speed (fraction of the full-scale step, over the hand window) at which a participant sees
+the robot carrying the hand somewhere: it then pushes along with that motion, if it goes its way,
+instead of finding the stick's direction itself (no mapping error)."""
 GRASP_DEPTH = 0.01
 """[m] how far past an object's centre, along the approach (tool x) axis, the participant brings the
 tool centre point before closing: a person closes the hand with the object between the fingers,
@@ -866,7 +871,7 @@ class SimulatedParticipant:
             stick[2] = m * np.sign(dz)
         if dist <= tol / 2 and not np.any(stick):
             return self._hold()
-        stick[:2] = self._mapped(t, stick[:2])
+        stick[:2] = self._mapped(t, stick[:2], last)
         if paused:  # pushing through a pause means pushing firmly, the way it meant to go
             stick *= max(1.0, prof.speed / max(float(np.linalg.norm(stick[:2])), abs(float(stick[2]))))
         if last is not None and last.executed == Executed.ROBOT and np.any(stick):
@@ -879,20 +884,34 @@ class SimulatedParticipant:
                 stick = np.clip(stick - COUNTER_GAIN * drift, -1.0, 1.0)
         return UserInput(translation=self._noisy(stick))
 
-    def _mapped(self, t: float, xy: np.ndarray) -> np.ndarray:
+    def _mapped(self, t: float, xy: np.ndarray, last: StepRecord | None) -> np.ndarray:
         """The x-y push as the participant's hand makes it. With probability `mapping_error` the first
         push of a route segment has the axes confused: the stick is turned a quarter turn either way
         (forward taken for sideways, as from a seat beside the robot) for `mapping_error_s`, then the
-        participant sees the hand go wrong and pushes right. No draw is made at probability 0, so
-        profiles without the error give the same trials as before it existed."""
+        participant sees the hand go wrong and pushes right. The confusion is in finding the stick's
+        direction for a motion one has in mind; a participant who sees the robot already carrying the
+        hand its way (`_robot_going`) pushes along with the motion it sees and makes no such error.
+        No draw is made at probability 0, so profiles without the error give the same trials as
+        before it existed."""
         prof = self.profile
         if prof.mapping_error > 0 and not self._mapping_drawn and np.any(xy):
             self._mapping_drawn = True
-            if self._trial_rng.uniform() < prof.mapping_error:
+            if self._trial_rng.uniform() < prof.mapping_error and not self._robot_going(xy, last):
                 sign = 1.0 if self._trial_rng.uniform() < 0.5 else -1.0
                 self._confusion = np.array([[0.0, -sign], [sign, 0.0]])
                 self._confused_until = t + prof.mapping_error_s
         return self._confusion @ xy if t < self._confused_until else xy
+
+    def _robot_going(self, xy: np.ndarray, last: StepRecord | None) -> bool:
+        """Whether the robot is driving the hand in the x-y direction `xy` (2,) the participant means
+        to push: executing the policy, moving at `GOING_SPEED` of full speed or more over the hand
+        window, within 60 degrees of it."""
+        seen = self._hand_seen
+        if last is None or last.executed != Executed.ROBOT or len(seen) < 2:
+            return False
+        v = (seen[-1] - seen[0])[:2] / (POS_STEP * (len(seen) - 1))
+        n = float(np.linalg.norm(v))
+        return n >= GOING_SPEED and float(v @ xy) >= 0.5 * n * float(np.linalg.norm(xy))
 
     @staticmethod
     def _in_grip(pos: np.ndarray, rot: np.ndarray, obj: np.ndarray) -> bool:

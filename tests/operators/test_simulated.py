@@ -8,7 +8,7 @@ from ilsa.operators import DEAD_ZONE, OPERATORS, Experience, ParticipantProfile,
 from ilsa.operators.base import UserInput, apply_dead_zone
 from ilsa.operators.simulated import GRASP_DEPTH
 from ilsa.questionnaire import LIKERT_ITEMS
-from ilsa.records import Executed
+from ilsa.records import Executed, StepRecord
 from ilsa.tasks import get_task
 from ilsa.trial import run_trial
 from tests.operators.fakes import KinematicRobot, OraclePolicy, PaperArbiter
@@ -162,7 +162,6 @@ def test_experience_is_the_mean_over_trials_and_counts_mode_switches():
 
 
 def test_a_hand_pressed_against_an_obstacle_without_moving_pulls_back_against_the_press():
-    from ilsa.records import StepRecord
     from ilsa.robot import Observation, StepEvents
     from ilsa.tasks.base import HOME_RPY
 
@@ -331,7 +330,6 @@ def test_corrections_use_one_stick_at_a_time():
 
 
 def test_on_the_final_approach_the_participant_goes_along_with_a_robot_heading_near_its_belief():
-    from ilsa.records import StepRecord
     prof = ParticipantProfile(perception=0.1)
     op = SimulatedParticipant(prof, np.random.default_rng(0))
     final = np.array([0.5, 0.0, 0.1])
@@ -382,7 +380,6 @@ def _pill_stepper(op, objects, moved=(0.0,) * 6):
     """step(t, pos, executed, prev=pos) -> the stick `op` sends with the hand at `pos` in the pill
     task's phase 2 (drawer open), the previous step having executed `executed` (the action `moved`)
     with the hand at `prev`."""
-    from ilsa.records import StepRecord
     from ilsa.robot import Observation, StepEvents
 
     def step(t, pos, executed, prev=None):
@@ -457,7 +454,6 @@ def test_the_participant_lets_go_a_reaction_time_before_a_moving_hand_reaches_th
     # measured: letting go only once the hand had arrived, the inputs still queued for the reaction
     # time carried it about 1 cm past a grasp point or a drawer handle, the correction overshot the
     # other way, and trials took 81-117 s instead of 44-48 s
-    from ilsa.records import StepRecord
     from ilsa.robot import Observation, StepEvents
     op, layout, objects = _exact_pill_participant(reaction_s=0.25)
 
@@ -699,7 +695,6 @@ def test_the_line_up_is_judged_where_the_moving_hand_will_be_a_reaction_time_lat
     # measured: judged where the hand was, a participant (reaction 0.25 s) let the robot carry the
     # open hand across the 7.5 mm band and past it, 1.5 cm to either side, for 170 s of a pill trial
     from ilsa.operators.simulated import LINE_UP_TOL
-    from ilsa.records import StepRecord
     op, layout, _ = _exact_pill_participant(reaction_s=0.25, condition="ilsa")  # 5 steps ahead
     final, rot = np.asarray(layout.obj("bottle"), float), np.eye(3)  # fingers along x, across y
 
@@ -749,12 +744,38 @@ def test_a_mapping_error_turns_a_segments_first_push_a_quarter_turn_until_the_pa
     op = SimulatedParticipant(ParticipantProfile(mapping_error=1.0, mapping_error_s=0.5), np.random.default_rng(1))
     op.reset(task, task.sample_layouts(21, 1)[0], "teleop", 0.05)
     push = np.array([0.6, 0.0])
-    first = op._mapped(1.0, push)
+    first = op._mapped(1.0, push, None)
     assert abs(first[0]) < 1e-12 and abs(abs(first[1]) - 0.6) < 1e-12  # forward taken for sideways
-    np.testing.assert_allclose(op._mapped(1.4, push), first)  # still confused within mapping_error_s
-    np.testing.assert_allclose(op._mapped(1.6, push), push)  # then it sees the hand go wrong
+    np.testing.assert_allclose(op._mapped(1.4, push, None), first)  # still confused within mapping_error_s
+    np.testing.assert_allclose(op._mapped(1.6, push, None), push)  # then it sees the hand go wrong
     op._mapping_drawn = False  # a new segment: drawn again
-    assert not np.allclose(op._mapped(2.0, push), push)
+    assert not np.allclose(op._mapped(2.0, push, None), push)
+
+
+def _driven(x0: float, dx: float, executed: Executed, steps: int = 6) -> tuple[SimulatedParticipant, StepRecord]:
+    """A participant with mapping errors on every segment whose hand the robot (or the user) has
+    moved `dx` [m] along x per step for `steps` steps, and the last step's record."""
+    task = get_task("cereal")
+    op = SimulatedParticipant(ParticipantProfile(mapping_error=1.0, mapping_error_s=0.5), np.random.default_rng(1))
+    op.reset(task, task.sample_layouts(21, 1)[0], "ilsa", 0.05)
+    for k in range(steps):
+        op._hand_seen.append(np.array([x0 + k * dx, 0.0, 0.2]))
+    last = StepRecord(t=0.25, state=[], user_action=[1, 0, 0], a_m=[0] * 6, a_f=[1, 0, 0, 0, 0, 0], cosine=1.0,
+                      executed=executed, executed_action=[1, 0, 0, 0, 0, 0], gripper=0.0, rotation_mode=False,
+                      phase=0, ee_pos=[x0 + (steps - 1) * dx, 0.0, 0.2], ee_rpy=[0, 0, 0])
+    return op, last
+
+
+def test_no_mapping_error_while_the_robot_already_carries_the_hand_the_way_the_participant_means():
+    push = np.array([0.6, 0.0])
+    op, last = _driven(0.3, 0.004, Executed.ROBOT)  # the policy drives it forward at 0.8 of full speed
+    np.testing.assert_allclose(op._mapped(1.0, push, last), push)  # it pushes along: no confusion
+    assert op._mapping_drawn  # ... and this segment's draw is spent
+    for dx, executed in ((-0.004, Executed.ROBOT),  # the robot drives it the other way
+                         (0.0005, Executed.ROBOT),  # it barely moves (0.1 of full speed)
+                         (0.004, Executed.USER)):  # the participant's own override moved it
+        op, last = _driven(0.3, dx, executed)
+        assert not np.allclose(op._mapped(1.0, push, last), push), (dx, executed)
 
 
 def test_mapping_errors_cost_a_teleoperation_trial_time_and_none_leaves_it_as_it_was():
