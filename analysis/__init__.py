@@ -139,7 +139,11 @@ def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_lab
         raise DataError(f"output path {str(out)!r} is a file; give a directory")
     if ablation_reference is not None:  # checked before anything is written
         _check_reference(loaded.trials, ablation_reference)
-    analysed_before = (out / "report.md").is_file()  # only then are the optional names the analysis' own
+    # only in a folder an analysis wrote to are the optional names the analysis' own: one with a report,
+    # or with the trials table and its codebook (an earlier run stopped before its report)
+    analysed_before = (out / "report.md").is_file() or all((out / f).is_file() for f in ANALYSIS_MARKERS)
+    if analysed_before:  # an earlier report must never sit beside this run's tables if this run stops part-way
+        (out / "report.md").unlink(missing_ok=True)
     (out / "tables").mkdir(parents=True, exist_ok=True)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     res = compute_results(loaded.trials, loaded.likert, ablation_reference or "ilsa")
@@ -203,6 +207,9 @@ def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_lab
     return AnalysisResult(out_dir=out, loaded=loaded, results=res, files=files)
 
 
+ANALYSIS_MARKERS = ("trials.csv", "trials.json")
+"""Outputs every analysis writes first; with report.md they mark a folder as an earlier analysis'."""
+
 OPTIONAL_OUTPUTS = ("summary_ablation.csv", "figures/fig3_ablation.png", "figures/fig4_completion_times.png",
                     "figures/fig5_likert_medians.png",
                     *(f"tables/{t}.tex" for t in ("ablation", "completion_times", "reductions", "differences", "tests",
@@ -212,9 +219,9 @@ Likert answers, tests), relative to the output directory; a CSV's codebook goes 
 
 
 def _remove_stale_outputs(out: Path, written: object) -> None:
-    """Remove what an earlier analysis into the same directory (one with a report.md) wrote and
-    this one did not (an ablation's figure beside a user study's report). Only these names, and
-    only files, are touched."""
+    """Remove what an earlier analysis into the same directory (one with a report.md, or with
+    ANALYSIS_MARKERS) wrote and this one did not (an ablation's figure beside a user study's
+    report). Only these names, and only files, are touched."""
     from analysis.codebook import sidecar_path
 
     keep = {Path(p).resolve() for p in written}  # type: ignore[attr-defined]

@@ -100,7 +100,7 @@ TESTS_CODEBOOK: dict[str, dict] = {
         "Description": "which analysis the row is",
         "Levels": {
             "time_pooled_wilcoxon": "completion time, ILSA vs teleop, Wilcoxon signed-rank over participant x trial pairs of all trials (as published)",
-            "time_participant_mean_wilcoxon": "completion time, ILSA vs teleop, Wilcoxon on per-participant means (independent units; sensitivity test)",
+            "time_participant_mean_wilcoxon": "completion time, ILSA vs teleop, Wilcoxon on per-participant means over the trials present under both conditions (independent units; sensitivity test)",
             "final_trial_teleop_groups_mwu": "completion time at the last trial (the paper's trial 4), teleop G1 vs teleop G2, Mann-Whitney U",
             "final_trial_ilsa_vs_static_mwu": "completion time at the last trial (the paper's trial 4), ILSA (G1) vs static (G2), Mann-Whitney U",
             "likert_wilcoxon": "Likert item after the last trial, ILSA vs teleop within G1, Wilcoxon signed-rank",

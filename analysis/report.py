@@ -32,7 +32,8 @@ METHODS_TEXT = f"""\
   (paper §IV-C-1).
 - `time_pooled_wilcoxon` reproduces the paper's test: Wilcoxon signed-rank on participant × trial
   pairs of G1 (four pairs per participant). These pairs are not independent, so
-  `time_participant_mean_wilcoxon` repeats the test on one mean per participant (sensitivity test).
+  `time_participant_mean_wilcoxon` repeats the test on one mean per participant (sensitivity test),
+  over the trials the participant has under both conditions (the rest are counted in its note).
 - Mann-Whitney U at the last trial (the paper's trial 4): teleop G1 vs G2 (familiarity check) and ILSA (G1) vs static (G2).
 - Likert: median and IQR (quartiles by linear interpolation) per item, task, group and condition;
   Wilcoxon signed-rank ILSA vs teleop within G1 per item; `p_holm` is Holm-corrected across the

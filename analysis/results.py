@@ -145,8 +145,15 @@ def completion_time_tests(trials: pd.DataFrame, last_trial: int = LAST_TRIAL) ->
         span = f"trials {int(t['trial'].min())}-{int(t['trial'].max())}" if len(t) else "all trials"
         pooled = stats.wilcoxon_test(g1, DV, "condition", "participant", ILSA, TELEOP, pair_by=("trial",))
         rows.append(_test_rows(_label(pooled, f"ilsa vs teleop (G1, participant x trial pairs, {span} pooled)"), "time_pooled_wilcoxon", PAPER, task))
-        means = stats.per_subject_means(g1, DV, "participant", ["condition"])
+        # each participant's means over the trials present under both conditions: a participant
+        # mid-session (ILSA trials 1-2, teleop 1-4) must not compare early ILSA trials with all of teleop's
+        pairs = g1.loc[g1["condition"].isin([ILSA, TELEOP])]
+        matched = pairs.groupby(["participant", "trial"])["condition"].transform("nunique") == 2
+        means = stats.per_subject_means(pairs.loc[matched], DV, "participant", ["condition"])
         per_p = stats.wilcoxon_test(means, DV, "condition", "participant", ILSA, TELEOP)
+        if n_unmatched := int((~matched).sum()):
+            per_p["note"] = "; ".join(x for x in (per_p["note"].iloc[0], f"{n_unmatched} trial(s) without the other "
+                                                  "condition's trial of the same number left out of the means") if x)
         rows.append(_test_rows(_label(per_p, f"ilsa vs teleop (G1, per-participant means over {span})"), "time_participant_mean_wilcoxon", EXTRA, task))
         last = t.loc[t["trial"] == last_trial]
         tele = last.loc[last["condition"] == TELEOP]
@@ -259,6 +266,9 @@ def key_findings(res: StudyResults) -> pd.DataFrame:
             rk = res.ablation_ranking
             best = rk.loc[(rk["task"] == task) & (rk["trial"] >= ABLATION_FIRST_LATE_TRIAL) & (rk["rank"] == 1)]
             v = "; ".join(f"trial {t}: {', '.join(g['variant'])}" for t, g in best.groupby("trial")) or "n/a"
+            ran = rk.loc[(rk["task"] == task) & (rk["trial"] >= ABLATION_FIRST_LATE_TRIAL), "variant"].nunique()
+            if v != "n/a" and ran < 2:
+                v += " (the only variant run: nothing to compare)"
         out.append({"finding": finding, "task": task, "paper": paper, "study": v, "unit": unit})
     return pd.DataFrame(out, columns=["finding", "task", "paper", "study", "unit"])
 
@@ -287,8 +297,11 @@ def reproduction_checks(res: StudyResults) -> pd.DataFrame:
         met = bool(per_trial) and all(v == {ILSA} for v in per_trial.values())
         text = "; ".join(f"trial {t}: {', '.join(sorted(v))}" for t, v in per_trial.items()) or "n/a"
         ran_ilsa = bool((late["variant"] == ILSA).any())  # an ablation of other variants only cannot tell
+        compared = late["variant"].nunique() > 1  # nor can one of a single variant: it is "lowest" trivially
+        if per_trial and not compared:
+            text += " (the only variant run: nothing to compare)"
         rows.append(("ablation: ILSA has the lowest mean in every trial from 2 on", task, text,
-                     met if per_trial and ran_ilsa else None))
+                     met if per_trial and ran_ilsa and compared else None))
     return pd.DataFrame(rows, columns=["check", "task", "value", "met"])
 
 

@@ -138,11 +138,14 @@ def likert_table(summary: pd.DataFrame) -> pd.DataFrame:
 
 
 def ablation_table(desc: pd.DataFrame, red: pd.DataFrame) -> pd.DataFrame:
-    """Rows task x variant, columns 'trial 1'..'trial 4' as 'mean ± SD' [s] and the reduction [%]."""
+    """Rows task x variant, columns 'trial 1'..'trial 4' as 'mean ± SD' [s] (n in brackets when not
+    all cells share one n: an unfinished ablation) and the reduction [%]."""
     if desc.empty:
         return pd.DataFrame(columns=["task", "variant"])
     d = desc.copy()
     d["cell"] = [fmt_mean_sd(m, s) for m, s in zip(d["mean"], d["sd"])]
+    if d["n"].nunique() > 1:  # an unfinished ablation: means over different numbers of experiments
+        d["cell"] = [f"{c} (n={n})" for c, n in zip(d["cell"], d["n"])]
     wide = d.pivot_table(index=["task", "variant"], columns="trial", values="cell", aggfunc="first")
     wide.columns = [f"trial {t}" for t in wide.columns]
     wide = wide.reset_index()
