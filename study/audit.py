@@ -234,6 +234,17 @@ def move_torn_tail(f, path: Path) -> dict | None:
             "note": f"an append to {path.name} cut by a crash (no complete line) was moved aside"}
 
 
+def _event_shape_problem(ev: Any) -> str | None:
+    """Why a parsed line of the trail is no event readers can use (None when it is one): an object
+    with a `seq`, a text `type` and an object `data` (what `_write` writes)."""
+    if not isinstance(ev, dict):
+        shown = {list: "array", str: "string", bool: "boolean", int: "number", float: "number"}.get(type(ev), "null")
+        return f"a JSON {shown}, not an object"
+    if "seq" not in ev or not isinstance(ev.get("type"), str) or not isinstance(ev.get("data"), dict):
+        return "no seq, type and data object"
+    return None
+
+
 @dataclass
 class AuditLog:
     """The audit trail of one study (`path` = DIR/audit.jsonl)."""
@@ -290,10 +301,15 @@ class AuditLog:
                 if last:
                     try:
                         prev_ev = json.loads(last)
+                        seq, prev = int(prev_ev["seq"]) + 1, prev_ev["hash"]
+                        if not isinstance(prev, str):
+                            raise TypeError
                     except ValueError:
                         raise DataError(f"{self.path}: last line is not JSON (a damaged event, not a cut append); "
                                         "run `ilsa-study verify`") from None
-                    seq, prev = int(prev_ev["seq"]) + 1, str(prev_ev["hash"])
+                    except (KeyError, TypeError):  # JSON, but no event: a list, a number, no seq or hash
+                        raise DataError(f"{self.path}: last line is no audit event (no seq and hash; a damaged "
+                                        "event); run `ilsa-study verify`") from None
                 else:
                     seq, prev = 0, GENESIS
                 problem = self._head_problem(self.head(), seq, lambda n: prev_ev["hash"] if n == seq - 1
@@ -354,6 +370,10 @@ class AuditLog:
                         if not line.endswith(b"\n"):  # an append cut by a crash: no event; the next append moves it aside
                             break
                         raise DataError(f"{self.path}: line {n + 1} is not JSON") from None
+                    problem = _event_shape_problem(ev)
+                    if problem is not None:  # every reader indexes an event's type, seq and data
+                        raise DataError(f"{self.path}: line {n + 1} is no audit event ({problem}); "
+                                        "run `ilsa-study verify`")
                     count = n + 1
                     if head is not None and n == head["seq"]:
                         at_head = ev.get("hash")
@@ -390,6 +410,9 @@ class AuditLog:
                                     f"crash); the next recorded event, e.g. `ilsa-study deviation DIR --kind technical --note ...`, "
                                     f"moves it to {self.path.name}{TORN_SUFFIX}")
                     break
+                if not isinstance(ev, dict):
+                    problems.append(f"{self.path.name} line {n + 1}: {_event_shape_problem(ev)}")
+                    return problems
                 if ev.get("seq") != n:
                     problems.append(f"{self.path.name} line {n + 1}: seq {ev.get('seq')} != {n}")
                 if ev.get("prev") != prev:

@@ -1,0 +1,74 @@
+"""Review 20 of bad input: damaged audit trails, study directories of the wrong kind, and flags a
+hostile but realistic user gives. Each is one line `error: ...` (exit 2 for usage errors), never a
+traceback, and leaves what was recorded as it was."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from study import cli
+from tests.study.test_commands import init_teleop_study
+
+
+def run_main(monkeypatch, capsys, *args: str) -> tuple[int, str]:
+    """`ilsa-study ARGS` through the console-script entry point: (exit code, stderr)."""
+    capsys.readouterr()
+    monkeypatch.setattr(sys, "argv", ["ilsa-study", *map(str, args)])
+    with pytest.raises(SystemExit) as e:
+        cli.main()
+    return e.value.code, capsys.readouterr().err
+
+
+def enrolled_study(tmp_path: Path, monkeypatch, capsys) -> Path:
+    d = init_teleop_study(tmp_path)
+    assert run_main(monkeypatch, capsys, "enroll", d, "--staff", "AB")[0] == 0
+    return d
+
+
+@pytest.mark.parametrize(("line", "where"), [("[1, 2, 3]", 8), ("42", -1), ("null", -1), ('"text"', 8),
+                                             ("DATA_LIST", 6)])
+def test_an_audit_line_that_is_json_but_no_event_is_one_line_for_every_command(tmp_path, monkeypatch, capsys,
+                                                                                 line, where):
+    # a line of audit.jsonl that parses as JSON but is no event object (an array, a number, null,
+    # an event whose data is not an object) crashed status, audit, verify, enroll, session and
+    # deviation with AttributeError/TypeError tracebacks
+    d = enrolled_study(tmp_path, monkeypatch, capsys)
+    lines = (d / "audit.jsonl").read_text().splitlines()
+    if line == "DATA_LIST":
+        ev = json.loads(lines[where])
+        ev["data"] = [1]
+        line = json.dumps(ev)
+    lines[where] = line
+    (d / "audit.jsonl").write_text("\n".join(lines) + "\n")
+    before = {p: p.read_bytes() for p in d.rglob("*") if p.is_file()}
+    pid = next((d / "participants").iterdir()).name
+    for args in (["status", d], ["audit", d], ["audit", d, "--participant", pid], ["enroll", d],
+                 ["correction", d, "--event", "3", "--reason", "r", "--set", "kind=x"],
+                 ["session", d, "--participant", pid], ["deviation", d, "--note", "x", "--participant", pid]):
+        code, err = run_main(monkeypatch, capsys, *args)
+        assert code == 2, (args, err)
+        assert err.startswith("error: ") and err.count("\n") == 1 and "audit.jsonl" in err, (args, err)
+    code, err = run_main(monkeypatch, capsys, "verify", d)
+    assert code == 1 and "Traceback" not in err
+    if where == -1:  # the last line: nothing may be appended after it either
+        code, err = run_main(monkeypatch, capsys, "deviation", d, "--note", "x")
+        assert code == 2 and "last line is no audit event" in err, err
+        assert {p: p.read_bytes() for p in d.rglob("*") if p.is_file()} == before  # nothing rewritten
+
+
+def test_an_audit_last_line_without_its_hash_is_refused_by_an_append(tmp_path, monkeypatch, capsys):
+    d = enrolled_study(tmp_path, monkeypatch, capsys)
+    (d / "audit.head").unlink()  # a study made before heads were kept: the append itself must catch it
+    lines = (d / "audit.jsonl").read_text().splitlines()
+    ev = json.loads(lines[-1])
+    del ev["hash"]
+    lines[-1] = json.dumps(ev)
+    (d / "audit.jsonl").write_text("\n".join(lines) + "\n")
+    before = (d / "audit.jsonl").read_bytes()
+    code, err = run_main(monkeypatch, capsys, "deviation", d, "--note", "x")
+    assert code == 2 and err.startswith("error: ") and err.count("\n") == 1, err
+    assert (d / "audit.jsonl").read_bytes() == before
