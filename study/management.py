@@ -289,6 +289,10 @@ def enroll(root: str | Path, staff: str, consent_form_version: str | None = None
     check_text(consent_form_version, "--consent-form")
     check_text(participant_id, "--id")
     study = open_study(root)
+    if study.protocol.study.kind == "ablation" and experiments is None:  # it would run experiment 1 again
+        raise StudyError(f"{root} is an ablation: `ilsa-study ablation` enrols its runs, one per experiment "
+                         f"(an interrupted one is finished with `ilsa-study simulate {root} --participants 0`); "
+                         "for more experiments make a new ablation")
     with study_lock(study.paths):
         ids = enrolled_ids(study)
         if participant_id is not None:

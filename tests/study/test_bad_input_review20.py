@@ -72,3 +72,20 @@ def test_an_audit_last_line_without_its_hash_is_refused_by_an_append(tmp_path, m
     code, err = run_main(monkeypatch, capsys, "deviation", d, "--note", "x")
     assert code == 2 and err.startswith("error: ") and err.count("\n") == 1, err
     assert (d / "audit.jsonl").read_bytes() == before
+
+
+def test_enroll_and_simulate_refuse_an_ablation_study_in_one_line(tmp_path, monkeypatch, capsys):
+    # `enroll ABL` and `simulate ABL --participants 1` enrolled a run of every experiment again:
+    # experiment 1 twice, and `analyze` then failed on duplicate observations
+    from study.management import init_study
+    from tests.study.test_pipeline import TINY_ABLATION
+
+    p = tmp_path / "abl.toml"
+    p.write_text(TINY_ABLATION)
+    d = tmp_path / "abl"
+    init_study(d, p, make_base_model=lambda task, out: out.write_bytes(b"not run"))
+    before = {q: q.read_bytes() for q in d.rglob("*") if q.is_file()}
+    for args in (["enroll", d], ["enroll", d, "--id", "P2345AB"], ["simulate", d, "--participants", "1"]):
+        code, err = run_main(monkeypatch, capsys, *args)
+        assert code == 2 and err.startswith(f"error: {d} is an ablation: ") and err.count("\n") == 1, (args, err)
+    assert {q: q.read_bytes() for q in d.rglob("*") if q.is_file()} == before
