@@ -6,6 +6,7 @@ Each parses its options and hands off to `study.management`, `study.session`, `s
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import subprocess
@@ -321,6 +322,8 @@ def correction(
 
     if not reason.strip():
         raise ConfigError("a correction needs a non-empty --reason")
+    if staff is not None and not staff.strip():  # as `deviation` refuses it
+        raise ConfigError("--staff is empty; give the staff member's initials, or leave it out")
     study = open_study(directory)
     audit = study.audit
     events = audit.events()
@@ -372,9 +375,13 @@ def _typed_like(old, text: str, item: str):
     for kind, name in ((int, "an integer"), (float, "a number")):
         if isinstance(old, kind):
             try:
-                return kind(text)
+                value = kind(text)
             except ValueError:
                 raise ConfigError(f"--set {item!r}: the value corrected is {name} ({old!r}); got {text!r}") from None
+            if not math.isfinite(value):  # nan/inf would be written to the trail as NaN/Infinity, which is no JSON
+                raise ConfigError(f"--set {item!r}: the value corrected is {name} ({old!r}); give a finite one, "
+                                  f"got {text!r}")
+            return value
     if isinstance(old, (dict, list)):
         raise ConfigError(f"--set {item!r}: the value corrected is a {type(old).__name__}; correct its keys as KEY.SUBKEY")
     return text

@@ -89,3 +89,34 @@ def test_enroll_and_simulate_refuse_an_ablation_study_in_one_line(tmp_path, monk
         code, err = run_main(monkeypatch, capsys, *args)
         assert code == 2 and err.startswith(f"error: {d} is an ablation: ") and err.count("\n") == 1, (args, err)
     assert {q: q.read_bytes() for q in d.rglob("*") if q.is_file()} == before
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "1e999"])
+def test_a_correction_to_a_number_that_is_not_finite_is_refused(tmp_path, monkeypatch, capsys, value):
+    # `--set summary.completion_time_s=nan` took nan/inf and wrote NaN/Infinity into audit.jsonl,
+    # which is no JSON (a strict reader of the trail fails on it)
+    from study.audit import AuditLog
+
+    d = enrolled_study(tmp_path, monkeypatch, capsys)
+    pid = next((d / "participants").iterdir()).name
+    ev = AuditLog(d / "audit.jsonl").append("trial_end", {"participant": pid, "summary": {"completion_time_s": 20.0}})
+    before = (d / "audit.jsonl").read_bytes()
+    code, err = run_main(monkeypatch, capsys, "correction", d, "--event", ev["seq"], "--reason", "r",
+                         "--set", f"summary.completion_time_s={value}")
+    assert code == 2 and err.count("\n") == 1, err
+    assert err.startswith(f"error: --set 'summary.completion_time_s={value}': the value corrected is a number (20.0); "
+                          f"give a finite one, got '{value}'"), err
+    assert (d / "audit.jsonl").read_bytes() == before
+    code, err = run_main(monkeypatch, capsys, "correction", d, "--event", ev["seq"], "--reason", "r",
+                         "--set", "summary.completion_time_s=12.5")
+    assert code == 0, err
+
+
+@pytest.mark.parametrize("staff", ["", "  "])
+def test_a_correction_with_an_empty_staff_is_refused_like_a_deviation(tmp_path, monkeypatch, capsys, staff):
+    d = enrolled_study(tmp_path, monkeypatch, capsys)
+    before = (d / "audit.jsonl").read_bytes()
+    code, err = run_main(monkeypatch, capsys, "correction", d, "--event", "7", "--reason", "r",
+                         "--set", "staff=XY", "--staff", staff)
+    assert code == 2 and err == "error: --staff is empty; give the staff member's initials, or leave it out\n", err
+    assert (d / "audit.jsonl").read_bytes() == before
