@@ -26,6 +26,9 @@ PAPER_TRIALS_PER_BLOCK = 4
 RELEASED_TIMEOUT_S = 300.0
 """Trial time-out [s] (the authors' released code abandons a trial after 300 s)."""
 
+MAX_TORCH_SEED = 2**64 - 1
+"""The largest seed torch.manual_seed takes (the pretraining seed reaches it as it is)."""
+
 ABLATION_VARIANTS = ("ilsa", "static", "A", "B1", "B2", "B3", "B4", "C1", "C2")
 """Learning variants of the core issue (paper §IV-B); checked again against `ilsa.variants` when present."""
 
@@ -187,7 +190,7 @@ class PretrainSection(_Model):
                               description="gradient steps; unset = the training recipe's pretrain_steps")
     batch_size: int | None = Field(default=None, ge=1, le=100_000, description="unset = the recipe's (released: 100)")
     n_trajectories: int = Field(default=50, ge=1, le=100_000, description="kinematic trajectories per task (released: 50)")
-    seed: int = Field(default=0, ge=0, description="pretraining seed (data and weights)")
+    seed: int = Field(default=0, ge=0, le=MAX_TORCH_SEED, description="pretraining seed (data and weights)")
 
 
 class FinetuneSection(_Model):

@@ -33,9 +33,10 @@ def pretrain(
     from ilsa.model import get_model_config
     from ilsa.tasks import get_task
     from ilsa.training import get_train_config, pretrain as run_pretrain
+    from study.protocol import MAX_TORCH_SEED
 
-    if seed < 0:
-        raise ConfigError(f"--seed must be >= 0, got {seed}")
+    if not 0 <= seed <= MAX_TORCH_SEED:  # torch.manual_seed takes 64 bits: a larger one was a traceback
+        raise ConfigError(f"--seed must be within 0..{MAX_TORCH_SEED} (2**64 - 1), got {seed}")
     check_output_file(out, "--out", f"{task}.pt")  # before any work: training must not end in a refused write
     if save_data is not None:
         check_output_file(save_data, "--save-data", f"{task}.npz")

@@ -120,3 +120,21 @@ def test_a_correction_with_an_empty_staff_is_refused_like_a_deviation(tmp_path, 
                          "--set", "staff=XY", "--staff", staff)
     assert code == 2 and err == "error: --staff is empty; give the staff member's initials, or leave it out\n", err
     assert (d / "audit.jsonl").read_bytes() == before
+
+
+def test_a_pretraining_seed_torch_cannot_take_is_one_line(tmp_path, monkeypatch, capsys):
+    # `pretrain --seed 2**64` and a protocol's `[pretrain] seed = 2**64` ended in torch's
+    # "Overflow when unpacking long long" traceback (init: after the checks, during pretraining)
+    from tests.study.conftest import write_tiny_protocol
+
+    big = 2**64
+    code, err = run_main(monkeypatch, capsys, "pretrain", "--task", "cereal", "--out", tmp_path / "x.pt",
+                         "--config", "test", "--recipe", "test", "--steps", "1", "--seed", big)
+    assert code == 2 and err == f"error: --seed must be within 0..{big - 1} (2**64 - 1), got {big}\n", err
+    assert not (tmp_path / "x.pt").exists()
+    p = write_tiny_protocol(tmp_path)
+    p.write_text(p.read_text().replace("[pretrain]\n", f"[pretrain]\nseed = {big}\n"))
+    code, err = run_main(monkeypatch, capsys, "init", tmp_path / "s", "--protocol", p)
+    assert code == 2 and err.startswith(f"error: protocol {p}: key 'pretrain.seed': Input should be less than or "
+                                        f"equal to {big - 1} (got {big})") and err.count("\n") == 1, err
+    assert not (tmp_path / "s").exists()
