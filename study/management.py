@@ -387,6 +387,10 @@ def _state_problem(state: Any, pid: str) -> str | None:
             return f"block {i} has a negative 'update_seed' ({us}); seeds are >= 0"
         if not all(isinstance(k, int) and not isinstance(k, bool) for k in block["completed"]):
             return f"block {i} has a 'completed' list that is not trial numbers"
+        if block["trials"] < 1:  # the session took the block for done and skipped its trials
+            return f"block {i} has {block['trials']} 'trials'; a block has at least 1"
+        if not all(1 <= k <= block["trials"] for k in block["completed"]):
+            return f"block {i} has a 'completed' list with trial numbers outside 1..{block['trials']}"
     return None
 
 

@@ -138,3 +138,27 @@ def test_a_pretraining_seed_torch_cannot_take_is_one_line(tmp_path, monkeypatch,
     assert code == 2 and err.startswith(f"error: protocol {p}: key 'pretrain.seed': Input should be less than or "
                                         f"equal to {big - 1} (got {big})") and err.count("\n") == 1, err
     assert not (tmp_path / "s").exists()
+
+
+@pytest.mark.parametrize(("change", "problem"), [
+    ({"trials": -1}, "block 0 has -1 'trials'; a block has at least 1"),
+    ({"trials": 0}, "block 0 has 0 'trials'; a block has at least 1"),
+    ({"completed": [1, 7]}, "block 0 has a 'completed' list with trial numbers outside 1..2"),
+])
+def test_a_state_file_with_an_impossible_block_is_damaged_not_run(tmp_path, monkeypatch, capsys, change, problem):
+    # a block's `trials` edited to -1 passed the checks: the session took the block for done and
+    # went on with the next one, skipping its trials without a word; verify said ok
+    d = enrolled_study(tmp_path, monkeypatch, capsys)
+    pid = next((d / "participants").iterdir()).name
+    p = d / "participants" / pid / "state.json"
+    state = json.loads(p.read_text())
+    state["blocks"][0].update(change)
+    p.write_text(json.dumps(state))
+    before = {q: q.read_bytes() for q in d.rglob("*") if q.is_file()}
+    code, err = run_main(monkeypatch, capsys, "session", d, "--participant", pid)
+    assert code == 2 and err == f"error: {p} is damaged: it {problem}\n", err
+    assert {q: q.read_bytes() for q in d.rglob("*") if q.is_file()} == before
+    monkeypatch.setattr(sys, "argv", ["ilsa-study", "verify", str(d)])
+    with pytest.raises(SystemExit) as e:
+        cli.main()
+    assert e.value.code == 1 and problem in capsys.readouterr().out
