@@ -269,7 +269,16 @@ def new_participant_id(rng: np.random.Generator | None = None) -> str:
 
 
 def enrolled_ids(study: Study) -> list[str]:
-    return [e["data"]["participant"] for e in study.audit.events(EventType.ENROLMENT)]
+    """The IDs the trail's enrolments name, in order; an enrolment naming none (a damaged event) is
+    a one-line DataError (every command that asks who is enrolled would otherwise crash)."""
+    ids = []
+    for e in study.audit.events(EventType.ENROLMENT):
+        pid = e["data"].get("participant")
+        if not isinstance(pid, str):
+            raise DataError(f"{study.paths.audit}: event {e['seq']} (enrolment) names no participant ID "
+                            f"(participant {pid!r}; a damaged event); run `ilsa-study verify`")
+        ids.append(pid)
+    return ids
 
 
 def enroll(root: str | Path, staff: str, consent_form_version: str | None = None,

@@ -239,7 +239,7 @@ def _concerns(event: dict, trail: list[dict]) -> list[str]:
         changes = data.get("changes")
         if isinstance(changes, dict):
             found.append(changes.get("participant"))
-    return [str(p) for p in dict.fromkeys(found) if p not in (None, "")]
+    return list(dict.fromkeys(str(p) for p in found if p not in (None, "")))  # str first: a damaged event's list
 
 
 @app.command()

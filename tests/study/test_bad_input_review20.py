@@ -162,3 +162,38 @@ def test_a_state_file_with_an_impossible_block_is_damaged_not_run(tmp_path, monk
     with pytest.raises(SystemExit) as e:
         cli.main()
     assert e.value.code == 1 and problem in capsys.readouterr().out
+
+
+def _damage_event(d: Path, type_: str, participant) -> None:
+    lines = (d / "audit.jsonl").read_text().splitlines()
+    i = next(i for i, line in enumerate(lines) if json.loads(line)["type"] == type_)
+    ev = json.loads(lines[i])
+    if participant is KeyError:
+        del ev["data"]["participant"]
+    else:
+        ev["data"]["participant"] = participant
+    lines[i] = json.dumps(ev)
+    (d / "audit.jsonl").write_text("\n".join(lines) + "\n")
+
+
+@pytest.mark.parametrize("participant", [KeyError, 5, None, ["P2345AB"]])
+def test_an_enrolment_naming_no_participant_is_one_line(tmp_path, monkeypatch, capsys, participant):
+    # an enrolment event without a text participant crashed status, enroll, deviation --participant
+    # and audit --participant (KeyError, or TypeError in the ID check)
+    d = enrolled_study(tmp_path, monkeypatch, capsys)
+    _damage_event(d, "enrolment", participant)
+    before = (d / "audit.jsonl").read_bytes()
+    for args in (["status", d], ["enroll", d], ["audit", d, "--participant", "P2345AB"],
+                 ["deviation", d, "--note", "x", "--participant", "P2345AB"]):
+        code, err = run_main(monkeypatch, capsys, *args)
+        assert code == 2 and err.count("\n") == 1, (args, err)
+        assert "event 6 (enrolment) names no participant ID" in err, (args, err)
+    assert (d / "audit.jsonl").read_bytes() == before
+
+
+def test_audit_shows_an_event_whose_participant_is_a_list(tmp_path, monkeypatch, capsys):
+    # `audit` crashed on `unhashable type: 'list'` listing whom such an event concerns
+    d = enrolled_study(tmp_path, monkeypatch, capsys)
+    _damage_event(d, "consent", ["P2345AB"])
+    code, err = run_main(monkeypatch, capsys, "audit", d)
+    assert code == 0 and err == "", err
