@@ -87,7 +87,8 @@ def withdrawal_of(events: list[dict], participant: str) -> dict | None:
     fixed: dict[int, dict] = {}
     for e in events:
         d = e.get("data") if isinstance(e.get("data"), dict) else {}
-        if e.get("type") == EventType.CORRECTION.value and isinstance(d.get("changes"), dict):
+        if (e.get("type") == EventType.CORRECTION.value and isinstance(d.get("changes"), dict)
+                and isinstance(d.get("corrects_seq"), int)):  # a damaged one ([14]) corrects no event
             fixed.setdefault(d.get("corrects_seq"), {}).update(
                 {k: v for k, v in d["changes"].items() if k in ("kind", "participant")})
     for e in events:

@@ -197,3 +197,20 @@ def test_audit_shows_an_event_whose_participant_is_a_list(tmp_path, monkeypatch,
     _damage_event(d, "consent", ["P2345AB"])
     code, err = run_main(monkeypatch, capsys, "audit", d)
     assert code == 0 and err == "", err
+
+
+def test_a_correction_event_whose_corrects_seq_is_no_number_is_no_traceback(tmp_path, monkeypatch, capsys):
+    # status and session (which look up withdrawals through the corrections) crashed on
+    # `unhashable type: 'list'` for a correction event damaged to corrects_seq = [7]
+    d = enrolled_study(tmp_path, monkeypatch, capsys)
+    assert run_main(monkeypatch, capsys, "correction", d, "--event", "7", "--reason", "r", "--set", "staff=XY")[0] == 0
+    lines = (d / "audit.jsonl").read_text().splitlines()
+    ev = json.loads(lines[-1])
+    ev["data"]["corrects_seq"] = [7]
+    lines[-1] = json.dumps(ev)
+    (d / "audit.jsonl").write_text("\n".join(lines) + "\n")
+    (d / "audit.head").unlink()  # as in a study made before heads were kept: the trail still opens
+    code, err = run_main(monkeypatch, capsys, "status", d)
+    assert code == 0 and "Traceback" not in err, err
+    code, err = run_main(monkeypatch, capsys, "verify", d)
+    assert code == 1
