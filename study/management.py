@@ -146,6 +146,8 @@ def init_study(root: str | Path, protocol_path: str | Path, seed: int | None = N
     for task in protocol.tasks.names:
         src = Path(checkpoints[task]) if checkpoints and task in checkpoints else (
             Path(base_dir) / f"{task}.pt" if base_dir is not None else None)
+        if src is not None and src.is_dir():
+            raise StudyError(f"base checkpoint for {task}: {src} is a folder; give its .pt file")
         if src is not None and not src.is_file():
             raise StudyError(f"base checkpoint for {task} not found: {src}")
         if src is not None and _uses_policy(protocol):

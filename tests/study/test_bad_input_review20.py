@@ -214,3 +214,16 @@ def test_a_correction_event_whose_corrects_seq_is_no_number_is_no_traceback(tmp_
     assert code == 0 and "Traceback" not in err, err
     code, err = run_main(monkeypatch, capsys, "verify", d)
     assert code == 1
+
+
+def test_a_base_checkpoint_that_is_a_folder_is_named_a_folder(tmp_path, monkeypatch, capsys):
+    # `init --checkpoint-cereal DIR` said "not found: DIR" of a folder that is there
+    from tests.study.conftest import write_tiny_protocol
+
+    p = write_tiny_protocol(tmp_path)
+    (tmp_path / "base" / "cereal.pt").mkdir(parents=True)
+    for args in (["--checkpoint-cereal", tmp_path / "base"], ["--base", tmp_path / "base"]):
+        code, err = run_main(monkeypatch, capsys, "init", tmp_path / "s", "--protocol", p, *args)
+        assert code == 2 and err.startswith("error: base checkpoint for cereal: ") and err.endswith(
+            " is a folder; give its .pt file\n"), err
+        assert not (tmp_path / "s").exists()
