@@ -6,10 +6,21 @@ and returns (a_m, a_f) as numpy arrays (6,). Everything is preallocated: the buf
 on it and on the user input share memory, and the forward pass runs under `torch.inference_mode`
 with one torch thread (batch 1 gains nothing from more and loses to thread wake-ups; see
 docs/bench/learning.md).
+
+The forward pass runs as a TorchScript trace of the model, made at the first `act`: for a model this
+small, batch 1, most of an eager step is Python dispatching some 150 tensor operations one by one,
+and the trace runs the same operations from C++ (measured 2.2x faster per step; docs/benchmarks.md).
+It calls the same kernels on the model's own parameters, so an update that changes the weights in
+place is seen, and its outputs are those of the eager model bit for bit: the first step checks this
+and, on any difference, or where tracing is unavailable, the policy runs the eager model instead.
+`torch.jit.trace` is deprecated in favour of `torch.compile`/`torch.export`; here those are no
+substitute (`torch.compile` fuses operations, so its outputs differ in the last bits and change the
+closed loop; an exported program runs slower than the eager model at batch 1).
 """
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -28,8 +39,10 @@ class Policy:
     """Batch-1 inference wrapper around an `ActionModel` (put in eval mode; not modified)."""
 
     def __init__(self, model: ActionModel, normalizer: Normalizer, checkpoint_hash: str | None = None,
-                 threads: int = POLICY_THREADS, model_hash: str | None = None) -> None:
+                 threads: int = POLICY_THREADS, model_hash: str | None = None, traced: bool = True) -> None:
         self.model = model.eval()
+        self.traced = traced  # run the forward pass as a TorchScript trace (see the module docstring)
+        self._forward = None  # the trace, or the eager model; chosen at the first `act`
         self.normalizer = normalizer
         self.checkpoint_hash = checkpoint_hash  # the checkpoint file's sha256 (the manifest's)
         self.model_hash = model_hash  # `ilsa.checkpoint.model_sha256`: weights, config, normaliser
@@ -82,11 +95,39 @@ class Policy:
             torch.set_num_threads(self.threads)
         try:
             with torch.inference_mode():
-                a_m, a_f = self.model(self._states_t, self._user_t)
+                if self._forward is None:
+                    self._forward = self._choose_forward()
+                a_m, a_f = self._forward(self._states_t, self._user_t)
         finally:
             if old != self.threads:
                 torch.set_num_threads(old)
         return a_m[0].numpy().copy(), a_f[0].numpy().copy()
+
+    def _choose_forward(self):
+        """The trace of the model on this policy's input tensors if tracing works here and gives the
+        eager model's outputs bit for bit on the current input; the eager model otherwise."""
+        if not self.traced:
+            return self.model
+        args = (self._states_t, self._user_t)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the deprecation notice (module docstring) and tracer warnings
+                trace = torch.jit.trace(self.model, args, check_trace=False)
+            same = all(torch.equal(a, b) for a, b in zip(trace(*args), self.model(*args)))
+        except Exception:  # no TorchScript in this torch build, or a model it cannot trace
+            return self.model
+        return trace if same else self.model
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_forward"] = None  # a trace does not pickle; the copy traces again at its first `act`
+        del state["_states_t"], state["_user_t"]  # views on the buffers: made again on the copy's own
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._states_t = torch.from_numpy(self._buf).unsqueeze(0)
+        self._user_t = torch.from_numpy(self._user).unsqueeze(0)
 
 
 def kinematic_rollout(
