@@ -1,7 +1,8 @@
 """Benchmark: one policy step (batch 1, context 10), `ilsa.policy.Policy.act` vs a plain loop.
 
 - fast:  `Policy.act`: preallocated numpy context buffer shared with torch views, in-place
-         normalisation, `torch.inference_mode`, 1 torch thread, last-token-only final block;
+         normalisation, `torch.inference_mode`, 1 torch thread, last-token-only final block, the
+         forward pass as a TorchScript trace of the model (its outputs bit for bit);
 - plain: the textbook step: keep a Python list of the last 10 raw states, build the window with
          `torch.tensor(np.stack(...))`, normalise in torch, call the model under `torch.no_grad()`
          with the process's default thread count.
