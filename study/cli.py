@@ -7,6 +7,7 @@ to the library. Every error is one line on stderr (`main`): a usage error or an 
 
 from __future__ import annotations
 
+import inspect
 import sys
 from pathlib import Path
 
@@ -49,6 +50,18 @@ def interrupted(message: str) -> typer.Exit:
 
 # Registration happens on import; keep these imports below `app`.
 from study.commands import analysis_cmds, learning, pipeline_cmds, study_cmds  # noqa: E402,F401
+
+
+def _flowed(doc: str) -> str:
+    """A command's docstring as its --help text: each paragraph on one line. Typer keeps a
+    docstring's line breaks inside the paragraphs after the first, which cut the help's sentences
+    at the source's line ends; the help's own wrapping then fits them to the terminal."""
+    return "\n\n".join(" ".join(line.strip() for line in para.splitlines()) for para in doc.split("\n\n"))
+
+
+for _command in app.registered_commands:
+    if _command.help is None and _command.callback is not None and _command.callback.__doc__:
+        _command.help = _flowed(inspect.cleandoc(_command.callback.__doc__))
 
 
 def _given_value(opts: list[str], argv: list[str]) -> tuple[str, str] | None:

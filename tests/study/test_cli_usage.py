@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -48,3 +49,19 @@ def test_every_command_summary_is_one_line_in_the_command_list():
     for name, command in get_command(app).commands.items():
         summary = (command.help or "").strip().split("\n\n")[0]
         assert summary and "\n" not in summary, (name, summary)
+
+
+def test_a_commands_help_keeps_no_line_break_of_its_docstring():
+    # Typer keeps a docstring's line breaks after the first paragraph, which cut the help's
+    # sentences at the source's line ends ("... on the same" / "layout sequence ..."); each
+    # paragraph is one line, so the help wraps it to the terminal
+    from typer.main import get_command
+
+    from study.cli import app
+
+    for name, command in get_command(app).commands.items():
+        for para in (command.help or "").split("\n\n"):
+            assert para.strip() and "\n" not in para, (name, para)
+    r = subprocess.run(CLI + ["ablation", "--help"], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "COLUMNS": "200"})
+    assert "in each experiment, on the same layout sequence within an experiment." in r.stdout, r.stdout
