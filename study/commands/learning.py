@@ -56,7 +56,7 @@ def pretrain(
         trajs.save(save_data)
     console = Console(stderr=True)
     with Progress(TextColumn(f"pretrain {task}"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("loss {task.fields[loss]:.4f}"), TimeElapsedColumn(), TimeRemainingColumn(),
+                  TextColumn("batch loss {task.fields[loss]:.4f}"), TimeElapsedColumn(), TimeRemainingColumn(),
                   console=console, transient=False) as bar:
         tid = bar.add_task("pretrain", total=tcfg.pretrain_steps, loss=float("nan"))
 
@@ -71,4 +71,4 @@ def pretrain(
             "steps": stats["steps"], "loss_last": stats["loss_last"], "wall_s": stats["wall_s"]}
     digest = save_checkpoint(out, model, mcfg, normalizer, meta)
     console.print(f"wrote {out} (sha256 {digest[:12]}, data {stats['data_hash'][:12]}, "
-                  f"{stats['steps']} steps in {stats['wall_s']:.1f} s, final loss {stats['loss_last']:.4f})")
+                  f"{stats['steps']} steps in {stats['wall_s']:.1f} s, mean loss of the last tenth {stats['loss_last']:.4f})")

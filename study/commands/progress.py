@@ -26,7 +26,7 @@ class _PretrainWithBar:
 
         protocol = StudyPaths(Path(todo[0][1]).parents[2]).protocol  # out = <study>/models/base/<task>.pt
         with Progress(TextColumn("pretraining {task.description}"), BarColumn(),
-                      TextColumn("{task.completed}/{task.total} loss {task.fields[loss]:.4f}"), TimeElapsedColumn(),
+                      TextColumn("{task.completed}/{task.total} batch loss {task.fields[loss]:.4f}"), TimeElapsedColumn(),
                       console=Console(stderr=True)) as bar:
             ids = {task: bar.add_task(task, total=None, loss=float("nan")) for task, _ in todo}
 
