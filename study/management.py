@@ -446,7 +446,7 @@ def read_participant_state(paths: StudyPaths, pid: str, enrolled: bool | None = 
         raise DataError(f"{p} cannot be read ({e.strerror or e})") from None
     problem = _state_problem(state, pid)
     if problem is not None:
-        raise DataError(f"{p} is damaged: it {problem}")
+        raise DataError(f"{p} is damaged: {'its' if problem.startswith('block') else 'it'} {problem}")
     return state
 
 

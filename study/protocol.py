@@ -482,7 +482,7 @@ def _one_line(path: Path, err: ValidationError) -> str:
         return f"protocol {path}: missing key {key!r}"
     msg = str(e.get("msg", "invalid value")).replace("Value error, ", "")
     got = e.get("input")
-    got_s = "" if isinstance(got, dict) else f" (got {got!r})"
+    got_s = "" if isinstance(got, dict) or "got " in msg else f" (got {got!r})"  # not twice
     if not key:  # a rule across tables: its message names the keys it relates
         return f"protocol {path}: {msg}{got_s}".replace("\n", " ")
     return f"protocol {path}: key {key!r}: {msg}{got_s}".replace("\n", " ")

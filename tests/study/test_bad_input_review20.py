@@ -156,7 +156,7 @@ def test_a_state_file_with_an_impossible_block_is_damaged_not_run(tmp_path, monk
     p.write_text(json.dumps(state))
     before = {q: q.read_bytes() for q in d.rglob("*") if q.is_file()}
     code, err = run_main(monkeypatch, capsys, "session", d, "--participant", pid)
-    assert code == 2 and err == f"error: {p} is damaged: it {problem}\n", err
+    assert code == 2 and err == f"error: {p} is damaged: its {problem}\n", err
     assert {q: q.read_bytes() for q in d.rglob("*") if q.is_file()} == before
     monkeypatch.setattr(sys, "argv", ["ilsa-study", "verify", str(d)])
     with pytest.raises(SystemExit) as e:

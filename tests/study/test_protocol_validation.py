@@ -159,3 +159,9 @@ def test_a_repeated_ablation_variant_is_named_once_with_the_rule(tmp_path):
     p = tmp_path / "ablation.toml"
     p.write_text(text[:start] + 'variants = ["ilsa", "C2", "ilsa"]' + text[end:])
     assert "variants repeat: 'ilsa'; each variant may be listed once" in _refused(p, "repeat")
+
+
+def test_a_rule_whose_message_names_the_value_does_not_name_it_twice(tmp_path):
+    # it read "scale must be [1, 7] (ilsa.questionnaire), got [1, 5] (got [1, 5])"
+    msg = _refused(_derive(tmp_path, "user_study.toml", ("scale = [1, 7]", "scale = [1, 5]")), "scale must be")
+    assert msg.endswith("key 'questionnaire.scale': scale must be [1, 7] (ilsa.questionnaire), got [1, 5]"), msg

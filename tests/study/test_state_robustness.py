@@ -114,15 +114,16 @@ def test_a_state_file_missing_keys_is_damaged_in_one_line_for_status_and_session
         st["blocks"][0]["update_seed"] = -1
         content = json.dumps(st)
     f.write_text(content)
+    why = ("its " if why.startswith("block") else "it ") + why  # "its block 0 has ...", "it has no ..."
     r = invoke("status", d)
     assert r.exit_code == 0, r.output
-    assert f"{b}: {f} is damaged: it {why}" in r.output and a in r.output and c in r.output
+    assert f"{b}: {f} is damaged: {why}" in r.output and a in r.output and c in r.output
     for args in (("--resume",), ()):  # never a KeyError traceback
         r = invoke("session", d, "--participant", b, *args)
         assert isinstance(r.exception, DataError), r.exception
-        assert str(r.exception) == f"{f} is damaged: it {why}"
+        assert str(r.exception) == f"{f} is damaged: {why}"
     r = invoke("verify", d)
-    assert r.exit_code == 1 and f"FAIL {f} is damaged: it {why}" in r.output
+    assert r.exit_code == 1 and f"FAIL {f} is damaged: {why}" in r.output
 
 
 def test_a_state_file_of_another_participant_is_refused(three):
