@@ -174,8 +174,12 @@ def status(directory: Annotated[Path, typer.Argument(parser=nonempty_path, help=
     for rec in records:
         if rec.problem is not None:
             typer.echo(f"{rec.participant}: {rec.problem}")
-    slots = len(study.table())
-    typer.echo(f"{len(records)} enrolled, {slots - len(records)} allocation slots left")
+    if study.protocol.study.kind == "user_study":
+        slots = len(study.table())
+        typer.echo(f"{len(records)} enrolled, {slots - len(records)} allocation slots left")
+    else:  # an ablation enrols its experiments itself, all at its start: no slots to fill
+        planned = study.protocol.ablation.experiments  # type: ignore[union-attr]
+        typer.echo(f"{len(records)} of {planned} experiment(s) enrolled (an ablation enrols them itself)")
 
 
 AUDIT_SHOWN_KEYS = ("kind", "note", "reason", "operator", "block", "trial", "status", "after_trial", "task", "staff",

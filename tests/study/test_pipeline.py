@@ -82,6 +82,9 @@ def test_ablation_runs_each_experiment_as_a_session_on_shared_layouts(tmp_path):
         assert s["status"] == "completed"
         for b in s["blocks"]:  # no update after an ablation block's last trial (never used)
             assert b["updates_done"] == (1 if b["variant"] != "static" else 0)
+    r = runner.invoke(app, ["status", str(study)], catch_exceptions=False)
+    assert r.exit_code == 0, r.output  # an ablation has no allocation slots to fill (it read "2 enrolled, 38 ... left")
+    assert r.output.strip().splitlines()[-1] == "2 of 2 experiment(s) enrolled (an ablation enrols them itself)"
 
 
 def test_ablation_rejects_a_user_study_protocol_in_one_line(tmp_path):
