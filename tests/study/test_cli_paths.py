@@ -54,7 +54,7 @@ PRETRAIN = ("pretrain", "--task", "cereal", "--config", "test", "--recipe", "tes
 def test_pretrain_refuses_a_negative_seed_in_one_line(tmp_path, monkeypatch, capsys, no_training):
     code, _, err = run_cli(monkeypatch, capsys, *PRETRAIN, "--out", tmp_path / "m.pt", "--seed", "-1")
     assert code == 2
-    assert one_line_error(err) == "error: --seed must be >= 0, got -1"
+    assert one_line_error(err) == "error: --seed must be within 0..18446744073709551615 (2**64 - 1), got -1"
 
 
 @pytest.mark.parametrize("where, why", [
