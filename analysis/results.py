@@ -219,6 +219,10 @@ def _value(frame: pd.DataFrame, col: str, **where: object) -> float:
     return float(sel[col].iloc[0]) if len(sel) else float("nan")
 
 
+ONLY_VARIANT = " (the only variant run: nothing to compare)"
+"""Said after an ablation's lowest-mean finding and check when it ran one variant (lowest trivially)."""
+
+
 def key_findings(res: StudyResults) -> pd.DataFrame:
     """The paper's headline numbers (PAPER_FINDINGS) next to this study's, as text
     (numbers with 1-3 decimals, p-values as computed; 'n/a' where the data lack them)."""
@@ -268,7 +272,7 @@ def key_findings(res: StudyResults) -> pd.DataFrame:
             v = "; ".join(f"trial {t}: {', '.join(g['variant'])}" for t, g in best.groupby("trial")) or "n/a"
             ran = rk.loc[(rk["task"] == task) & (rk["trial"] >= ABLATION_FIRST_LATE_TRIAL), "variant"].nunique()
             if v != "n/a" and ran < 2:
-                v += " (the only variant run: nothing to compare)"
+                v += ONLY_VARIANT
         out.append({"finding": finding, "task": task, "paper": paper, "study": v, "unit": unit})
     return pd.DataFrame(out, columns=["finding", "task", "paper", "study", "unit"])
 
@@ -299,7 +303,7 @@ def reproduction_checks(res: StudyResults) -> pd.DataFrame:
         ran_ilsa = bool((late["variant"] == ILSA).any())  # an ablation of other variants only cannot tell
         compared = late["variant"].nunique() > 1  # nor can one of a single variant: it is "lowest" trivially
         if per_trial and not compared:
-            text += " (the only variant run: nothing to compare)"
+            text += ONLY_VARIANT
         rows.append(("ablation: ILSA has the lowest mean in every trial from 2 on", task, text,
                      met if per_trial and ran_ilsa and compared else None))
     return pd.DataFrame(rows, columns=["check", "task", "value", "met"])

@@ -53,15 +53,22 @@ def fmt_mean_sd(mean: object, sd: object, decimals: int = 1) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
+def _with_cells(desc: pd.DataFrame) -> pd.DataFrame:
+    """`desc` (mean, sd, n per row) with a 'cell' column 'mean ± SD', and ' (n=k)' after it in every
+    cell when not all rows share one n (a reader must not compare means over different counts)."""
+    d = desc.copy()
+    d["cell"] = [fmt_mean_sd(m, s) for m, s in zip(d["mean"], d["sd"])]
+    if d["n"].nunique() > 1:
+        d["cell"] = [f"{c} (n={n})" for c, n in zip(d["cell"], d["n"])]
+    return d
+
+
 def completion_time_table(desc: pd.DataFrame) -> pd.DataFrame:
     """Rows task x group x condition, columns 'trial 1'..'trial 4' as 'mean ± SD' [s] (n in brackets
     when not all cells share one n)."""
     if desc.empty:
         return pd.DataFrame(columns=["task", "group", "condition"])
-    d = desc.copy()
-    d["cell"] = [fmt_mean_sd(m, s) for m, s in zip(d["mean"], d["sd"])]
-    if d["n"].nunique() > 1:
-        d["cell"] = [f"{c} (n={n})" for c, n in zip(d["cell"], d["n"])]
+    d = _with_cells(desc)
     wide = d.pivot_table(index=["task", "group", "condition"], columns="trial", values="cell", aggfunc="first")
     wide.columns = [f"trial {t}" for t in wide.columns]
     return wide.reset_index().fillna(MISSING)
@@ -142,10 +149,7 @@ def ablation_table(desc: pd.DataFrame, red: pd.DataFrame) -> pd.DataFrame:
     all cells share one n: an unfinished ablation) and the reduction [%]."""
     if desc.empty:
         return pd.DataFrame(columns=["task", "variant"])
-    d = desc.copy()
-    d["cell"] = [fmt_mean_sd(m, s) for m, s in zip(d["mean"], d["sd"])]
-    if d["n"].nunique() > 1:  # an unfinished ablation: means over different numbers of experiments
-        d["cell"] = [f"{c} (n={n})" for c, n in zip(d["cell"], d["n"])]
+    d = _with_cells(desc)  # n shown in an unfinished ablation: means over different numbers of experiments
     wide = d.pivot_table(index=["task", "variant"], columns="trial", values="cell", aggfunc="first")
     wide.columns = [f"trial {t}" for t in wide.columns]
     wide = wide.reset_index()
