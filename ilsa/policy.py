@@ -9,7 +9,8 @@ docs/bench/learning.md).
 
 The forward pass runs as a TorchScript trace of the model, made at the first `act`: for a model this
 small, batch 1, most of an eager step is Python dispatching some 150 tensor operations one by one,
-and the trace runs the same operations from C++ (measured 2.2x faster per step; docs/benchmarks.md).
+and the trace runs the same operations from C++ (`bench/bench_policy.py` on the 2-core sandbox:
+p50 0.45 ms per step, against 0.93 ms for the eager model; docs/bench/learning.md).
 It calls the same kernels on the model's own parameters, so an update that changes the weights in
 place is seen, and its outputs are those of the eager model bit for bit: the first step checks this
 and, on any difference, or where tracing is unavailable, the policy runs the eager model instead.
