@@ -8,10 +8,10 @@ with one torch thread (batch 1 gains nothing from more and loses to thread wake-
 docs/bench/learning.md).
 
 The forward pass runs as a TorchScript trace of the model, made at the first `act`: for a model this
-small, batch 1, most of an eager step is Python dispatching 45 tensor operations (233 with the ones they call,
-`torch.profiler`) one by one,
-and the trace runs the same operations from C++ (`bench/bench_policy.py` on the 2-core sandbox:
-p50 0.45 ms per step, against 0.93 ms for the eager model; docs/bench/learning.md).
+small, batch 1, most of an eager step is Python dispatching 45 tensor operations (233 with the
+ones they call, `torch.profiler`) one by one, and the trace runs the same operations from C++
+(`bench/bench_policy.py` on the 2-core sandbox: p50 0.45 ms per step, against 0.93 ms for the eager
+model; docs/bench/learning.md).
 It calls the same kernels on the model's own parameters, so an update that changes the weights in
 place is seen, and its outputs are those of the eager model bit for bit: the first step checks this
 and, on any difference, or where tracing is unavailable, the policy runs the eager model instead.
