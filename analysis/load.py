@@ -311,9 +311,14 @@ def _header_problem(f: BinaryIO) -> str | None:
 
 def _summary_crc_ok(f: BinaryIO) -> bool:
     """Whether the footer's CRC over the summary section matches (True when the file records no
-    CRC); False for a file too short to hold a footer or whose summary start is out of range."""
+    CRC); False for a file too short to hold a footer, whose summary start is out of range, or
+    that does not end with the closing magic (its last bytes cut: the footer is not where it was)."""
     size = f.seek(0, io.SEEK_END)
     if size < _MAGIC_BYTES * 2 + _FOOTER_TAIL.size:
+        return False
+    f.seek(size - _MAGIC_BYTES)
+    if f.read(_MAGIC_BYTES) != _MCAP_MAGIC:
+        f.seek(0)
         return False
     f.seek(size - _MAGIC_BYTES - _FOOTER_TAIL.size)
     summary_start, _, crc = _FOOTER_TAIL.unpack(f.read(_FOOTER_TAIL.size))

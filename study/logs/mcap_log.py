@@ -612,6 +612,17 @@ def _cut_short(f: Any, e: BaseException) -> int | None:
     return size
 
 
+def _ends_with_magic(f: Any) -> bool:
+    """Whether the file ends with the closing magic a finished MCAP file ends with (the reader
+    stops at the footer record, so a file missing up to 8 of its last bytes looks complete to it)."""
+    here = f.tell()
+    size = f.seek(0, os.SEEK_END)
+    f.seek(max(0, size - len(_MCAP_MAGIC)))
+    ok = size >= 2 * len(_MCAP_MAGIC) and f.read(len(_MCAP_MAGIC)) == _MCAP_MAGIC
+    f.seek(here)
+    return ok
+
+
 def _scan(path: Path, recover: bool, kind: str = "trial log") -> tuple[list[tuple[str, Any, int]], bool]:
     """(topic, decoded message, log_time) for our topics, and whether the file was incomplete.
     `kind` names the file in error messages ("trial log", "questionnaire")."""
@@ -636,7 +647,7 @@ def _scan(path: Path, recover: bool, kind: str = "trial log") -> tuple[list[tupl
                     if cls is not None:
                         out.append((topic, cls.FromString(rec.data), rec.log_time))
                 elif isinstance(rec, Footer):
-                    complete = True
+                    complete = _ends_with_magic(f)  # a footer whose closing magic was cut off: not as written
         except Exception as e:  # noqa: BLE001 - a cut or damaged tail raises many kinds (McapError, EOF, struct)
             size = _cut_short(f, e)
             if not recover:
@@ -651,7 +662,8 @@ def _scan(path: Path, recover: bool, kind: str = "trial log") -> tuple[list[tupl
                                     "complete chunk (a crash as the file was created; nothing to recover)") from None
                 raise DataError(f"{kind} {path} is not a readable MCAP file ({_error_name(e)})") from None
     if not complete and not recover:
-        raise DataError(f"{kind} {path} has no footer (cut by a crash); read it with recover=True")
+        raise DataError(f"{kind} {path} has no footer, or lost its closing magic (cut by a crash); "
+                        "read it with recover=True")
     return out, not complete
 
 
