@@ -2,12 +2,86 @@
 
 from __future__ import annotations
 
+import argparse
 import json
+import math
+import sys
+from collections.abc import Callable
+from typing import NoReturn
 
 import numpy as np
 import torch
 
 from ilsa.arbitration import COSINE_THRESHOLD, POLICY_STILL
+from ilsa.exceptions import IlsaError
+
+
+def fail(message: str) -> NoReturn:
+    """Print `error: message` on stderr and exit 2 (a usage error), as the `ilsa-study` CLI does."""
+    print(f"error: {message}", file=sys.stderr)
+    sys.exit(2)
+
+
+def run_script(main: Callable[[], None]) -> None:
+    """Run a script's `main`: a project error (a bad name or value, not a study, a damaged file), a
+    file that cannot be opened or a table that cannot be parsed ends it with one line and exit 2,
+    never a traceback; Ctrl-C with one line and exit 130."""
+    try:
+        main()
+    except IlsaError as e:
+        fail(str(e))
+    except OSError as e:
+        if e.filename is None:
+            raise
+        fail(f"{e.strerror or e}: {e.filename}")
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)
+    except Exception as e:
+        if type(e).__module__ != "pandas.errors":  # pandas.errors.ParserError, EmptyDataError
+            raise
+        fail(f"cannot read the table: {str(e).strip().splitlines()[0]}")
+
+
+def at_least(minimum: float, kind: type = int) -> Callable[[str], float]:
+    """An argparse type: a finite `kind` (int or float) >= `minimum`, else the argument's one-line
+    error naming the value and the range."""
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not {'an integer' if kind is int else 'a number'}") from None
+        if not math.isfinite(value) or value < minimum:
+            raise argparse.ArgumentTypeError(f"{text!r} must be {'an integer' if kind is int else 'a number'} >= {minimum}")
+        return value
+    return parse
+
+
+def positive(text: str) -> float:
+    """An argparse type: a finite number > 0 (a distance, a duration, a learning rate)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a number > 0")
+    return value
+
+
+def names_of(registry, many: bool = True) -> Callable[[str], str]:
+    """An argparse type: a comma-separated list of names of `registry` (`ilsa.registry.Registry`),
+    each checked before any work (one name if not `many`); returns the text with spaces removed, for
+    the script's own split."""
+    def parse(text: str) -> str:
+        items = [x.strip() for x in text.split(",")]
+        if not many and len(items) > 1:
+            raise argparse.ArgumentTypeError(f"{text!r}: one {registry.kind} only; valid: {', '.join(registry.names())}")
+        for item in items:
+            if item not in registry:
+                raise argparse.ArgumentTypeError(f"unknown {registry.kind} {item!r} in {text!r}; valid: "
+                                                 f"{', '.join(registry.names())}")
+        return ",".join(items)
+    return parse
 
 
 def emit(result: dict, json_path: str | None) -> None:

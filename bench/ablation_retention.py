@@ -37,7 +37,7 @@ from collections import defaultdict
 import numpy as np
 import torch
 
-from _common import drives
+from _common import at_least, drives, run_script
 from ilsa.checkpoint import load_checkpoint
 from ilsa.exceptions import ConfigError, IlsaError
 from ilsa.kinematic import generate_kinematic
@@ -120,8 +120,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("study")
     ap.add_argument("--task", default=None, help="default: the protocol's first task")
-    ap.add_argument("--heldout-seed", type=int, default=1000)
-    ap.add_argument("--n", type=int, default=50, help="held-out kinematic trajectories")
+    ap.add_argument("--heldout-seed", type=at_least(0), default=1000)
+    ap.add_argument("--n", type=at_least(1), default=50, help="held-out kinematic trajectories")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     try:
@@ -152,4 +152,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

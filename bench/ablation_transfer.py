@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import wilcoxon
 
-from _common import simulated_sessions
+from _common import at_least, run_script, simulated_sessions
 from ilsa.arbitration import Arbiter
 from ilsa.exceptions import IlsaError
 from ilsa.geometry import Box
@@ -150,8 +150,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("ablation", help="an ablation directory (`ilsa-study ablation`)")
     ap.add_argument("--family", default="open", choices=FAMILIES)
-    ap.add_argument("--n", type=int, default=4, help="held-out layouts per experiment")
-    ap.add_argument("--seed", type=int, default=7100, help="layouts and trial seeds (not the ablation's)")
+    ap.add_argument("--n", type=at_least(1), default=4, help="held-out layouts per experiment")
+    ap.add_argument("--seed", type=at_least(0), default=7100, help="layouts and trial seeds (not the ablation's)")
     ap.add_argument("--json", default="", help="write every trial here")
     a = ap.parse_args()
     if not 1 <= a.n <= 100:
@@ -176,4 +176,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -22,13 +22,14 @@ from ilsa.kinematic import Trajectory, generate_kinematic
 from ilsa.model import get_model_config
 from ilsa.tasks import get_task
 from ilsa.training import build_windows, incremental_update, pretrain
+from ilsa.variants import VARIANTS
 
-from _common import emit
+from _common import emit, names_of, run_script
 
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--variants", default="ilsa,C1,C2,B2")
+    ap.add_argument("--variants", type=names_of(VARIANTS), default="ilsa,C1,C2,B2")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     task = get_task("cereal")
@@ -58,4 +59,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -31,6 +31,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _common import at_least, run_script  # noqa: E402
+
 BUDGET_S = 10.0
 """Issue 5: `analyze` alone <= 10 s for 20 participants."""
 
@@ -46,8 +48,8 @@ def _median_time(fn, repeats: int) -> tuple[float, list[float]]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--participants", type=int, default=20)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--participants", type=at_least(1), default=20)
+    ap.add_argument("--repeats", type=at_least(1), default=3)
     ap.add_argument("--dir", type=Path, default=None, help="reuse (or create) the synthetic study here")
     args = ap.parse_args()
 
@@ -101,4 +103,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

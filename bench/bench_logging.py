@@ -30,6 +30,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _common import run_script  # noqa: E402
+
 
 def make_checkpoint(tmp: Path, model_config: str) -> Path:
     """A briefly pretrained model (the weights only change what the policy says, not its cost)."""
@@ -214,4 +216,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -30,7 +30,7 @@ from ilsa.normalization import Normalizer
 from ilsa.policy import Policy
 from ilsa.tasks import get_task
 
-from _common import emit
+from _common import at_least, emit, run_script
 
 
 def percentiles(ts):
@@ -42,7 +42,7 @@ def percentiles(ts):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--config", default="default")
-    ap.add_argument("--steps", type=int, default=5000)
+    ap.add_argument("--steps", type=at_least(1), default=5000)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     traj = generate_kinematic(get_task("cereal"), n=1, seed=0).trajectories[0]
@@ -97,4 +97,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

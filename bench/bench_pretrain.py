@@ -17,18 +17,18 @@ import numpy as np
 
 from ilsa.model import get_model_config
 from ilsa.policy import Policy, kinematic_rollout
-from ilsa.tasks import get_task
+from ilsa.tasks import TASKS, get_task
 from ilsa.training import get_train_config, pretrain
 
-from _common import emit
+from _common import emit, names_of, positive, run_script
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--config", default="default")
     ap.add_argument("--recipe", default="default")
-    ap.add_argument("--tasks", default="cereal,pill")
-    ap.add_argument("--reach", type=float, default=0.03)
+    ap.add_argument("--tasks", type=names_of(TASKS), default="cereal,pill")
+    ap.add_argument("--reach", type=positive, default=0.03)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     out = {}
@@ -50,4 +50,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -20,6 +20,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco  # noqa: E402
 
+from _common import at_least, positive, run_script  # noqa: E402
 from ilsa.sim import MujocoRobot, SimConfig  # noqa: E402
 from ilsa.sim.scripted import run_route  # noqa: E402
 from ilsa.tasks import get_task  # noqa: E402
@@ -74,8 +75,8 @@ def bare_physics(task_name: str, steps: int, config: SimConfig) -> tuple[float, 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--task", choices=["cereal", "pill", "both"], default="both")
-    ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per run")
-    ap.add_argument("--repeats", type=int, default=3, help="runs per figure; the best (least disturbed) is kept")
+    ap.add_argument("--seconds", type=positive, default=60.0, help="simulated seconds per run")
+    ap.add_argument("--repeats", type=at_least(1), default=3, help="runs per figure; the best (least disturbed) is kept")
     args = ap.parse_args()
     tasks = ["cereal", "pill"] if args.task == "both" else [args.task]
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}; "
@@ -118,4 +119,4 @@ def main() -> None:
         print("(component columns are wall ms/step from the robot's timers; 'other' = wall total minus them)")
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

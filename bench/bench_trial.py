@@ -25,6 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
+from _common import at_least, run_script  # noqa: E402
+
 SIM_SECONDS = 60.0
 BUDGET_S = 3.0
 
@@ -86,7 +88,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--task", default="cereal", choices=["cereal", "pill"])
     ap.add_argument("--condition", default="static", choices=["teleop", "ilsa", "static"])
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=at_least(1), default=3)
     ap.add_argument("--checkpoint", default=None)
     args = ap.parse_args()
 
@@ -132,4 +134,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

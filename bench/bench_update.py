@@ -36,7 +36,7 @@ from ilsa.tasks import get_task
 from ilsa.training import auto_threads, get_train_config, incremental_update, set_trainable, update_data
 from ilsa.variants import get_variant
 
-from _common import emit
+from _common import at_least, emit, run_script
 
 
 class WindowDataset(Dataset):
@@ -107,8 +107,8 @@ def matmul_flops(n=512, reps=30):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--config", default="default", help="model config name or NAME:field=value:... spec")
-    ap.add_argument("--epochs", type=int, default=10)
-    ap.add_argument("--threads", type=int, default=0, help="0 = ilsa.training.auto_threads()")
+    ap.add_argument("--epochs", type=at_least(1), default=10)
+    ap.add_argument("--threads", type=at_least(0), default=0, help="0 = ilsa.training.auto_threads()")
     ap.add_argument("--skip-plain", action="store_true")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
@@ -149,4 +149,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

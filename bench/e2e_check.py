@@ -31,8 +31,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from _common import at_least, names_of, positive, run_script
 from ilsa.arbitration import POLICY_STILL
 from ilsa.checkpoint import load_checkpoint, save_checkpoint
+from ilsa.conditions import CONDITIONS as CONDITION_NAMES
 from ilsa.exceptions import IlsaError
 from ilsa.kinematic import generate_kinematic
 from ilsa.model import model_config_from_spec
@@ -41,10 +43,10 @@ from ilsa.policy import Policy
 from ilsa.records import Executed
 from ilsa.sim import MujocoRobot, SimConfig
 from ilsa.state import POS_STEP
-from ilsa.tasks import get_task
+from ilsa.tasks import TASKS, get_task
 from ilsa.training import clone_config, get_train_config, incremental_update, pretrain
 from ilsa.trial import run_trial
-from ilsa.variants import get_variant
+from ilsa.variants import VARIANTS, get_variant
 
 CONDITIONS = ("teleop", "static", "ilsa")
 DEFAULT_CACHE = os.path.join(tempfile.gettempdir(), "ilsa-e2e")
@@ -85,8 +87,8 @@ def parse_profile_over(text: str) -> dict[str, float]:
 
 def add_common_args(ap: argparse.ArgumentParser, participants: int) -> None:
     """--tasks, --participants and --cache, shared by the e2e benchmark scripts."""
-    ap.add_argument("--tasks", default="cereal,pill")
-    ap.add_argument("--participants", type=int, default=participants)
+    ap.add_argument("--tasks", type=names_of(TASKS), default="cereal,pill")
+    ap.add_argument("--participants", type=at_least(1), default=participants)
     ap.add_argument("--cache", default=DEFAULT_CACHE, help="directory of the cached pretrained checkpoints")
 
 
@@ -192,13 +194,14 @@ def main() -> None:
     add_common_args(ap, participants=4)
     ap.add_argument("--json", default="", help="write every trial's numbers here")
     ap.add_argument("--quiet", action="store_true")
-    ap.add_argument("--conditions", default=",".join(CONDITIONS), help="subset of teleop,static,ilsa")
-    ap.add_argument("--variant", default="ilsa", help="the update variant of the 'ilsa' condition")
+    ap.add_argument("--conditions", type=names_of(CONDITION_NAMES), default=",".join(CONDITIONS),
+                    help="subset of teleop,static,ilsa")
+    ap.add_argument("--variant", type=names_of(VARIANTS, many=False), default="ilsa", help="the update variant of the 'ilsa' condition")
     ap.add_argument("--model", default="default",
                     help="model config name (ilsa.model.MODEL_CONFIGS), or NAME:field=value:... "
                          "(ilsa.model.model_config_from_spec), e.g. default:embed=128")
-    ap.add_argument("--epochs", type=int, default=None, help="update epochs (default: the train config's)")
-    ap.add_argument("--finetune-lr", type=float, default=None,
+    ap.add_argument("--epochs", type=at_least(1), default=None, help="update epochs (default: the train config's)")
+    ap.add_argument("--finetune-lr", type=positive, default=None,
                     help="update learning rate (default: the train config's, 1e-4)")
     ap.add_argument("--profile", default="", help="override every participant's profile fields, e.g. "
                     "mapping_error=0.5,mapping_error_s=0.8 (ilsa.operators.simulated.ParticipantProfile)")
@@ -218,4 +221,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -40,7 +40,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from _common import predict_a_f
+from _common import predict_a_f, run_script
 from ilsa.arbitration import COSINE_THRESHOLD, ZERO_EPS, agreement
 from ilsa.checkpoint import load_checkpoint
 from ilsa.exceptions import ConfigError, DataError, IlsaError
@@ -200,4 +200,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

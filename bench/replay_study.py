@@ -26,18 +26,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 
 import numpy as np
 from scipy.stats import wilcoxon
 
 from ilsa.arbitration import Arbiter
+from ilsa.conditions import CONDITIONS
 from ilsa.exceptions import IlsaError
 from ilsa.policy import Policy
-from ilsa.tasks import get_task
+from ilsa.tasks import TASKS, get_task
 from ilsa.trial import run_trial
-from _common import simulated_sessions
+from _common import fail, names_of, run_script, simulated_sessions
 from study.management import open_study
 from study.session import (
     make_robot,
@@ -116,8 +116,8 @@ def report(rows: list[dict], base: list[dict] | None) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("study", help="study directory (init + simulate)")
-    ap.add_argument("--tasks", default="cereal,pill")
-    ap.add_argument("--conditions", default="static,ilsa", help="subset of teleop,static,ilsa")
+    ap.add_argument("--tasks", type=names_of(TASKS), default="cereal,pill")
+    ap.add_argument("--conditions", type=names_of(CONDITIONS), default="static,ilsa", help="subset of teleop,static,ilsa")
     ap.add_argument("--json", default="", help="write every replayed trial here")
     ap.add_argument("--against", default="", help="a --json file of the same study replayed under other code")
     a = ap.parse_args()
@@ -127,12 +127,12 @@ def main() -> None:
             with open(a.against) as f:
                 base = json.load(f)
         except (OSError, ValueError) as e:
-            sys.exit(f"error: cannot read --against {a.against!r}: {e}")
+            fail(f"cannot read --against {a.against!r}: {e}")
     t0 = time.perf_counter()
     try:
         rows = replay(a.study, set(a.tasks.split(",")), set(a.conditions.split(",")))
     except IlsaError as e:  # not a study, a damaged state file, an unknown name: one line
-        sys.exit(f"error: {e}")
+        fail(str(e))
     if a.json:
         with open(a.json, "w") as f:
             json.dump(rows, f, indent=1)
@@ -141,4 +141,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

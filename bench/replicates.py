@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from _common import run_script
 
 
 def usage_error(msg: str) -> None:
@@ -144,4 +145,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

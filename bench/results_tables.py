@@ -11,6 +11,8 @@ import argparse
 
 import pandas as pd
 
+from _common import fail, run_script
+
 
 def mechanism_table(trials: pd.DataFrame, by: list[str]) -> pd.DataFrame:
     """Means of the interaction counts and the completion time per group of `by` (a new frame)."""
@@ -31,8 +33,14 @@ def main() -> None:
     ap.add_argument("trials_csv")
     ap.add_argument("--by", default="task,condition,trial", help="grouping columns (ablation: task,variant,trial)")
     args = ap.parse_args()
-    print(mechanism_table(pd.read_csv(args.trials_csv), args.by.split(",")).to_markdown(index=False))
+    trials = pd.read_csv(args.trials_csv)
+    by = [c.strip() for c in args.by.split(",")]
+    missing = [c for c in by if c not in trials.columns]
+    if missing:
+        fail(f"--by {args.by!r}: no column {', '.join(map(repr, missing))} in {args.trials_csv}; "
+             f"columns: {', '.join(trials.columns)}")
+    print(mechanism_table(trials, by).to_markdown(index=False))
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -24,13 +24,13 @@ one thread, so a run repeats exactly.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from _common import at_least, fail, positive, run_script
 from ilsa.arbitration import COSINE_THRESHOLD, POLICY_STILL, cosine
 from ilsa.checkpoint import load_checkpoint
 from ilsa.exceptions import IlsaError
@@ -83,7 +83,7 @@ def agreement_curves(study: str | Path, task_name: str = "cereal", model_spec: s
     n_ep = own_epochs if epochs is None else epochs
     blocks = sorted(root.glob(f"participants/*/trials/ilsa/{task_name}"))[:participants or None]
     if not blocks:
-        raise SystemExit(f"error: no ILSA trials of task {task_name!r} under {root}")
+        fail(f"no ILSA trials of task {task_name!r} under {root}")
     rows, walls = [], []
     for block in blocks:
         logs, k = [], 1
@@ -110,16 +110,16 @@ def main() -> None:
     ap.add_argument("--task", default="cereal")
     ap.add_argument("--model", default="study", help="'study' (its base checkpoint) or a model spec to pretrain")
     ap.add_argument("--variant", default="ilsa")
-    ap.add_argument("--participants", type=int, default=0, help="the first N ILSA participants (0: all)")
-    ap.add_argument("--finetune-lr", type=float, default=None)
-    ap.add_argument("--epochs", type=int, default=None)
+    ap.add_argument("--participants", type=at_least(0), default=0, help="the first N ILSA participants (0: all)")
+    ap.add_argument("--finetune-lr", type=positive, default=None)
+    ap.add_argument("--epochs", type=at_least(1), default=None)
     args = ap.parse_args()
     torch.set_num_threads(1)
     try:
         scores, walls = agreement_curves(args.study, args.task, args.model, args.variant, args.participants,
                                          args.finetune_lr, args.epochs, log=lambda s: print(s, flush=True))
     except IlsaError as e:  # not a study, an unknown task or variant: one line
-        sys.exit(f"error: {e}")
+        fail(str(e))
     lr = "default" if args.finetune_lr is None else f"{args.finetune_lr:g}"
     ep = "default" if args.epochs is None else args.epochs
     print(f"{args.task} model {args.model} variant {args.variant} lr {lr} epochs {ep}, {len(scores)} participants: "
@@ -128,4 +128,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

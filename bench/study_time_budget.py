@@ -29,8 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
+from _common import fail, names_of, positive, run_script
+from ilsa.conditions import CONDITIONS
 from ilsa.exceptions import DataError
-from ilsa.tasks import get_task
+from ilsa.tasks import TASKS, get_task
 from ilsa.state import SLICES
 from ilsa.tasks.base import Layout
 from study.logs.mcap_log import iter_trial_logs, read_trial
@@ -91,18 +93,18 @@ def trial_numbers(text: str) -> list[int]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("study")
-    ap.add_argument("--tasks", default="cereal,pill")
-    ap.add_argument("--conditions", default="static,ilsa")
+    ap.add_argument("--tasks", type=names_of(TASKS), default="cereal,pill")
+    ap.add_argument("--conditions", type=names_of(CONDITIONS), default="static,ilsa")
     ap.add_argument("--trials", type=trial_numbers, default="1,4", help="trial numbers, comma-separated")
-    ap.add_argument("--near", type=float, default=0.06, help="[m] distance to the phase target counted as 'target'")
+    ap.add_argument("--near", type=positive, default=0.06, help="[m] distance to the phase target counted as 'target'")
     ap.add_argument("--summary", action="store_true", help="one row per task, condition and trial")
     args = ap.parse_args()
     if not (Path(args.study) / "study.json").is_file():
-        raise SystemExit(f"error: {args.study!r} is not a study directory (no study.json)")
+        fail(f"{args.study!r} is not a study directory (no study.json)")
     secs, n = budget(args.study, args.tasks.split(","), args.conditions.split(","),
                      args.trials, args.near)
     if not n:
-        raise SystemExit(f"error: no user-study trials of tasks {args.tasks} under conditions {args.conditions} in "
+        fail(f"no user-study trials of tasks {args.tasks} under conditions {args.conditions} in "
                          f"{args.study} (ablation trials are not counted)")
     if args.summary:
         print("| task | condition | trial | n | time | " + " | ".join(MODES) + " | "
@@ -132,4 +134,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -16,9 +16,9 @@ import argparse
 import collections
 from pathlib import Path
 
-import numpy as np
 import torch
 
+from _common import run_script
 from e2e_check import add_common_args, participant_trials, pretrained, trial_operator
 from ilsa.policy import Policy
 from ilsa.sim import MujocoRobot, SimConfig
@@ -59,4 +59,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

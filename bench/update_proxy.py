@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from _common import drives, predict_a_f
+from _common import at_least, drives, names_of, positive, predict_a_f, run_script
 from e2e_check import add_common_args, participant_trials, pretrained, trial_operator
 from ilsa.arbitration import POLICY_STILL
 from ilsa.correction import correct_trajectory
@@ -45,6 +45,7 @@ from ilsa.sim import MujocoRobot, SimConfig
 from ilsa.tasks import get_task
 from ilsa.training import TrainConfig, get_train_config, incremental_update
 from ilsa.trial import run_trial
+from ilsa.variants import VARIANTS
 
 
 def corrected_trials(task, model, normalizer, participants: int) -> list[list]:
@@ -91,10 +92,10 @@ def score(model, norm, kin, variant: str, data: list[list], train_config: TrainC
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     add_common_args(ap, participants=5)
-    ap.add_argument("--variants", default="ilsa,C2")
+    ap.add_argument("--variants", type=names_of(VARIANTS), default="ilsa,C2")
     ap.add_argument("--models", default="default,default-linear")
-    ap.add_argument("--lr", type=float, default=None, help="fine-tuning learning rate (default: the train config's)")
-    ap.add_argument("--epochs", type=int, default=None, help="update epochs (default: the train config's)")
+    ap.add_argument("--lr", type=positive, default=None, help="fine-tuning learning rate (default: the train config's)")
+    ap.add_argument("--epochs", type=at_least(1), default=None, help="update epochs (default: the train config's)")
     args = ap.parse_args()
     cfg = get_train_config("default")
     cfg = replace(cfg, finetune_lr=args.lr or cfg.finetune_lr, finetune_epochs=args.epochs or cfg.finetune_epochs)
@@ -118,4 +119,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_script(main)

@@ -30,3 +30,66 @@ def test_study_time_budget_refuses_bad_trial_numbers_as_a_usage_error(tmp_path, 
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
     assert "--trials" in r.stderr.strip().splitlines()[-1] and repr(trials) in r.stderr
+
+
+BAD_ARGS = [
+    ("e2e_check", ["--participants", "0"], "--participants", "'0'"),
+    ("e2e_check", ["--tasks", "cereal,soup"], "--tasks", "'soup'"),
+    ("e2e_check", ["--conditions", "fly"], "--conditions", "'fly'"),
+    ("e2e_check", ["--variant", "ilsa,C2"], "--variant", "one variant only"),
+    ("e2e_check", ["--finetune-lr", "nan"], "--finetune-lr", "'nan'"),
+    ("trial_breakdown", ["--tasks", "soup"], "--tasks", "'soup'"),
+    ("bench_policy", ["--steps", "0"], "--steps", "'0'"),
+    ("bench_policy", ["--config", "nope"], "model config", "'nope'"),
+    ("bench_trial", ["--repeats", "0"], "--repeats", "'0'"),
+    ("bench_update", ["--threads", "-1"], "--threads", "'-1'"),
+    ("bench_update", ["--epochs", "x"], "--epochs", "'x' is not an integer"),
+    ("bench_sim", ["--seconds", "inf"], "--seconds", "'inf'"),
+    ("bench_pretrain", ["--reach", "0"], "--reach", "'0'"),
+    ("bench_adaptation", ["--variants", "ilsa,Q"], "--variants", "'Q'"),
+    ("bench_analyze", ["--repeats", "0"], "--repeats", "'0'"),
+    ("update_proxy", ["--variants", "X"], "--variants", "'X'"),
+    ("ablation_retention", ["/nonexistent", "--n", "0"], "--n", "'0'"),
+    ("ablation_transfer", ["/nonexistent", "--seed", "-3"], "--seed", "'-3'"),
+    ("study_agreement", ["/nonexistent", "--epochs", "0"], "--epochs", "'0'"),
+    ("study_time_budget", ["/nonexistent", "--near", "-1"], "--near", "'-1'"),
+    ("study_time_budget", ["/nonexistent"], "not a study directory", "/nonexistent"),
+    ("replay_study", ["/nonexistent"], "not a study directory", "/nonexistent"),
+    ("replay_study", ["/nonexistent", "--conditions", "static,x"], "--conditions", "'x'"),
+    ("near_target_probe", ["/nonexistent"], "not a study directory", "/nonexistent"),
+    ("results_tables", ["/nonexistent/trials.csv"], "No such file", "/nonexistent/trials.csv"),
+]
+
+
+@pytest.mark.parametrize(("script", "argv", "names", "value"), BAD_ARGS, ids=[f"{s}{' '.join(a)}" for s, a, *_ in BAD_ARGS])
+def test_bench_scripts_refuse_bad_arguments_in_one_line_before_any_work(monkeypatch, capsys, script, argv, names, value):
+    """Every benchmark script checks its numbers and names when it parses them (not after minutes of
+    pretraining, as `e2e_check --participants -1` did) and turns a project error or a missing file
+    into one line, exit 2 (they gave tracebacks: `bench_policy --steps 0`, `results_tables` on a missing
+    file)."""
+    mod = load_bench(script)
+    common = load_bench("_common")
+    monkeypatch.setattr(sys, "argv", [f"{script}.py", *argv])
+    with pytest.raises(SystemExit) as e:
+        common.run_script(mod.main)
+    err = capsys.readouterr().err.strip()
+    assert e.value.code == 2, err
+    last = err.splitlines()[-1]
+    assert "Traceback" not in err and "error" in last and names in last and value in last, err
+
+
+def test_results_tables_names_a_missing_column_and_an_unparsable_table(tmp_path, monkeypatch, capsys):
+    mod, common = load_bench("results_tables"), load_bench("_common")
+    csv = tmp_path / "trials.csv"
+    csv.write_text("task,condition,trial,completion_time_s,success,pauses,overrides,contacts,steps\n"
+                   "cereal,ilsa,1,50.0,True,3,1,0,1000\n")
+    monkeypatch.setattr(sys, "argv", ["results_tables.py", str(csv), "--by", "task,phase"])
+    with pytest.raises(SystemExit) as e:
+        common.run_script(mod.main)
+    assert e.value.code == 2 and "no column 'phase'" in capsys.readouterr().err
+    csv.write_text('a,b\n1,2\n"3,4\n')
+    monkeypatch.setattr(sys, "argv", ["results_tables.py", str(csv)])
+    with pytest.raises(SystemExit) as e:
+        common.run_script(mod.main)
+    err = capsys.readouterr().err.strip()
+    assert e.value.code == 2 and err.startswith("error: cannot read the table") and len(err.splitlines()) == 1, err
