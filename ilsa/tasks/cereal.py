@@ -17,7 +17,6 @@ from dataclasses import replace
 
 import numpy as np
 
-from ilsa.exceptions import ConfigError
 from ilsa.geometry import Box
 from ilsa.tasks.base import WORKSPACE_X, WORKSPACE_Y, Layout, Phase, Progress, TaskSpec, WorldState
 
