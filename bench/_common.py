@@ -23,17 +23,17 @@ def fail(message: str) -> NoReturn:
 
 
 def run_script(main: Callable[[], None]) -> None:
-    """Run a script's `main`: a project error (a bad name or value, not a study, a damaged file), a
-    file that cannot be opened or a table that cannot be parsed ends it with one line and exit 2,
-    never a traceback; Ctrl-C with one line and exit 130."""
+    """Run a script's `main` with the `ilsa-study` CLI's exits, each one line, never a traceback: a
+    project error (a bad name or value, not a study, a damaged file) or a table that cannot be
+    parsed 2, a file-system refusal (a missing file, permissions) 1, Ctrl-C 130."""
     try:
         main()
     except IlsaError as e:
         fail(str(e))
     except OSError as e:
-        if e.filename is None:
-            raise
-        fail(f"{e.strerror or e}: {e.filename}")
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"error: {where}{e.strerror or e}", file=sys.stderr)
+        sys.exit(1)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         sys.exit(130)

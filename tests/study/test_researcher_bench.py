@@ -57,7 +57,6 @@ BAD_ARGS = [
     ("replay_study", ["/nonexistent"], "not a study directory", "/nonexistent"),
     ("replay_study", ["/nonexistent", "--conditions", "static,x"], "--conditions", "'x'"),
     ("near_target_probe", ["/nonexistent"], "not a study directory", "/nonexistent"),
-    ("results_tables", ["/nonexistent/trials.csv"], "No such file", "/nonexistent/trials.csv"),
 ]
 
 
@@ -78,7 +77,7 @@ def test_bench_scripts_refuse_bad_arguments_in_one_line_before_any_work(monkeypa
     assert "Traceback" not in err and "error" in last and names in last and value in last, err
 
 
-def test_results_tables_names_a_missing_column_and_an_unparsable_table(tmp_path, monkeypatch, capsys):
+def test_results_tables_names_a_missing_column_file_or_an_unparsable_table(tmp_path, monkeypatch, capsys):
     mod, common = load_bench("results_tables"), load_bench("_common")
     csv = tmp_path / "trials.csv"
     csv.write_text("task,condition,trial,completion_time_s,success,pauses,overrides,contacts,steps\n"
@@ -87,6 +86,11 @@ def test_results_tables_names_a_missing_column_and_an_unparsable_table(tmp_path,
     with pytest.raises(SystemExit) as e:
         common.run_script(mod.main)
     assert e.value.code == 2 and "no column 'phase'" in capsys.readouterr().err
+    monkeypatch.setattr(sys, "argv", ["results_tables.py", str(tmp_path / "none.csv")])
+    with pytest.raises(SystemExit) as e:  # a file-system refusal: exit 1, as the ilsa-study CLI's
+        common.run_script(mod.main)
+    err = capsys.readouterr().err.strip()
+    assert e.value.code == 1 and err == f"error: {tmp_path / 'none.csv'}: No such file or directory", err
     csv.write_text('a,b\n1,2\n"3,4\n')
     monkeypatch.setattr(sys, "argv", ["results_tables.py", str(csv)])
     with pytest.raises(SystemExit) as e:
