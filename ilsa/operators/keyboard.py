@@ -11,7 +11,9 @@ Keys (translation mode; in rotation mode the same keys command roll, pitch and y
 
 A terminal reports key presses, not releases, so a press moves its axis for `hold_s`; holding the
 key down keeps it moving through the terminal's auto-repeat (`KEY_HOLD_S` covers the usual
-auto-repeat delays). The terminal is put in cbreak mode (no echo, no line buffering) for the trial
+auto-repeat delays). The keys a terminal sends as escape sequences (arrows, function keys, Home,
+Delete...) do nothing: they are not read as the letters and digits they end with (Up is ESC [ A,
+F5 ESC [ 1 5 ~). The terminal is put in cbreak mode (no echo, no line buffering) for the trial
 and restored on `close()`, also after an exception; a terminal that a killed session left in cbreak
 mode is given back in line mode with echo by the next session's `close()`.
 """
@@ -81,6 +83,7 @@ class KeyboardOperator:
         self._status_open = False  # a status line is on screen, not yet ended
         self._help_shown = False  # the key help was given on a line of its own this trial (narrow terminal)
         self._saved: list | None = None
+        self._escape = ""  # an escape sequence cut by the end of the last read, completed by the next
         self._held_until = np.zeros(3)  # [s, monotonic] per axis
         self._sign = np.zeros(3)
         self._mode = False
@@ -145,7 +148,44 @@ class KeyboardOperator:
             if not data:
                 break
             chunks.append(data.decode("utf-8", errors="ignore"))
-        return "".join(chunks)
+        return self._drop_escape_sequences("".join(chunks))
+
+    def _drop_escape_sequences(self, text: str) -> str:
+        """`text` without the escape sequences of arrows and function keys (CSI: ESC [ parameters
+        final; SS3: ESC O letter; the Linux console's ESC [ [ letter). A sequence cut by the end
+        of a read is completed by the next one; a lone ESC (the Escape key) is dropped by itself."""
+        pending, self._escape = self._escape, ""
+        if pending and not text:  # nothing came after it within a control step: a lone Escape
+            return ""
+        text = pending + text
+        out, i, n = [], 0, len(text)
+        while i < n:
+            if text[i] != "\x1b":
+                out.append(text[i])
+                i += 1
+                continue
+            if i + 1 == n:  # ESC at the end: maybe the start of a sequence
+                self._escape = text[i:]
+                break
+            if text[i + 1] == "O":  # SS3 (F1-F4, arrows in application mode): one more character
+                if i + 2 == n:
+                    self._escape = text[i:]
+                    break
+                i += 3
+                continue
+            if text[i + 1] != "[":  # a lone Escape followed by an ordinary key
+                i += 1
+                continue
+            j = i + 2  # CSI: parameter and intermediate bytes, then one final byte in @..~
+            if j < n and text[j] == "[":  # the Linux console's F1-F5: ESC [ [ A..E
+                j += 1
+            while j < n and not "@" <= text[j] <= "~":
+                j += 1
+            if j == n:
+                self._escape = text[i:]
+                break
+            i = j + 1
+        return "".join(out)
 
     # -- operator ---------------------------------------------------------------------------
     def reset(self, task: TaskSpec, layout: Layout, condition: str, control_dt: float,
@@ -157,6 +197,7 @@ class KeyboardOperator:
         self._mode = False
         self._help_shown = False
         self._read_keys()  # drop keys typed before the trial
+        self._escape = ""
         self._deadline = time.monotonic() + self._dt
 
     def act(self, obs: Observation, events: StepEvents, last: StepRecord | None) -> UserInput:

@@ -1,0 +1,75 @@
+"""Review 21, a coordinator running a session with a person at the keyboard (and a gamepad that is
+not plugged in): arrow and function keys, keys typed after a trial's last step, Ctrl-Z and Ctrl-S
+at the keyboard, pygame's start-up noise, an empty --view-url."""
+
+from __future__ import annotations
+
+import io
+import os
+import pty
+import select
+import sys
+import termios
+import time
+
+import pytest
+
+from ilsa.operators import KeyboardOperator
+
+
+class _Task:
+    name = "cereal"
+    phase_names = ()
+
+
+@pytest.fixture
+def term():
+    """A pseudo-terminal: (master fd, slave fd), closed afterwards."""
+    m, s = pty.openpty()
+    yield m, s
+    os.close(m)
+    os.close(s)
+
+
+def _operator_in_a_trial(s: int) -> KeyboardOperator:
+    op = KeyboardOperator(fd=s, out=io.StringIO(), realtime=False, status=False)
+    op.reset(_Task(), None, "teleop", 0.05)
+    return op
+
+
+def _press(m: int, keys: bytes) -> None:
+    os.write(m, keys)
+    time.sleep(0.05)
+
+
+@pytest.mark.parametrize("name, seq", [("Up", b"\x1b[A"), ("Down", b"\x1b[B"), ("Right", b"\x1b[C"),
+                                       ("Left", b"\x1b[D"), ("F1", b"\x1bOP"), ("F5", b"\x1b[15~"),
+                                       ("Delete", b"\x1b[3~"), ("PageUp", b"\x1b[5~"), ("Home", b"\x1b[1~"),
+                                       ("console F4", b"\x1b[[D")])
+def test_arrow_and_function_keys_neither_move_the_arm_nor_change_its_speed(term, name, seq):
+    # Up arrow (ESC [ A) moved the arm left as an 'a', Left (ESC [ D) right as a 'd'; F5 (ESC [ 1 5 ~)
+    # set the speed to 0.5 and Delete (ESC [ 3 ~) to 0.3, as if the digits had been typed
+    m, s = term
+    op = _operator_in_a_trial(s)
+    try:
+        _press(m, seq)
+        ui = op.act(None, None, None)
+        assert not ui.translation.any() and not ui.rotation.any() and op.magnitude == 1.0, name
+        _press(m, b"w")  # the keys after it still work
+        assert op.act(None, None, None).translation[0] == 1.0
+    finally:
+        op.close()
+
+
+def test_an_escape_sequence_split_across_two_reads_is_still_ignored(term):
+    m, s = term
+    op = _operator_in_a_trial(s)
+    try:
+        _press(m, b"\x1b[")
+        op.act(None, None, None)
+        _press(m, b"D")
+        assert not op.act(None, None, None).translation.any()
+        _press(m, b"\x1bd")  # a lone Escape, then d: the d counts
+        assert op.act(None, None, None).translation[1] == -1.0
+    finally:
+        op.close()
