@@ -14,8 +14,9 @@ key down keeps it moving through the terminal's auto-repeat (`KEY_HOLD_S` covers
 auto-repeat delays). The keys a terminal sends as escape sequences (arrows, function keys, Home,
 Delete...) do nothing: they are not read as the letters and digits they end with (Up is ESC [ A,
 F5 ESC [ 1 5 ~). The terminal is put in cbreak mode (no echo, no line buffering) for the trial
-and restored on `close()`, also after an exception; a terminal that a killed session left in cbreak
-mode is given back in line mode with echo by the next session's `close()`.
+and restored on `close()`, also after an exception, dropping the keys typed since the last step
+(they would otherwise answer the session's next prompt); a terminal that a killed session left in
+cbreak mode is given back in line mode with echo by the next session's `close()`.
 """
 
 from __future__ import annotations
@@ -109,7 +110,10 @@ class KeyboardOperator:
         if self._saved is not None:
             import termios
 
-            termios.tcsetattr(self.fd, termios.TCSADRAIN, self._saved)
+            # TCSAFLUSH: keys typed after the trial's last step (while its log was finished, the
+            # model updated) are dropped, not left for the next prompt, where an Enter would
+            # start the next trial unasked and "5" + Enter answer a Likert item
+            termios.tcsetattr(self.fd, termios.TCSAFLUSH, self._saved)
             self._saved = None
             self.end_status_line()
         else:

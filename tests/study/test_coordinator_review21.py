@@ -73,3 +73,15 @@ def test_an_escape_sequence_split_across_two_reads_is_still_ignored(term):
         assert op.act(None, None, None).translation[1] == -1.0
     finally:
         op.close()
+
+
+def test_keys_typed_after_the_trials_last_step_do_not_answer_the_next_prompt(term):
+    # an Enter pressed while the trial's log was finished and the model updated stayed in the
+    # terminal's input: the next "Enter = start" prompt read it and started the next trial unasked
+    # (and a "5" + Enter would have answered a Likert item)
+    m, s = term
+    op = _operator_in_a_trial(s)
+    op.act(None, None, None)
+    _press(m, b"q5\n")
+    op.close()
+    assert not select.select([s], [], [], 0.1)[0]
