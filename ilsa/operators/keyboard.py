@@ -15,8 +15,9 @@ auto-repeat delays). The keys a terminal sends as escape sequences (arrows, func
 Delete...) do nothing: they are not read as the letters and digits they end with (Up is ESC [ A,
 F5 ESC [ 1 5 ~). The terminal is put in cbreak mode (no echo, no line buffering) for the trial
 and restored on `close()`, also after an exception, dropping the keys typed since the last step
-(they would otherwise answer the session's next prompt); a terminal that a killed session left in
-cbreak mode is given back in line mode with echo by the next session's `close()`.
+(they would otherwise answer the session's next prompt); a trial stopped by Ctrl-Z and
+continued (`fg`) is put back in cbreak mode at its next step. A terminal that a killed session
+left in cbreak mode is given back in line mode with echo by the next session's `close()`.
 """
 
 from __future__ import annotations
@@ -96,12 +97,29 @@ class KeyboardOperator:
         if self._saved is not None:
             return
         import termios
-        import tty
 
         # what to give back at the end is line mode with echo, also when a killed session (kill -9
         # runs no clean-up) left the terminal in cbreak
         self._saved = _line_mode(termios.tcgetattr(self.fd))
+        self._cbreak()
+
+    def _cbreak(self) -> None:
+        """Cbreak mode for the trial."""
+        import tty
+
         tty.setcbreak(self.fd)
+
+    def _keep_cbreak(self) -> None:
+        """Back to cbreak mode if the terminal went to line mode during the trial: a shell gives a
+        job stopped by Ctrl-Z its terminal back in line mode at `fg`, and the keys were then
+        echoed and held until Enter, the arm no longer moving for the rest of the trial."""
+        import termios
+
+        try:
+            if termios.tcgetattr(self.fd)[3] & termios.ICANON:
+                self._cbreak()
+        except (termios.error, OSError):  # not a terminal any more (closed, hung up)
+            pass
 
     def close(self) -> None:
         """Restore the terminal settings and end the status line. Outside a trial, a terminal that
@@ -206,6 +224,8 @@ class KeyboardOperator:
 
     def act(self, obs: Observation, events: StepEvents, last: StepRecord | None) -> UserInput:
         toggle = quit_ = False
+        if self._saved is not None:
+            self._keep_cbreak()
         now = time.monotonic()
         for ch in self._read_keys():
             c = ch.lower()

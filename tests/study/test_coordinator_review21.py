@@ -85,3 +85,24 @@ def test_keys_typed_after_the_trials_last_step_do_not_answer_the_next_prompt(ter
     _press(m, b"q5\n")
     op.close()
     assert not select.select([s], [], [], 0.1)[0]
+
+
+def _to_line_mode(fd: int) -> None:
+    attrs = termios.tcgetattr(fd)
+    attrs[3] |= termios.ICANON | termios.ECHO
+    termios.tcsetattr(fd, termios.TCSANOW, attrs)
+
+
+def test_after_ctrl_z_and_fg_the_keys_still_move_the_arm(term):
+    # the shell gives a stopped job's terminal back in line mode: after `fg` the participant's
+    # keys were echoed and buffered until Enter, and the arm no longer moved for the rest of the trial
+    m, s = term
+    op = _operator_in_a_trial(s)
+    try:
+        _to_line_mode(s)  # what the shell did while the session was stopped
+        op.act(None, None, None)
+        _press(m, b"w")
+        assert op.act(None, None, None).translation[0] == 1.0
+    finally:
+        op.close()
+    assert termios.tcgetattr(s)[3] & termios.ICANON  # and given back in line mode
