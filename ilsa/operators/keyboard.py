@@ -16,8 +16,10 @@ Delete...) do nothing: they are not read as the letters and digits they end with
 F5 ESC [ 1 5 ~). The terminal is put in cbreak mode (no echo, no line buffering) for the trial
 and restored on `close()`, also after an exception, dropping the keys typed since the last step
 (they would otherwise answer the session's next prompt); a trial stopped by Ctrl-Z and
-continued (`fg`) is put back in cbreak mode at its next step. A terminal that a killed session
-left in cbreak mode is given back in line mode with echo by the next session's `close()`.
+continued (`fg`) is put back in cbreak mode at its next step. Flow control is off for the trial, so
+a Ctrl-S does not stop the terminal's output (which would freeze the trial at the status line's
+next write until a Ctrl-Q). A terminal that a killed session left in cbreak mode is given back in
+line mode with echo by the next session's `close()`.
 """
 
 from __future__ import annotations
@@ -104,10 +106,15 @@ class KeyboardOperator:
         self._cbreak()
 
     def _cbreak(self) -> None:
-        """Cbreak mode for the trial."""
+        """Cbreak mode for the trial, with flow control (IXON) off: Ctrl-S is read as a key (and
+        ignored), not taken by the terminal to stop the output the status line writes to."""
+        import termios
         import tty
 
         tty.setcbreak(self.fd)
+        attrs = termios.tcgetattr(self.fd)
+        attrs[0] &= ~termios.IXON
+        termios.tcsetattr(self.fd, termios.TCSANOW, attrs)
 
     def _keep_cbreak(self) -> None:
         """Back to cbreak mode if the terminal went to line mode during the trial: a shell gives a

@@ -106,3 +106,18 @@ def test_after_ctrl_z_and_fg_the_keys_still_move_the_arm(term):
     finally:
         op.close()
     assert termios.tcgetattr(s)[3] & termios.ICANON  # and given back in line mode
+
+
+def test_ctrl_s_during_a_trial_does_not_freeze_it(term):
+    # with the terminal's flow control on, Ctrl-S stopped its output: the status line's next write
+    # blocked and the whole trial froze, silently, until someone knew to press Ctrl-Q
+    m, s = term
+    before = termios.tcgetattr(s)[0] & termios.IXON
+    op = _operator_in_a_trial(s)
+    try:
+        assert not termios.tcgetattr(s)[0] & termios.IXON
+        _press(m, b"\x13w")  # Ctrl-S is read as a key (ignored), not taken by the terminal
+        assert op.act(None, None, None).translation[0] == 1.0
+    finally:
+        op.close()
+    assert termios.tcgetattr(s)[0] & termios.IXON == before
