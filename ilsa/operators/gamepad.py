@@ -11,7 +11,10 @@ Stick axes with |value| < 0.25 read as 0 (`ilsa.operators.base.DEAD_ZONE`, the r
 
 from __future__ import annotations
 
+import contextlib
+import os
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -46,12 +49,33 @@ class GamepadConfig:
 
 
 def _import_pygame() -> Any:
+    # without this, importing pygame prints its banner ("pygame 2.6.1 ... Hello from the pygame
+    # community") on standard output, before anything the session says
+    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     try:
         import pygame  # type: ignore[import-not-found]
     except ImportError:
         raise OperatorError("the gamepad operator needs pygame, which is not installed; "
                             "install it with: pip install 'ilsa-study[gamepad]'") from None
     return pygame
+
+
+@contextlib.contextmanager
+def _quiet_sdl() -> Iterator[None]:
+    """SDL's dummy drivers for `pygame.init()`, which print nothing on a machine without a
+    display or a sound card: the gamepad opens no window and plays no sound (SDL reads the pad
+    without either), and probing them printed "error: XDG_RUNTIME_DIR is invalid ..." (Wayland),
+    which read as the session's error, and "ALSA lib ... Unknown PCM default". A driver set in the
+    environment is kept; the environment is as it was afterwards."""
+    wanted = {"SDL_AUDIODRIVER": "dummy", "SDL_VIDEODRIVER": "dummy"}
+    set_here = [k for k in wanted if k not in os.environ]
+    for k in set_here:
+        os.environ[k] = wanted[k]
+    try:
+        yield
+    finally:
+        for k in set_here:
+            os.environ.pop(k, None)
 
 
 def sticks_to_axes(lx: float, ly: float, rx: float, ry: float, rotation_mode: bool,
@@ -78,8 +102,9 @@ class GamepadOperator:
         self.realtime = realtime
         pg = _import_pygame()
         self._pg = pg
-        pg.init()
-        pg.joystick.init()
+        with _quiet_sdl():
+            pg.init()
+            pg.joystick.init()
         n = pg.joystick.get_count()
         if n == 0:
             raise OperatorError("no gamepad found: connect one (SDL saw 0 joysticks) or use "

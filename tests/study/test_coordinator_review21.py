@@ -121,3 +121,52 @@ def test_ctrl_s_during_a_trial_does_not_freeze_it(term):
     finally:
         op.close()
     assert termios.tcgetattr(s)[0] & termios.IXON == before
+
+
+# ------------------------------------------------------------------------------------ gamepad
+def test_pygame_starts_quietly_without_a_display_or_sound_card(tmp_path, monkeypatch):
+    # with pygame installed and no gamepad, the one-line error came after pygame's banner on
+    # stdout ("pygame 2.6.1 ... Hello from the pygame community") and SDL's and ALSA's start-up
+    # messages on stderr ("error: XDG_RUNTIME_DIR is invalid ...", "ALSA lib ... Unknown PCM default")
+    from ilsa.exceptions import OperatorError
+    from ilsa.operators import GamepadOperator
+
+    pkg = tmp_path / "fakepg" / "pygame"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text(
+        "import os, types\n"
+        "seen = {'import': os.environ.get('PYGAME_HIDE_SUPPORT_PROMPT')}\n"
+        "def init():\n"
+        "    seen['video'] = os.environ.get('SDL_VIDEODRIVER')\n"
+        "    seen['audio'] = os.environ.get('SDL_AUDIODRIVER')\n"
+        "    return (1, 0)\n"
+        "joystick = types.SimpleNamespace(init=lambda: None, get_count=lambda: 0)\n")
+    monkeypatch.syspath_prepend(str(tmp_path / "fakepg"))
+    monkeypatch.delitem(sys.modules, "pygame", raising=False)
+    for var in ("DISPLAY", "WAYLAND_DISPLAY", "PYGAME_HIDE_SUPPORT_PROMPT", "SDL_VIDEODRIVER", "SDL_AUDIODRIVER"):
+        monkeypatch.delenv(var, raising=False)
+    with pytest.raises(OperatorError, match="no gamepad found"):
+        GamepadOperator()
+    seen = sys.modules["pygame"].seen
+    assert seen == {"import": "1", "video": "dummy", "audio": "dummy"}
+    # what the session's later child processes inherit is as it was
+    assert "SDL_VIDEODRIVER" not in os.environ and "SDL_AUDIODRIVER" not in os.environ
+
+
+def test_a_video_driver_the_coordinator_chose_is_kept(tmp_path, monkeypatch):
+    from ilsa.exceptions import OperatorError
+    from ilsa.operators import GamepadOperator
+
+    pkg = tmp_path / "fakepg" / "pygame"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text(
+        "import os, types\nseen = {}\n"
+        "def init():\n    seen['video'] = os.environ.get('SDL_VIDEODRIVER')\n    return (1, 0)\n"
+        "joystick = types.SimpleNamespace(init=lambda: None, get_count=lambda: 0)\n")
+    monkeypatch.syspath_prepend(str(tmp_path / "fakepg"))
+    monkeypatch.delitem(sys.modules, "pygame", raising=False)
+    monkeypatch.setenv("SDL_VIDEODRIVER", "x11")
+    with pytest.raises(OperatorError):
+        GamepadOperator()
+    assert sys.modules["pygame"].seen == {"video": "x11"}
+    assert os.environ["SDL_VIDEODRIVER"] == "x11"
