@@ -268,6 +268,9 @@ class SessionOptions:
     def __post_init__(self) -> None:
         from ilsa.liveview import LIVE_VIEW_KINDS
 
+        if self.view_url is not None and not self.view_url.strip():  # `--view-url "$VIEWER"`, unset
+            raise ConfigError("--view-url is empty; give a running Rerun viewer's address, e.g. "
+                              "rerun+http://HOST:9876/proxy, or leave --view-url out")
         if self.view_url is not None and self.view is None:
             self.view = "rerun"
         if self.view is not None and self.view not in LIVE_VIEW_KINDS:

@@ -170,3 +170,21 @@ def test_a_video_driver_the_coordinator_chose_is_kept(tmp_path, monkeypatch):
         GamepadOperator()
     assert sys.modules["pygame"].seen == {"video": "x11"}
     assert os.environ["SDL_VIDEODRIVER"] == "x11"
+
+
+# ------------------------------------------------------------------------------------ --view-url
+@pytest.mark.parametrize("url", ["", "  "])
+def test_an_empty_view_url_is_named_as_empty(tmp_path, monkeypatch, capsys, url):
+    # `--view-url "$VIEWER"` with the variable unset read as no address at all: the error spoke of
+    # a missing display and told the coordinator to pass a URL, which they had
+    from tests.study.test_commands import init_teleop_study, invoke
+    from tests.study.test_coordinator_cli import run_main
+
+    d = init_teleop_study(tmp_path)
+    pid = invoke("enroll", d).output.strip().splitlines()[-1]
+    capsys.readouterr()
+    assert run_main(monkeypatch, "session", d, "--participant", pid, "--view-url", url) == 2
+    err = capsys.readouterr().err
+    assert err == ("error: --view-url is empty; give a running Rerun viewer's address, e.g. "
+                   "rerun+http://HOST:9876/proxy, or leave --view-url out\n")
+    assert "session_start" not in (d / "audit.jsonl").read_text()
