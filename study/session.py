@@ -227,8 +227,9 @@ def ask_likert_terminal(items: list[str], ask: LikertSource, tell: Callable[[str
             try:
                 out[item] = parse_likert(item, raw)
                 break
-            except ConfigError as e:
-                tell(f"{e}; please answer again")
+            except ConfigError:  # the participant reads this: the range in words, not the item's key
+                tell(f"{str(raw).strip()!r} is not an answer here: type a whole number from 1 (strongly disagree) "
+                     f"to 7 (strongly agree), then Enter")
         if on_answer is not None:
             on_answer(item, out[item])
     return out

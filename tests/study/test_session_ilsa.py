@@ -249,7 +249,9 @@ def test_invalid_likert_answers_are_asked_again():
     told: list[str] = []
     got = ask_likert_terminal(["feel_in_control", "no_errors"], lambda item, prompt: next(answers), told.append)
     assert got == {"feel_in_control": 6, "no_errors": 3}
-    assert len(told) == 5 and "out of range; allowed: 1..7" in told[0] and "not an integer" in told[1]
+    assert len(told) == 5
+    assert told[0] == "'8' is not an answer here: type a whole number from 1 (strongly disagree) to 7 (strongly agree), then Enter"
+    assert [t.split(" is not")[0] for t in told] == ["'8'", "'x'", "''", "'0'", "'2.5'"]
 
 
 @pytest.mark.slow
