@@ -6,6 +6,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import numpy as np
+import pandas as pd
 import pytest
 
 from tests.bench_scripts import BENCH, load_bench
@@ -57,6 +59,8 @@ BAD_ARGS = [
     ("replay_study", ["/nonexistent"], "not a study directory", "/nonexistent"),
     ("replay_study", ["/nonexistent", "--conditions", "static,x"], "--conditions", "'x'"),
     ("near_target_probe", ["/nonexistent"], "not a study directory", "/nonexistent"),
+    ("teleop_margin", ["/nonexistent.csv", "--step", "0"], "--step", "'0'"),
+    ("teleop_margin", ["/nonexistent.csv", "--task", "cereal,pill"], "--task", "one task only"),
 ]
 
 
@@ -97,3 +101,37 @@ def test_results_tables_names_a_missing_column_file_or_an_unparsable_table(tmp_p
         common.run_script(mod.main)
     err = capsys.readouterr().err.strip()
     assert e.value.code == 2 and err.startswith("error: cannot read the table") and len(err.splitlines()) == 1, err
+
+
+def test_teleop_margin_finds_the_smallest_teleop_shift_that_makes_ilsa_faster(tmp_path, monkeypatch, capsys):
+    """Two participants x 4 trials: ILSA 10 s slower than teleoperation in trial 1, 1-3 s faster after.
+    Checked against scipy.stats.wilcoxon (exact, no ties) at each shift, independently of analysis.stats."""
+    from scipy.stats import wilcoxon
+
+    mod, common = load_bench("teleop_margin"), load_bench("_common")
+    teleop = {("P1", 1): 30.0, ("P1", 2): 31.0, ("P1", 3): 29.5, ("P1", 4): 30.5,
+              ("P2", 1): 33.0, ("P2", 2): 32.0, ("P2", 3): 34.0, ("P2", 4): 33.5}
+    delta = {1: 10.0, 2: -1.0, 3: -2.0, 4: -3.0}
+    rows = []
+    for (pid, k), t in teleop.items():
+        extra = 0.25 if pid == "P2" else 0.0  # no tied |d|: the exact test applies
+        rows.append({"participant": pid, "condition": "teleop", "task": "cereal", "trial": k, "completion_time_s": t})
+        rows.append({"participant": pid, "condition": "ilsa", "task": "cereal", "trial": k,
+                     "completion_time_s": t + delta[k] + extra})
+    rows.append({"participant": "P3", "condition": "static", "task": "cereal", "trial": 1, "completion_time_s": 99.0})
+    csv = tmp_path / "trials.csv"
+    pd.DataFrame(rows).to_csv(csv, index=False)
+    ilsa, tele = mod.paired_times(pd.read_csv(csv), "cereal")
+    assert ilsa.size == 8  # P3 (no teleop) left out
+    shifts = np.arange(0.0, 12.0, 0.5)
+    got = mod.margin_rows(ilsa, tele, shifts)
+    for r, s in zip(got, shifts):
+        d = ilsa - tele - s
+        if np.all(d != 0) and np.unique(np.abs(d)).size == d.size:
+            assert r["p"] == pytest.approx(wilcoxon(d, method="exact").pvalue, rel=1e-9)
+    expected = next(s for s in shifts if np.mean(ilsa - tele - s) < 0 and wilcoxon(ilsa - tele - s, method="exact").pvalue < 0.05)
+    assert mod.first_met(got, 0.05)["shift_s"] == expected
+    assert mod.first_met(got, 1e-9) is None  # 8 pairs cannot reach it
+    monkeypatch.setattr(sys, "argv", ["teleop_margin.py", str(csv), "--alpha", "0.05", "--max-shift", "11.5", "--step", "0.5"])
+    common.run_script(mod.main)
+    assert capsys.readouterr().out.strip().splitlines()[-1].startswith(f"smallest shift with ILSA faster at p < 0.05: {expected:g} s")
