@@ -3,7 +3,8 @@
 Reads only the MCAP logs of a study directory, through the reader API of `study.logs.mcap_log`
 (`iter_trial_logs`, `read_trial(path, recover=True)`, `read_questionnaires` and its message
 converters). An intact log is read through its MCAP index (`read_indexed`: every chunk is
-decompressed and CRC-checked, then only the metadata and summary messages are decoded); a log
+decompressed and CRC-checked, and so is the whole data section where the log records its CRC,
+then only the metadata and summary messages are decoded); a log
 without a usable index goes through the platform's recovering reader. Nothing is dropped
 silently: every file or answer left out gets an `Exclusion` with its reason (truncated, damaged,
 unreadable, aborted attempt, duplicate, invalid answer), and every file that was read only after
@@ -363,8 +364,8 @@ def read_indexed(path: str | Path) -> _IndexedLog | None:
 
     Returns None when the file has no footer/index, when the footer's CRC over the summary section
     (the index) fails, or when either message is missing (the caller then uses the platform's
-    recovering reader); raises `_Damaged` for a garbled header or naming the first chunk that
-    fails its CRC. Decoding uses the platform's own message converters, so the result equals
+    recovering reader); raises `_Damaged` for a garbled header, naming the first chunk that
+    fails its CRC, or for a data section that fails the CRC in its DataEnd record. Decoding uses the platform's own message converters, so the result equals
     `read_trial`'s metadata/summary.
     """
     from mcap.data_stream import ReadDataStream
@@ -419,11 +420,50 @@ def read_indexed(path: str | Path) -> _IndexedLog | None:
                         found[wanted[cid]] = decoders[wanted[cid]](body)  # the last one wins, as in read_trial
                 except Exception:  # an index entry that does not fit: let the scan judge
                     return None
+        if (problem := _data_section_problem(f)) is not None:
+            raise _Damaged(problem)
     if set(found) != set(_WANTED_TOPICS):
         return None
     summary = found["/trial/summary"]
     aborted = bool(summary.get("aborted")) or ABORTED_MARK in Path(path).name
     return _IndexedLog(metadata=found["/trial/metadata"], summary=summary, aborted=aborted)
+
+
+_DATA_END = struct.Struct("<BQI")
+"""DataEnd record: opcode, length (4), data_section_crc (MCAP spec); it ends where the summary starts."""
+
+
+def _data_section_problem(f: BinaryIO) -> str | None:
+    """Why the data section fails the CRC its DataEnd record holds (None: it matches, or the file
+    records none, as logs written before the platform enabled it): a changed byte in the Metadata
+    record or a message index, which no chunk CRC covers."""
+    from mcap.opcode import Opcode
+
+    size = f.seek(0, io.SEEK_END)
+    f.seek(size - _MAGIC_BYTES - _FOOTER_TAIL.size)
+    summary_start = _FOOTER_TAIL.unpack(f.read(_FOOTER_TAIL.size))[0]
+    end = (summary_start or size - _MAGIC_BYTES - _FOOTER_TAIL.size - _RECORD_HEADER_BYTES) - _DATA_END.size
+    if end < 0:
+        return None
+    f.seek(end)
+    op, length, crc = _DATA_END.unpack(f.read(_DATA_END.size))
+    if op != Opcode.DATA_END or length != 4:
+        return "the data section does not end in a DataEnd record where the footer says"
+    if crc == 0:
+        return None
+    f.seek(0)
+    got = 0
+    left = end
+    while left > 0:
+        block = f.read(min(left, 1 << 20))
+        if not block:
+            break
+        got = zlib.crc32(block, got)
+        left -= len(block)
+    if got != crc:
+        return ("the data section fails its CRC check (a changed byte outside the chunks: the header, "
+                "the metadata record or a message index)")
+    return None
 
 
 def _without_path(message: str, path: str) -> str:

@@ -117,7 +117,10 @@ class _ProtoMcap:
         self._f = open(self.path, "wb")
         if compression not in _COMPRESSION:
             raise DataError(f"unknown MCAP compression {compression!r}; valid: {', '.join(_COMPRESSION)}")
-        self._w = McapWriter(self._f, chunk_size=chunk_size, compression=_COMPRESSION[compression])
+        # the data section's CRC (in DataEnd) covers what no chunk CRC does: the header, the Metadata
+        # record and the message indexes; readers check it when it is not 0
+        self._w = McapWriter(self._f, chunk_size=chunk_size, compression=_COMPRESSION[compression],
+                             enable_data_crcs=True)
         self._w.start(profile=PROFILE, library="ilsa-study")
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}

@@ -52,3 +52,48 @@ def test_a_questionnaire_that_lost_part_of_its_closing_magic_is_listed_as_recove
     loaded = load_study(study)
     assert loaded.recovered == ["participants/P000000/questionnaires/ilsa-cereal.mcap"]
     assert len(loaded.likert) == 4 * 7
+
+
+def _data_end_crc(p: Path) -> int:
+    from mcap.records import DataEnd
+    from mcap.stream_reader import StreamReader
+
+    with open(p, "rb") as f:
+        return next(r.data_section_crc for r in StreamReader(f).records if isinstance(r, DataEnd))
+
+
+def test_a_changed_byte_in_the_logs_metadata_record_is_excluded_as_damaged(study):
+    """Neither a chunk's CRC nor the footer's covers the MCAP Metadata record (what Foxglove shows
+    as the file's metadata) or the message indexes: the writer records the data section's CRC,
+    and the analysis checks it."""
+    from mcap.reader import make_reader
+
+    from analysis.load import load_study
+
+    p = _trial(study, cond="ilsa", k=1)
+    assert _data_end_crc(p) != 0
+    with open(p, "rb") as f:
+        [meta] = make_reader(f).get_summary().metadata_indexes
+    data = bytearray(p.read_bytes())
+    data[meta.offset + meta.length - 20] ^= 0x20  # inside a value of the "trial" metadata record
+    p.write_bytes(bytes(data))
+    loaded = load_study(study)
+    [exc] = loaded.exclusions
+    assert exc.path == "participants/P000000/trials/ilsa/cereal/trial1.mcap"
+    assert exc.reason.startswith("damaged: the data section fails its CRC check")
+    assert len(loaded.trials) == 7
+
+
+def test_a_changed_byte_in_a_message_index_is_excluded_as_damaged(study):
+    from mcap.reader import make_reader
+
+    from analysis.load import load_study
+
+    p = _trial(study, cond="teleop", k=2)
+    with open(p, "rb") as f:
+        ci = make_reader(f).get_summary().chunk_indexes[0]
+    data = bytearray(p.read_bytes())
+    data[ci.chunk_start_offset + ci.chunk_length + ci.message_index_length - 3] ^= 0x01  # the last index entry
+    p.write_bytes(bytes(data))
+    [exc] = load_study(study).exclusions
+    assert exc.path.endswith("teleop/cereal/trial2.mcap") and exc.reason.startswith("damaged: the data section fails")
