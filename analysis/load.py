@@ -121,6 +121,21 @@ def environment_text(env: Any) -> str | None:
     return "; ".join(f"{k}={env[k]}" for k in keys)
 
 
+def platform_path(meta: dict, study_kind: str) -> str | None:
+    """Where the platform keeps the log `meta` describes, relative to the study directory
+    (`study.paths.StudyPaths.trial_mcap`: participants/<pid>/trials/<condition>/<task>/trial<k>.mcap;
+    an ablation's participants/<pid>/trials/exp<e>/<variant>/<task>/trial<k>.mcap); None when the
+    log names no participant (older ablation logs), so its place cannot be checked."""
+    pid = meta.get("participant")
+    if pid in (None, ""):
+        return None
+    if study_kind == ABLATION:
+        cell = f"exp{meta.get('experiment')}/{meta.get('variant') or meta['condition']}"
+    else:
+        cell = str(meta["condition"])
+    return f"participants/{pid}/trials/{cell}/{meta['task']}/trial{int(meta['trial'])}.mcap"
+
+
 def trial_row(log: Any, path: str) -> dict:
     """One `trials.csv` row from a TrialLog (metadata, summary, recovered, steps). Raises
     DataError naming the problem when the log cannot be used (no summary, aborted, missing keys)."""
@@ -185,6 +200,7 @@ def trial_row(log: Any, path: str) -> dict:
         "study_kind": study_kind,
         "variant": None if variant is None else str(variant),
         "variant_definition": meta.get("variant_definition"),  # not a column: read into LoadedStudy
+        "home": platform_path(meta, study_kind),  # not a column: where the platform keeps this log
         "experiment": None if experiment is None else int(experiment),
         "layout": _layout_text(layout),
         "seed": meta.get("seed"),
@@ -222,13 +238,18 @@ def likert_frame(rows: Iterable[dict]) -> pd.DataFrame:
     return df.sort_values(["task", "group", "condition", "participant", "item"]).reset_index(drop=True)
 
 
-def drop_duplicate_trials(trials: pd.DataFrame) -> tuple[pd.DataFrame, list[Exclusion]]:
+def drop_duplicate_trials(trials: pd.DataFrame, homes: dict[str, str | None] | None = None) -> tuple[pd.DataFrame, list[Exclusion]]:
     """Keep one row per (study_kind, participant, experiment, condition, variant, task, trial): the
     one from the last file in path order; every other copy becomes an Exclusion naming the kept file.
-    (Ablation trials of different variants share condition 'ilsa': the variant tells them apart.)"""
+    (Ablation trials of different variants share condition 'ilsa': the variant tells them apart.)
+    `homes` (file -> `platform_path`): a copy at the platform's own path for its log wins."""
     keys = ["study_kind", "participant", "experiment", "condition", "variant", "task", "trial"]
-    # a copy at the platform's own name for its trial (trial<k>.mcap) is kept over a stray copy
-    canonical = [Path(str(f)).name == f"trial{k}.mcap" for f, k in zip(trials["file"], trials["trial"])]
+    # a copy at the platform's own place for its trial is kept over a stray copy (without `homes`:
+    # at its own name, trial<k>.mcap)
+    if homes is not None:
+        canonical = [homes.get(str(f)) == str(f) for f in trials["file"]]
+    else:
+        canonical = [Path(str(f)).name == f"trial{k}.mcap" for f, k in zip(trials["file"], trials["trial"])]
     ordered = trials.assign(_canonical=canonical).sort_values(["_canonical", "file"], kind="stable").drop(columns="_canonical")
     dup = ordered.duplicated(keys, keep="last")
     exclusions = []
@@ -672,8 +693,11 @@ def load_study(study_dir: str | os.PathLike, *, jobs: int | None = None) -> Load
             recovered.append(rel)
         rows.append(row)
     trials = trials_frame(rows)
-    trials, dups = drop_duplicate_trials(trials)
+    homes = {r["file"]: r.get("home") for r in rows}
+    trials, dups = drop_duplicate_trials(trials, homes)
     exclusions += dups
+    trials, misfiled = _drop_misfiled(trials, homes)
+    exclusions += misfiled
     recovered = [r for r in recovered if r in set(trials["file"])]
 
     answers: list[dict] = []
@@ -712,6 +736,26 @@ def load_study(study_dir: str | os.PathLike, *, jobs: int | None = None) -> Load
            if isinstance(r.get("variant_definition"), dict) and r.get("variant")}
     return LoadedStudy(trials=trials, likert=likert, exclusions=exclusions, recovered=recovered, n_files=len(paths),
                        variant_descriptions=own)
+
+
+def _drop_misfiled(trials: pd.DataFrame, homes: dict[str, str | None]) -> tuple[pd.DataFrame, list[Exclusion]]:
+    """The trials whose file is not where the platform keeps the log they hold (moved into another
+    participant's folder, renamed), each an Exclusion naming where it belongs: what such a file is a
+    copy of, or whose it is, cannot be told from the study's records."""
+    out: list[Exclusion] = []
+    keep = []
+    for f, pid, cond, variant, task, k, kind, exp in zip(trials["file"], trials["participant"], trials["condition"],
+                                                        trials["variant"], trials["task"], trials["trial"],
+                                                        trials["study_kind"], trials["experiment"]):
+        home = homes.get(str(f))
+        keep.append(home is None or home == str(f))
+        if not keep[-1]:
+            what = f"{_cell_label(cond, variant if kind == ABLATION else None, task)} trial {k}"
+            if kind == ABLATION:
+                what = f"experiment {exp} {what}"
+            out.append(Exclusion(str(f), f"misfiled: the log is {pid}'s {what}, which the platform keeps at {home}; "
+                                         "not analysed (move it there to include it)"))
+    return trials.loc[keep].reset_index(drop=True), out
 
 
 def _cell_label(condition: str, variant: Any, task: str) -> str:

@@ -97,3 +97,55 @@ def test_a_changed_byte_in_a_message_index_is_excluded_as_damaged(study):
     p.write_bytes(bytes(data))
     [exc] = load_study(study).exclusions
     assert exc.path.endswith("teleop/cereal/trial2.mcap") and exc.reason.startswith("damaged: the data section fails")
+
+
+def test_a_log_moved_into_another_participants_folder_is_excluded_as_misfiled_and_its_trial_missing(study):
+    """A log whose place disagrees with what it says it is (another participant's folder, another
+    trial's name) has no clear provenance: it is named, never analysed as if it were in place."""
+    from analysis.load import load_study
+
+    src = _trial(study, pid="P000001", cond="teleop", k=2)
+    dst = _trial(study, pid="P000000", cond="teleop", k=5)
+    src.rename(dst)
+    loaded = load_study(study)
+    reasons = {e.path: e.reason for e in loaded.exclusions}
+    rel = "participants/P000000/trials/teleop/cereal/trial5.mcap"
+    assert reasons[rel] == ("misfiled: the log is P000001's teleop/cereal trial 2, which the platform keeps at "
+                            "participants/P000001/trials/teleop/cereal/trial2.mcap; not analysed (move it there "
+                            "to include it)")
+    assert reasons["participants/P000001/trials/teleop/cereal/trial2.mcap"].startswith("missing: no log of trial 2")
+    assert rel not in set(loaded.trials["file"]) and len(loaded.trials) == 7
+
+
+def test_a_renamed_log_in_its_own_folder_is_excluded_as_misfiled(study):
+    from analysis.load import load_study
+
+    p = _trial(study, k=2)
+    p.rename(p.with_name("trial 2 (copy).mcap"))
+    reasons = {e.path: e.reason for e in load_study(study).exclusions}
+    assert reasons["participants/P000000/trials/ilsa/cereal/trial 2 (copy).mcap"].startswith(
+        "misfiled: the log is P000000's ilsa/cereal trial 2")
+
+
+def test_a_copy_in_a_later_participants_folder_does_not_displace_the_log_at_its_own_place(study):
+    """Duplicates keep the copy at the platform's path for the log, not the last in path order."""
+    from analysis.load import load_study
+
+    src = _trial(study, pid="P000000", cond="ilsa", k=1)
+    dst = _trial(study, pid="P999999", cond="ilsa", k=1)
+    dst.parent.mkdir(parents=True)
+    shutil.copy(src, dst)
+    loaded = load_study(study)
+    [exc] = loaded.exclusions
+    assert exc.path == "participants/P999999/trials/ilsa/cereal/trial1.mcap"
+    assert exc.reason.startswith("duplicate of participants/P000000/trials/ilsa/cereal/trial1.mcap")
+    assert "participants/P000000/trials/ilsa/cereal/trial1.mcap" in set(loaded.trials["file"])
+
+
+def test_ablation_logs_at_their_own_place_are_not_misfiled(tmp_path):
+    from analysis.load import load_study
+    from analysis.synthetic import write_synthetic_ablation
+
+    write_synthetic_ablation(tmp_path / "abl", experiments=2, variants=("ilsa", "A"), trials=2, steps_per_trial=5)
+    loaded = load_study(tmp_path / "abl")
+    assert loaded.exclusions == [] and len(loaded.trials) > 0
