@@ -6,6 +6,7 @@ import shutil
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
+from types import SimpleNamespace
 
 from ilsa.exceptions import ConfigError, DataError
 from study.logs.mcap_log import read_trial
@@ -14,8 +15,10 @@ from study.paths import check_output_folder, rrd_for
 
 
 def rebuild_rrd(mcap_path: Path, out: Path, warn: Callable[[str], None] | None = None) -> Path:
-    """Write a Rerun recording of a trial from its MCAP log (scene, actions, events). A log cut by
-    a crash or damaged is recorded as far as it is readable, and `warn` is told so."""
+    """Write a Rerun recording of a trial from its MCAP log (scene, arm, actions, events), as the
+    session's own: the grasp, release, phase and success events come from the log's /events, the
+    arm from the logged joints. A log cut by a crash or damaged is recorded as far as it is
+    readable, and `warn` is told so."""
     from ilsa.tasks import Layout, get_task
     from study.session import records_from_dicts
 
@@ -34,13 +37,54 @@ def rebuild_rrd(mcap_path: Path, out: Path, warn: Callable[[str], None] | None =
         obstacles = get_task(layout.task).obstacles(layout)
     except (KeyError, TypeError, ValueError):
         pass
+    records = records_from_dicts(log.steps)
+    happened = step_events(log.events, records)
+    arm = _arm_points()
     try:
-        rec = RerunTrialRecorder(out, log.metadata, obstacles=obstacles)
-        for r in records_from_dicts(log.steps):
-            rec.on_step(r)
+        rec = RerunTrialRecorder(out, log.metadata, obstacles=obstacles, link_positions=arm)
+        for i, r in enumerate(records):
+            obs = SimpleNamespace(joints=r.joints, ee_pos=r.ee_pos) if len(r.joints or ()) == 6 else None
+            rec.on_step(r, obs, happened.get(i))
         return rec.flush(log.summary)
     except RuntimeError as e:  # the Rerun SDK reports a file it cannot create this way
         raise DataError(f"cannot write the recording {str(out)!r}: {e}") from None
+
+
+def step_events(events: list[tuple[float, str]], records: list) -> dict[int, SimpleNamespace]:
+    """The grasps, releases, completed phases and the success the log's /events hold (written by
+    `TrialLogger` from each step's StepEvents, at the step's time), per step index, as the
+    StepEvents fields the Rerun recorder reads; events at no step's time are left out."""
+    at = {round(float(r.t) * 1e9): i for i, r in enumerate(records)}
+    out: dict[int, SimpleNamespace] = {}
+    for t, text in events:
+        text = str(text)
+        if text.startswith("grasp "):
+            field, value = "grasped", text[len("grasp "):]
+        elif text.startswith("release "):
+            field, value = "released", text[len("release "):]
+        elif text.startswith("phase ") and text.endswith(" done"):
+            field, value = "phase_done", text[len("phase "):-len(" done")]
+        elif text == "task success":
+            field, value = "success", True
+        else:
+            continue
+        i = at.get(round(float(t) * 1e9))
+        if i is not None:
+            ev = out.setdefault(i, SimpleNamespace(grasped=None, released=None, phase_done=None, success=False))
+            setattr(ev, field, value)
+    return out
+
+
+def _arm_points() -> Callable | None:
+    """The arm polyline the session draws (`study.session._arm_points_for`), from a step's logged
+    joints, with the base where the simulated Gen3 stands (`ilsa.sim.env.SimConfig.base_pos`: the
+    logs do not record it, and no protocol moves it)."""
+    try:
+        from ilsa.sim.env import SimConfig
+        from study.session import _arm_points_for
+    except ImportError:  # pragma: no cover - no simulator installed: no arm
+        return None
+    return _arm_points_for(SimpleNamespace(config=SimConfig()))
 
 
 def recording_complete(rrd: Path) -> bool:

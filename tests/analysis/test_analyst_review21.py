@@ -149,3 +149,53 @@ def test_ablation_logs_at_their_own_place_are_not_misfiled(tmp_path):
     write_synthetic_ablation(tmp_path / "abl", experiments=2, variants=("ilsa", "A"), trials=2, steps_per_trial=5)
     loaded = load_study(tmp_path / "abl")
     assert loaded.exclusions == [] and len(loaded.trials) > 0
+
+
+def _rrd_events_and_entities(rrd: Path) -> tuple[list[str], set[str]]:
+    from rerun.chunk import RrdReader
+
+    texts: list[str] = []
+    entities: set[str] = set()
+    for chunk in RrdReader(rrd).store().stream():
+        entities.add(str(chunk.entity_path))
+        if str(chunk.entity_path) == "/events":
+            cols = chunk.to_record_batch().to_pydict()
+            [key] = [k for k in cols if k.endswith("TextLog:text")]
+            texts += [str(v[0]) for v in cols[key]]
+    return texts, entities
+
+
+def test_a_recording_rebuilt_from_a_log_holds_its_grasps_phases_success_and_arm_as_the_live_one(tmp_path):
+    """`replay` rebuilds a missing recording from the MCAP log: the grasp, release, phase and success
+    events the log holds on /events, and the arm drawn from the logged joints, are in it as in the
+    recording the session writes (they came from the step events and the observation, which the
+    rebuild does not have)."""
+    from ilsa.robot import StepEvents
+    from study.logs.mcap_log import TrialLogger
+    from study.logs.replay import rebuild_rrd
+    from study.logs.rerun_log import RerunTrialRecorder
+    from study.session import _arm_points_for
+    from tests.study.conftest import synth_records, synth_summary
+
+    records = synth_records(60)
+    happen = {10: StepEvents(grasped="cup"), 11: StepEvents(phase_done="reach_cup"),
+              40: StepEvents(released="cup"), 59: StepEvents(phase_done="pour", success=True)}
+    meta = {"participant": "P1", "group": "G1", "condition": "ilsa", "task": "cereal", "trial": 1,
+            "layout": {}, "seed": 1, "study_kind": "user_study"}
+    log = TrialLogger(tmp_path / "trial1.mcap", meta, threaded=False)
+    from ilsa.sim.env import SimConfig
+
+    arm = _arm_points_for(type("R", (), {"config": SimConfig()})())
+    live = RerunTrialRecorder(tmp_path / "live.rrd", meta, link_positions=arm)
+    for i, r in enumerate(records):
+        obs = type("Obs", (), {"joints": r.joints, "ee_pos": r.ee_pos})()
+        log.on_step(r, obs, happen.get(i))
+        live.on_step(r, obs, happen.get(i))
+    log.finish(synth_summary(records))
+    live.flush(synth_summary(records))
+    rebuilt = rebuild_rrd(tmp_path / "trial1.mcap", tmp_path / "rebuilt.rrd")
+    want, want_entities = _rrd_events_and_entities(tmp_path / "live.rrd")
+    got, got_entities = _rrd_events_and_entities(rebuilt)
+    assert {"grasp cup", "phase reach_cup done", "release cup", "phase pour done", "task success"} <= set(want)
+    assert got == want
+    assert "/world/arm" in want_entities and got_entities == want_entities
