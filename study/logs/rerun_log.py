@@ -67,8 +67,9 @@ def default_blueprint() -> rrb.Blueprint:
 class RerunTrialRecorder:
     """Buffers a trial and writes it to `path` (.rrd) with the default blueprint.
 
-    `obstacles`: `ilsa.geometry.Box` list; `link_positions`: optional callable(obs) -> (n, 3)
-    array of arm joint/link positions [m] in the world frame (drawn as a polyline per step).
+    `obstacles`: `ilsa.geometry.Box` list; `link_positions`: optional callable(pose) -> (n, 3)
+    array of arm joint/link positions [m] in the world frame (drawn as a polyline per step), where
+    `pose` has `joints` and `ee_pos`: the step's record when it holds joints, else the observation.
     """
 
     def __init__(self, path: str | Path, metadata: dict, obstacles: list[Any] | None = None,
@@ -109,8 +110,10 @@ class RerunTrialRecorder:
         self._exec.append(ex)
         for name, pos in (record.objects or {}).items():
             self._objects.setdefault(str(name), []).append((t, list(pos)))
-        if self.link_positions is not None and obs is not None:
-            pts = self.link_positions(obs)
+        # the step's own pose, as world/ee's: the trial loop passes the observation *after* the step
+        pose = record if len(getattr(record, "joints", None) or ()) else obs
+        if self.link_positions is not None and pose is not None:
+            pts = self.link_positions(pose)
             if pts is not None:
                 self._links.append((t, np.asarray(pts, dtype=float)))
         if ex in ("paused", "user") and ex != self._prev_exec:

@@ -199,3 +199,32 @@ def test_a_recording_rebuilt_from_a_log_holds_its_grasps_phases_success_and_arm_
     assert {"grasp cup", "phase reach_cup done", "release cup", "phase pour done", "task success"} <= set(want)
     assert got == want
     assert "/world/arm" in want_entities and got_entities == want_entities
+
+
+def test_the_session_recordings_arm_is_drawn_at_the_steps_own_pose_not_the_next_one(tmp_path):
+    """The trial loop hands each sink the step's record and the observation *after* the step: the
+    arm drawn from that observation led the end effector (world/ee, from the record) by one step."""
+    from rerun.chunk import RrdReader
+
+    import numpy as np
+
+    from ilsa.sim.env import SimConfig
+    from study.logs.rerun_log import RerunTrialRecorder
+    from study.session import _arm_points_for
+    from tests.study.conftest import synth_records
+
+    records = synth_records(20)
+    rec = RerunTrialRecorder(tmp_path / "live.rrd", {"participant": "P1", "trial": 1},
+                             link_positions=_arm_points_for(type("R", (), {"config": SimConfig()})()))
+    for r, nxt in zip(records, records[1:] + records[:1]):
+        rec.on_step(r, type("Obs", (), {"joints": nxt.joints, "ee_pos": nxt.ee_pos})())
+    rec.flush()
+    strips = []
+    for chunk in RrdReader(tmp_path / "live.rrd").store().stream():
+        cols = chunk.to_record_batch().to_pydict()
+        if str(chunk.entity_path) == "/world/arm" and "LineStrips3D:strips" in cols:
+            strips += [np.asarray(s[0]) for s in cols["LineStrips3D:strips"]]
+    assert len(strips) == len(records)
+    for pts, r in zip(strips, records):
+        assert np.allclose(pts[-1], r.ee_pos) and np.allclose(pts[:-1], _arm_points_for(
+            type("R", (), {"config": SimConfig()})())(r)[:-1])
