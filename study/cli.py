@@ -10,6 +10,7 @@ from __future__ import annotations
 import inspect
 import sys
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
@@ -23,6 +24,21 @@ app = typer.Typer(
     add_completion=False,
 )
 
+
+def _print_version(value: bool) -> None:
+    if value:
+        from study.management import software_version
+
+        typer.echo(f"ilsa-study {software_version()}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(
+    version: Annotated[bool, typer.Option("--version", callback=_print_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+) -> None:
+    """Run and analyse shared-autonomy user studies with ILSA."""
 
 
 def nonempty_path(value: str | Path) -> Path:

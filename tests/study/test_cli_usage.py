@@ -65,3 +65,10 @@ def test_a_commands_help_keeps_no_line_break_of_its_docstring():
     r = subprocess.run(CLI + ["ablation", "--help"], capture_output=True, text=True, timeout=120,
                        env={**os.environ, "COLUMNS": "200"})
     assert "in each experiment, on the same layout sequence within an experiment." in r.stdout, r.stdout
+
+
+def test_version_option_prints_the_installed_version_and_exits_0():
+    from study.management import software_version
+
+    r = subprocess.run([sys.executable, "-m", "study.cli", "--version"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == f"ilsa-study {software_version()}", (r.stdout, r.stderr)
