@@ -228,3 +228,31 @@ def test_the_session_recordings_arm_is_drawn_at_the_steps_own_pose_not_the_next_
     for pts, r in zip(strips, records):
         assert np.allclose(pts[-1], r.ee_pos) and np.allclose(pts[:-1], _arm_points_for(
             type("R", (), {"config": SimConfig()})())(r)[:-1])
+
+
+@pytest.mark.parametrize("where", [".", "participants", "participants/P000000/trials", "models/x"])
+def test_analyze_refuses_an_out_that_is_the_study_directory_or_inside_its_records(study, where):
+    """`--out D/analysis` is the documented place; D itself, or a folder among the recorded data,
+    would mix the tables with the records: a usage error, exit 2, one line, nothing written."""
+    from typer.testing import CliRunner
+
+    from study.cli import app
+
+    before = sorted(str(p.relative_to(study)) for p in study.rglob("*"))
+    out = study / where
+    res = CliRunner().invoke(app, ["analyze", str(study), "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    [line] = res.stderr.strip().splitlines()
+    assert line.startswith(f"error: --out {str(out)!r} ") and "Traceback" not in res.output
+    assert "--out" in line and "analysis" in line
+    assert sorted(str(p.relative_to(study)) for p in study.rglob("*")) == before
+
+
+def test_analyze_into_a_folder_of_the_study_beside_its_records_still_works(study):
+    from typer.testing import CliRunner
+
+    from study.cli import app
+
+    res = CliRunner().invoke(app, ["analyze", str(study), "--out", str(study / "analysis")])
+    assert res.exit_code == 0, res.output
+    assert (study / "analysis" / "report.md").is_file()
