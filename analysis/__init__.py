@@ -14,6 +14,7 @@ and writes, under `out_dir`:
 
 from __future__ import annotations
 
+import errno
 import os
 import sys
 from dataclasses import dataclass, field
@@ -94,10 +95,12 @@ def analyze(
     tasks that have it. A name given is checked: a DataError unless every task of the ablation has
     trials of it from trial 2 on (also when the logs hold no ablation at all).
     Raises DataError when the directory is missing, holds no trial log or no usable one (the
-    exclusions are printed first), or when `out_dir` is an existing file.
+    exclusions are printed first), or when `out_dir` is an existing file or cannot be made (checked
+    before the logs are read, as is a PermissionError for a folder that cannot be written).
     """
     from analysis.load import load_study
 
+    check_out_dir(out_dir)  # before the logs are read: a refusal after minutes of reading helps nobody
     loaded = load_study(study_dir, jobs=jobs)
     if log is not None:
         for e in loaded.exclusions:  # "missing: ..." reasons are printed under that word, not "excluded"
@@ -110,6 +113,22 @@ def analyze(
     if loaded.trials.empty:
         raise DataError(f"none of the {loaded.n_files} trial logs under {str(study_dir)!r} could be used (every one excluded; reasons listed above)")
     return analyze_frames(loaded, out_dir, study_label=str(study_dir), ablation_reference=ablation_reference)
+
+
+def check_out_dir(out_dir: str | os.PathLike) -> None:
+    """Refuse an output folder that cannot be made or written, before any work: a DataError when it,
+    or the nearest existing folder above it, is a file; a PermissionError (a file-system refusal)
+    when that folder is not writable."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise DataError(f"output path {str(out)!r} is a file; give a directory")
+    above = out
+    while not above.exists() and above != above.parent:
+        above = above.parent
+    if not above.is_dir():
+        raise DataError(f"output path {str(out)!r} cannot be made: {str(above)!r} is a file, not a folder")
+    if not os.access(above, os.W_OK | os.X_OK):
+        raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(above))
 
 
 def _check_reference(trials: pd.DataFrame, reference: str) -> None:
@@ -135,8 +154,7 @@ def analyze_frames(loaded: LoadedStudy, out_dir: str | os.PathLike, *, study_lab
     from analysis.results import compute_results
 
     out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise DataError(f"output path {str(out)!r} is a file; give a directory")
+    check_out_dir(out)
     if ablation_reference is not None:  # checked before anything is written
         _check_reference(loaded.trials, ablation_reference)
     # only in a folder an analysis wrote to are the optional names the analysis' own: one with a report,
