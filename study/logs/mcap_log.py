@@ -368,7 +368,7 @@ class TrialLogger:
         self.steps = 0
         self._mc.write("/trial/metadata", metadata_message(self.metadata), self.start_ns)
         self._mc.metadata("trial", {k: (json.dumps(v, sort_keys=True) if isinstance(v, (dict, list)) else str(v))
-                                    for k, v in self.metadata.items()})
+                                    for k, v in self.metadata.items() if v is not None})  # no 'None' strings
         if obstacles:
             self._mc.write("/scene", scene_message(obstacles), self.start_ns)
         self.event("trial start", level=Log.INFO)

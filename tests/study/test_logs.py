@@ -68,6 +68,20 @@ def test_the_official_mcap_reader_decodes_every_protobuf_channel(tmp_path, recor
     assert topics["/step"].user_x == pytest.approx(records[0].user_action[0])
 
 
+def test_the_files_metadata_record_holds_the_trials_values_and_no_none_strings(tmp_path, records):
+    """What Foxglove shows as the file's metadata: a user-study log showed experiment 'None'."""
+    import json
+
+    from mcap.reader import make_reader
+
+    path = tmp_path / "trial1.mcap"
+    _write(path, records)
+    with open(path, "rb") as f:
+        [record] = list(make_reader(f).iter_metadata())
+    assert record.name == "trial" and "None" not in record.metadata.values() and "experiment" not in record.metadata
+    assert record.metadata["participant"] == "PABC123" and json.loads(record.metadata["layout"])["seed"] == 3
+
+
 def test_a_file_cut_by_a_crash_keeps_every_flushed_step(tmp_path, records):
     path = tmp_path / "trial1.mcap"
     lg = TrialLogger(path, trial_metadata(), flush_interval_s=1e9, threaded=False)  # flush only when asked
