@@ -128,7 +128,7 @@ def main() -> None:
         out = open(args.json, "w") if args.json else None  # before the scoring, which takes a while
     except OSError as e:
         print(f"error: cannot write --json {args.json!r}: {e.strerror}", file=sys.stderr)
-        sys.exit(2)
+        sys.exit(1)  # a file-system refusal, as the ilsa-study CLI's
     try:
         task, base, rows = retention(args.study, args.heldout_seed, args.n, args.task)
     except IlsaError as e:  # not a study, an unusable seed or task, a damaged checkpoint

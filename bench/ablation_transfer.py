@@ -162,7 +162,7 @@ def main() -> None:
         where = target if target.exists() else (target.parent if str(target.parent) else Path("."))
         if target.is_dir() or not os.access(where, os.W_OK):
             print(f"error: cannot write --json {a.json!r} (a folder, or not writable)", file=sys.stderr)
-            sys.exit(2)
+            sys.exit(1)  # a file-system refusal, as the ilsa-study CLI's
     t0 = time.perf_counter()
     try:
         rows = transfer(a.ablation, a.family, a.n, a.seed)

@@ -181,7 +181,7 @@ def main() -> None:
         folder = os.path.dirname(os.path.abspath(a.json))
         if not os.path.isdir(folder) or not os.access(folder, os.W_OK) or os.path.isdir(a.json):
             print(f"error: cannot write --json {a.json}: not a writable file path", file=sys.stderr)
-            sys.exit(2)  # now, not after the scoring
+            sys.exit(1)  # now, not after the scoring; a file-system refusal, as the ilsa-study CLI's
     try:
         task, rows = probe(a.study, a.task, a.trial, a.radius,
                            set(a.variants.split(",")) if a.variants else None, a.replay)
