@@ -244,12 +244,11 @@ def drop_duplicate_trials(trials: pd.DataFrame, homes: dict[str, str | None] | N
     (Ablation trials of different variants share condition 'ilsa': the variant tells them apart.)
     `homes` (file -> `platform_path`): a copy at the platform's own path for its log wins."""
     keys = ["study_kind", "participant", "experiment", "condition", "variant", "task", "trial"]
-    # a copy at the platform's own place for its trial is kept over a stray copy (without `homes`:
-    # at its own name, trial<k>.mcap)
-    if homes is not None:
-        canonical = [homes.get(str(f)) == str(f) for f in trials["file"]]
-    else:
-        canonical = [Path(str(f)).name == f"trial{k}.mcap" for f, k in zip(trials["file"], trials["trial"])]
+    # a copy at the platform's own place for its trial is kept over a stray copy (without `homes`,
+    # or for a log whose place cannot be told (no participant in it): at its own name, trial<k>.mcap)
+    homes = homes or {}
+    canonical = [homes[str(f)] == str(f) if homes.get(str(f)) is not None else Path(str(f)).name == f"trial{k}.mcap"
+                 for f, k in zip(trials["file"], trials["trial"])]
     ordered = trials.assign(_canonical=canonical).sort_values(["_canonical", "file"], kind="stable").drop(columns="_canonical")
     dup = ordered.duplicated(keys, keep="last")
     exclusions = []

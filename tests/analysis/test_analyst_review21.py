@@ -151,6 +151,27 @@ def test_ablation_logs_at_their_own_place_are_not_misfiled(tmp_path):
     assert loaded.exclusions == [] and len(loaded.trials) > 0
 
 
+def test_a_stray_copy_of_a_log_that_names_no_participant_still_loses_to_the_log_at_its_trial_name(tmp_path):
+    """Older ablation logs name no participant, so where the platform keeps them cannot be told: a
+    duplicate then keeps the copy at the trial's own name (trial<k>.mcap), as before the misfiled
+    check, not the one last in path order (trial2_old.mcap sorts after trial2.mcap)."""
+    import numpy as np
+
+    from analysis.load import load_study
+    from analysis.synthetic import _meta, _write_trial
+
+    rng = np.random.default_rng(0)
+    cell = tmp_path / "abl" / "participants" / "PABLATE" / "trials" / "exp1" / "ilsa" / "cereal"
+    for k in (1, 2):
+        _write_trial(cell / f"trial{k}.mcap", _meta("", None, "ilsa", "cereal", k, 7, "ablation", 1, "ilsa"), 50.0, 3, rng)
+    shutil.copy(cell / "trial2.mcap", cell / "trial2_old.mcap")
+    loaded = load_study(tmp_path / "abl")
+    [exc] = loaded.exclusions
+    assert exc.path.endswith("trial2_old.mcap") and exc.reason.startswith(
+        "duplicate of participants/PABLATE/trials/exp1/ilsa/cereal/trial2.mcap")
+    assert sorted(loaded.trials["file"]) == [f"participants/PABLATE/trials/exp1/ilsa/cereal/trial{k}.mcap" for k in (1, 2)]
+
+
 def _rrd_events_and_entities(rrd: Path) -> tuple[list[str], set[str]]:
     from rerun.chunk import RrdReader
 
