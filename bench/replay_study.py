@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
 import numpy as np
@@ -126,7 +127,10 @@ def main() -> None:
         try:
             with open(a.against) as f:
                 base = json.load(f)
-        except (OSError, ValueError) as e:
+        except OSError as e:  # a file-system refusal (missing, unreadable): exit 1, as the ilsa-study CLI's
+            print(f"error: cannot read --against {a.against!r}: {e.strerror or e}", file=sys.stderr)
+            sys.exit(1)
+        except ValueError as e:  # not JSON: a project error, exit 2
             fail(f"cannot read --against {a.against!r}: {e}")
     t0 = time.perf_counter()
     try:

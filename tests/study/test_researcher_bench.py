@@ -135,3 +135,21 @@ def test_teleop_margin_finds_the_smallest_teleop_shift_that_makes_ilsa_faster(tm
     monkeypatch.setattr(sys, "argv", ["teleop_margin.py", str(csv), "--alpha", "0.05", "--max-shift", "11.5", "--step", "0.5"])
     common.run_script(mod.main)
     assert capsys.readouterr().out.strip().splitlines()[-1].startswith(f"smallest shift with ILSA faster at p < 0.05: {expected:g} s")
+
+
+def test_replay_study_against_a_missing_file_is_a_file_system_refusal_and_one_not_json_a_project_error(
+        tmp_path, monkeypatch, capsys):
+    """`--against` is read before the replay: a missing file exits 1 (a file-system refusal, as the
+    ilsa-study CLI's and results_tables' missing file), a file that is not JSON 2."""
+    mod, common = load_bench("replay_study"), load_bench("_common")
+    missing = tmp_path / "base.json"
+    monkeypatch.setattr(sys, "argv", ["replay_study.py", str(tmp_path), "--against", str(missing)])
+    with pytest.raises(SystemExit) as e:
+        common.run_script(mod.main)
+    err = capsys.readouterr().err.strip()
+    assert e.value.code == 1 and err == f"error: cannot read --against {str(missing)!r}: No such file or directory", err
+    missing.write_text("{not json")
+    with pytest.raises(SystemExit) as e:
+        common.run_script(mod.main)
+    err = capsys.readouterr().err.strip()
+    assert e.value.code == 2 and err.startswith(f"error: cannot read --against {str(missing)!r}: ") and "\n" not in err, err
