@@ -51,9 +51,9 @@ class GamepadConfig:
 def _import_pygame() -> Any:
     # without this, importing pygame prints its banner ("pygame 2.6.1 ... Hello from the pygame
     # community") on standard output, before anything the session says
-    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     try:
-        import pygame  # type: ignore[import-not-found]
+        with _environ_defaults({"PYGAME_HIDE_SUPPORT_PROMPT": "1"}):
+            import pygame  # type: ignore[import-not-found]
     except ImportError:
         raise OperatorError("the gamepad operator needs pygame, which is not installed; "
                             "install it with: pip install 'ilsa-study[gamepad]'") from None
@@ -67,7 +67,14 @@ def _quiet_sdl() -> Iterator[None]:
     without either), and probing them printed "error: XDG_RUNTIME_DIR is invalid ..." (Wayland),
     which read as the session's error, and "ALSA lib ... Unknown PCM default". A driver set in the
     environment is kept; the environment is as it was afterwards."""
-    wanted = {"SDL_AUDIODRIVER": "dummy", "SDL_VIDEODRIVER": "dummy"}
+    with _environ_defaults({"SDL_AUDIODRIVER": "dummy", "SDL_VIDEODRIVER": "dummy"}):
+        yield
+
+
+@contextlib.contextmanager
+def _environ_defaults(wanted: dict[str, str]) -> Iterator[None]:
+    """The variables of `wanted` the environment does not set, set for the block only (what the
+    session's later child processes inherit stays as it was)."""
     set_here = [k for k in wanted if k not in os.environ]
     for k in set_here:
         os.environ[k] = wanted[k]

@@ -153,6 +153,32 @@ def test_pygame_starts_quietly_without_a_display_or_sound_card(tmp_path, monkeyp
     assert "SDL_VIDEODRIVER" not in os.environ and "SDL_AUDIODRIVER" not in os.environ
 
 
+def test_the_banner_switch_is_set_for_pygames_import_only(tmp_path, monkeypatch):
+    # PYGAME_HIDE_SUPPORT_PROMPT was set for the rest of the session (os.environ.setdefault), so
+    # every child process it starts inherited it, unlike the SDL drivers, which are given back
+    from ilsa.exceptions import OperatorError
+    from ilsa.operators import GamepadOperator
+
+    pkg = tmp_path / "fakepg" / "pygame"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text(
+        "import os, types\nseen = {'import': os.environ.get('PYGAME_HIDE_SUPPORT_PROMPT')}\n"
+        "def init():\n    return (1, 0)\n"
+        "joystick = types.SimpleNamespace(init=lambda: None, get_count=lambda: 0)\n")
+    monkeypatch.syspath_prepend(str(tmp_path / "fakepg"))
+    monkeypatch.delitem(sys.modules, "pygame", raising=False)
+    monkeypatch.delenv("PYGAME_HIDE_SUPPORT_PROMPT", raising=False)
+    with pytest.raises(OperatorError, match="no gamepad found"):
+        GamepadOperator()
+    assert sys.modules["pygame"].seen == {"import": "1"}
+    assert "PYGAME_HIDE_SUPPORT_PROMPT" not in os.environ
+    monkeypatch.setenv("PYGAME_HIDE_SUPPORT_PROMPT", "0")  # one the coordinator set is left alone
+    monkeypatch.delitem(sys.modules, "pygame")
+    with pytest.raises(OperatorError):
+        GamepadOperator()
+    assert sys.modules["pygame"].seen == {"import": "0"} and os.environ["PYGAME_HIDE_SUPPORT_PROMPT"] == "0"
+
+
 def test_a_video_driver_the_coordinator_chose_is_kept(tmp_path, monkeypatch):
     from ilsa.exceptions import OperatorError
     from ilsa.operators import GamepadOperator
