@@ -94,6 +94,13 @@ class LoadedStudy:
 
 
 def _rel(path: Path, root: Path) -> str:
+    """`path` relative to the study directory `root`: as found under it (a participant's folder may
+    be a link to another disk, and its logs are still where the platform keeps them), else after
+    resolving both, else as given."""
+    try:
+        return str(Path(path).relative_to(root))
+    except ValueError:
+        pass
     try:
         return str(Path(path).resolve().relative_to(root.resolve()))
     except ValueError:

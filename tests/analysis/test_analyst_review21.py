@@ -117,6 +117,21 @@ def test_a_log_moved_into_another_participants_folder_is_excluded_as_misfiled_an
     assert rel not in set(loaded.trials["file"]) and len(loaded.trials) == 7
 
 
+def test_a_participants_folder_linked_from_another_disk_is_not_misfiled(study, tmp_path):
+    """A participant's folder moved elsewhere and linked back (another disk, a study assembled
+    from several machines' folders): its logs are where the platform keeps them, and are analysed
+    as before the misfiled check (the resolved path lay outside the study, so no log was 'home')."""
+    from analysis.load import load_study
+
+    elsewhere = tmp_path / "other-disk" / "P000001"
+    elsewhere.parent.mkdir()
+    (study / "participants" / "P000001").rename(elsewhere)
+    (study / "participants" / "P000001").symlink_to(elsewhere, target_is_directory=True)
+    loaded = load_study(study)
+    assert loaded.exclusions == [] and len(loaded.trials) == 8
+    assert "participants/P000001/trials/teleop/cereal/trial2.mcap" in set(loaded.trials["file"])
+
+
 def test_a_renamed_log_in_its_own_folder_is_excluded_as_misfiled(study):
     from analysis.load import load_study
 
