@@ -14,7 +14,6 @@ and writes, under `out_dir`:
 
 from __future__ import annotations
 
-import errno
 import os
 import sys
 from dataclasses import dataclass, field
@@ -95,8 +94,8 @@ def analyze(
     tasks that have it. A name given is checked: a DataError unless every task of the ablation has
     trials of it from trial 2 on (also when the logs hold no ablation at all).
     Raises DataError when the directory is missing, holds no trial log or no usable one (the
-    exclusions are printed first), or when `out_dir` is an existing file or cannot be made (checked
-    before the logs are read, as is a PermissionError for a folder that cannot be written).
+    exclusions are printed first), or when `out_dir` is an existing file; a ConfigError when it
+    cannot be made or written (both checked before the logs are read).
     """
     from analysis.load import load_study
 
@@ -116,19 +115,15 @@ def analyze(
 
 
 def check_out_dir(out_dir: str | os.PathLike) -> None:
-    """Refuse an output folder that cannot be made or written, before any work: a DataError when it,
-    or the nearest existing folder above it, is a file; a PermissionError (a file-system refusal)
-    when that folder is not writable."""
+    """Refuse an output folder that cannot be made or written, before any work: a DataError when it
+    is a file, a ConfigError (`study.paths.check_output_dir`) when a file stands on its path or the
+    folder (or the nearest existing one above it) does not take a new file."""
+    from study.paths import check_output_dir
+
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise DataError(f"output path {str(out)!r} is a file; give a directory")
-    above = out
-    while not above.exists() and above != above.parent:
-        above = above.parent
-    if not above.is_dir():
-        raise DataError(f"output path {str(out)!r} cannot be made: {str(above)!r} is a file, not a folder")
-    if not os.access(above, os.W_OK | os.X_OK):
-        raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(above))
+    check_output_dir(out, "output folder")
 
 
 def _check_reference(trials: pd.DataFrame, reference: str) -> None:

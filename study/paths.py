@@ -160,7 +160,16 @@ def check_output_folder(path: Path, flag: str) -> None:
     file: a path through a file, or a folder this user may not write in. The nearest existing
     folder is tried with a throwaway file (left nowhere), so that a folder refusing even root, such
     as /proc, is caught before any work; the missing folders below it are created on writing."""
-    parent = Path(path).parent
+    _check_folder_takes_files(Path(path).parent, path, flag)
+
+
+def check_output_dir(path: Path, flag: str) -> None:
+    """`check_output_folder` for a folder the command creates or writes into: the folder itself, or
+    the nearest existing one above it, must take a new file (ConfigError, exit 2)."""
+    _check_folder_takes_files(Path(path), path, flag)
+
+
+def _check_folder_takes_files(parent: Path, path: Path, flag: str) -> None:
     while not parent.exists() and parent != parent.parent:
         parent = parent.parent
     if not parent.is_dir():

@@ -246,7 +246,7 @@ def test_output_path_that_is_a_file_is_rejected(tmp_path, run):
 def test_an_output_folder_that_cannot_be_made_or_written_is_refused_before_the_logs_are_read(tmp_path, monkeypatch):
     """Before, `analyze` read every log and only then failed to make or write OUT (a helper's review)."""
     import analysis.load
-    from ilsa.exceptions import DataError
+    from ilsa.exceptions import ConfigError, DataError
 
     def never(*a, **k):
         raise AssertionError("the logs were read before the output folder was checked")
@@ -254,14 +254,14 @@ def test_an_output_folder_that_cannot_be_made_or_written_is_refused_before_the_l
     monkeypatch.setattr(analysis.load, "load_study", never)
     f = tmp_path / "file"
     f.write_text("x")
-    with pytest.raises(DataError, match=r"cannot be made: '.*file' is a file, not a folder"):
+    with pytest.raises(ConfigError, match=r"output folder .*file/sub/out lies under .*file, which is a file, not a folder"):
         analyze(tmp_path / "study", f / "sub" / "out", log=None)
     with pytest.raises(DataError, match="is a file; give a directory"):
         analyze(tmp_path / "study", f, log=None)
-    monkeypatch.setattr("analysis.os.access", lambda path, mode: False)  # as root, chmod cannot make a folder unwritable
-    with pytest.raises(PermissionError) as e:
+    monkeypatch.setattr("study.paths.os.access", lambda path, mode: False)  # as root, chmod cannot make a folder unwritable
+    with pytest.raises(ConfigError, match=f"the folder {tmp_path} is not writable"):
         analyze(tmp_path / "study", tmp_path / "new" / "out", log=None)
-    assert e.value.filename == str(tmp_path) and not (tmp_path / "new").exists()
+    assert not (tmp_path / "new").exists()
 
 
 def test_analysis_of_a_study_without_questionnaires_or_ablation_still_writes_every_section(tmp_path):
