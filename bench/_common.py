@@ -68,6 +68,22 @@ def positive(text: str) -> float:
     return value
 
 
+def output_file(text: str) -> str:
+    """An argparse type for `--json OUT`: a path a file can be written at, checked when the arguments
+    are parsed (`study.paths.check_output_file`: not a folder, its folder writable), so that a
+    script does not find out after minutes of work; "" (no file) passes."""
+    if text:
+        from pathlib import Path
+
+        from study.paths import check_output_file
+
+        try:
+            check_output_file(Path(text), "", example="out.json")
+        except IlsaError as e:
+            raise argparse.ArgumentTypeError(str(e).strip()) from None
+    return text
+
+
 def names_of(registry, many: bool = True) -> Callable[[str], str]:
     """An argparse type: a comma-separated list of names of `registry` (`ilsa.registry.Registry`),
     each checked before any work (one name if not `many`); returns the text with spaces removed, for

@@ -37,7 +37,7 @@ from collections import defaultdict
 import numpy as np
 import torch
 
-from _common import at_least, drives, run_script
+from _common import at_least, drives, output_file, run_script
 from ilsa.checkpoint import load_checkpoint
 from ilsa.exceptions import ConfigError, IlsaError
 from ilsa.kinematic import generate_kinematic
@@ -122,13 +122,8 @@ def main() -> None:
     ap.add_argument("--task", default=None, help="default: the protocol's first task")
     ap.add_argument("--heldout-seed", type=at_least(0), default=1000)
     ap.add_argument("--n", type=at_least(1), default=50, help="held-out kinematic trajectories")
-    ap.add_argument("--json", default=None)
+    ap.add_argument("--json", type=output_file, default=None)
     args = ap.parse_args()
-    try:
-        out = open(args.json, "w") if args.json else None  # before the scoring, which takes a while
-    except OSError as e:
-        print(f"error: cannot write --json {args.json!r}: {e.strerror}", file=sys.stderr)
-        sys.exit(1)  # a file-system refusal, as the ilsa-study CLI's
     try:
         task, base, rows = retention(args.study, args.heldout_seed, args.n, args.task)
     except IlsaError as e:  # not a study, an unusable seed or task, a damaged checkpoint
@@ -146,8 +141,8 @@ def main() -> None:
             x = np.array([r[m] for r in rs])
             cells.append(f"{x.mean():.3f} ± {x.std(ddof=1) if len(rs) > 1 else 0:.3f}")
         print(f"| {v} | {k} | {len(rs)} | " + " | ".join(cells) + " |")
-    if out is not None:
-        with out:
+    if args.json:  # its path was checked when parsed, before the scoring
+        with open(args.json, "w") as out:
             json.dump({"task": task, "heldout_seed": args.heldout_seed, "n": args.n, "base": base, "rows": rows}, out, indent=1)
 
 

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from collections import defaultdict
@@ -37,7 +36,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import wilcoxon
 
-from _common import at_least, run_script, simulated_sessions
+from _common import at_least, output_file, run_script, simulated_sessions
 from ilsa.arbitration import Arbiter
 from ilsa.exceptions import IlsaError
 from ilsa.geometry import Box
@@ -152,17 +151,11 @@ def main() -> None:
     ap.add_argument("--family", default="open", choices=FAMILIES)
     ap.add_argument("--n", type=at_least(1), default=4, help="held-out layouts per experiment")
     ap.add_argument("--seed", type=at_least(0), default=7100, help="layouts and trial seeds (not the ablation's)")
-    ap.add_argument("--json", default="", help="write every trial here")
+    ap.add_argument("--json", type=output_file, default="", help="write every trial here")
     a = ap.parse_args()
     if not 1 <= a.n <= 100:
         print(f"error: --n must be in 1..100; got {a.n}", file=sys.stderr)
         sys.exit(2)
-    if a.json:  # checked before the trials, which take a while, but written (truncated) only after them
-        target = Path(a.json)
-        where = target if target.exists() else (target.parent if str(target.parent) else Path("."))
-        if target.is_dir() or not os.access(where, os.W_OK):
-            print(f"error: cannot write --json {a.json!r} (a folder, or not writable)", file=sys.stderr)
-            sys.exit(1)  # a file-system refusal, as the ilsa-study CLI's
     t0 = time.perf_counter()
     try:
         rows = transfer(a.ablation, a.family, a.n, a.seed)

@@ -24,13 +24,13 @@ from ilsa.tasks import get_task
 from ilsa.training import build_windows, incremental_update, pretrain
 from ilsa.variants import VARIANTS
 
-from _common import emit, names_of, run_script
+from _common import emit, names_of, output_file, run_script
 
 
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--variants", type=names_of(VARIANTS), default="ilsa,C1,C2,B2")
-    ap.add_argument("--json", default=None)
+    ap.add_argument("--json", type=output_file, default=None)
     args = ap.parse_args()
     task = get_task("cereal")
     kin = generate_kinematic(task, seed=0)

@@ -30,7 +30,7 @@ from ilsa.normalization import Normalizer
 from ilsa.policy import Policy
 from ilsa.tasks import get_task
 
-from _common import at_least, emit, run_script
+from _common import at_least, emit, output_file, run_script
 
 
 def percentiles(ts):
@@ -43,7 +43,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--config", default="default")
     ap.add_argument("--steps", type=at_least(1), default=5000)
-    ap.add_argument("--json", default=None)
+    ap.add_argument("--json", type=output_file, default=None)
     args = ap.parse_args()
     traj = generate_kinematic(get_task("cereal"), n=1, seed=0).trajectories[0]
     norm = Normalizer.fit(traj.states)

@@ -20,7 +20,7 @@ from ilsa.policy import Policy, kinematic_rollout
 from ilsa.tasks import TASKS, get_task
 from ilsa.training import get_train_config, pretrain
 
-from _common import emit, names_of, positive, run_script
+from _common import emit, names_of, output_file, positive, run_script
 
 
 def main():
@@ -29,7 +29,7 @@ def main():
     ap.add_argument("--recipe", default="default")
     ap.add_argument("--tasks", type=names_of(TASKS), default="cereal,pill")
     ap.add_argument("--reach", type=positive, default=0.03)
-    ap.add_argument("--json", default=None)
+    ap.add_argument("--json", type=output_file, default=None)
     args = ap.parse_args()
     out = {}
     for name in args.tasks.split(","):

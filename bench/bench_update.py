@@ -36,7 +36,7 @@ from ilsa.tasks import get_task
 from ilsa.training import auto_threads, get_train_config, incremental_update, set_trainable, update_data
 from ilsa.variants import get_variant
 
-from _common import at_least, emit, run_script
+from _common import at_least, emit, output_file, run_script
 
 
 class WindowDataset(Dataset):
@@ -110,7 +110,7 @@ def main():
     ap.add_argument("--epochs", type=at_least(1), default=10)
     ap.add_argument("--threads", type=at_least(0), default=0, help="0 = ilsa.training.auto_threads()")
     ap.add_argument("--skip-plain", action="store_true")
-    ap.add_argument("--json", default=None)
+    ap.add_argument("--json", type=output_file, default=None)
     args = ap.parse_args()
     threads = args.threads or auto_threads()
     torch.set_num_threads(threads)

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from _common import at_least, names_of, positive, run_script
+from _common import at_least, names_of, output_file, positive, run_script
 from ilsa.arbitration import POLICY_STILL
 from ilsa.checkpoint import load_checkpoint, save_checkpoint
 from ilsa.conditions import CONDITIONS as CONDITION_NAMES
@@ -192,7 +192,7 @@ def report(rows: list[dict]) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     add_common_args(ap, participants=4)
-    ap.add_argument("--json", default="", help="write every trial's numbers here")
+    ap.add_argument("--json", type=output_file, default="", help="write every trial's numbers here")
     ap.add_argument("--quiet", action="store_true")
     ap.add_argument("--conditions", type=names_of(CONDITION_NAMES), default=",".join(CONDITIONS),
                     help="subset of teleop,static,ilsa")

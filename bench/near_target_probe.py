@@ -34,13 +34,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 from collections import defaultdict
 
 import numpy as np
 
-from _common import predict_a_f, run_script
+from _common import output_file, predict_a_f, run_script
 from ilsa.arbitration import COSINE_THRESHOLD, ZERO_EPS, agreement
 from ilsa.checkpoint import load_checkpoint
 from ilsa.exceptions import ConfigError, DataError, IlsaError
@@ -175,13 +174,8 @@ def main() -> None:
     ap.add_argument("--radius", type=float, default=0.03, help="[m] how near where each phase ended")
     ap.add_argument("--variants", default=None, help="comma-separated update variants (default: every updating one)")
     ap.add_argument("--replay", action="store_true", help="also redo the updates under this tree's code and score them")
-    ap.add_argument("--json", default=None, help="also write the rows here")
+    ap.add_argument("--json", type=output_file, default=None, help="also write the rows here")
     a = ap.parse_args()
-    if a.json:
-        folder = os.path.dirname(os.path.abspath(a.json))
-        if not os.path.isdir(folder) or not os.access(folder, os.W_OK) or os.path.isdir(a.json):
-            print(f"error: cannot write --json {a.json}: not a writable file path", file=sys.stderr)
-            sys.exit(1)  # now, not after the scoring; a file-system refusal, as the ilsa-study CLI's
     try:
         task, rows = probe(a.study, a.task, a.trial, a.radius,
                            set(a.variants.split(",")) if a.variants else None, a.replay)

@@ -38,7 +38,7 @@ from ilsa.exceptions import IlsaError
 from ilsa.policy import Policy
 from ilsa.tasks import TASKS, get_task
 from ilsa.trial import run_trial
-from _common import fail, names_of, run_script, simulated_sessions
+from _common import fail, names_of, output_file, run_script, simulated_sessions
 from study.management import open_study
 from study.session import (
     make_robot,
@@ -119,7 +119,7 @@ def main() -> None:
     ap.add_argument("study", help="study directory (init + simulate)")
     ap.add_argument("--tasks", type=names_of(TASKS), default="cereal,pill")
     ap.add_argument("--conditions", type=names_of(CONDITIONS), default="static,ilsa", help="subset of teleop,static,ilsa")
-    ap.add_argument("--json", default="", help="write every replayed trial here")
+    ap.add_argument("--json", type=output_file, default="", help="write every replayed trial here")
     ap.add_argument("--against", default="", help="a --json file of the same study replayed under other code")
     a = ap.parse_args()
     base = None

@@ -60,6 +60,12 @@ BAD_ARGS = [
     ("replay_study", ["/nonexistent", "--conditions", "static,x"], "--conditions", "'x'"),
     ("near_target_probe", ["/nonexistent"], "not a study directory", "/nonexistent"),
     ("teleop_margin", ["/nonexistent.csv", "--step", "0"], "--step", "'0'"),
+    ("e2e_check", ["--json", "/"], "--json", "/ is a folder"),
+    ("bench_policy", ["--json", "/proc/x.json"], "--json", "the folder /proc refuses a new file"),
+    ("ablation_retention", ["/nonexistent", "--json", "/"], "--json", "/ is a folder"),
+    ("ablation_transfer", ["/nonexistent", "--json", "/proc/x.json"], "--json", "/proc"),
+    ("near_target_probe", ["/nonexistent", "--json", "/"], "--json", "/ is a folder"),
+    ("replay_study", ["/nonexistent", "--json", "/"], "--json", "/ is a folder"),
     ("teleop_margin", ["/nonexistent.csv", "--task", "cereal,pill"], "--task", "one task only"),
 ]
 
