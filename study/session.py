@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from ilsa.exceptions import ConfigError, DataError, StudyError
-from ilsa.questionnaire import LIKERT_PROMPTS, parse_likert
+from ilsa.questionnaire import LIKERT_MAX, LIKERT_MIN, LIKERT_PROMPTS, parse_likert
 from ilsa.records import Executed, StepRecord, TrialSummary
 from ilsa.atomic import sha256_file, write_json_atomic
 from study.audit import EventType, utc_now
@@ -228,8 +228,8 @@ def ask_likert_terminal(items: list[str], ask: LikertSource, tell: Callable[[str
                 out[item] = parse_likert(item, raw)
                 break
             except ConfigError:  # the participant reads this: the range in words, not the item's key
-                tell(f"{str(raw).strip()!r} is not an answer here: type a whole number from 1 (strongly disagree) "
-                     f"to 7 (strongly agree), then Enter")
+                tell(f"{str(raw).strip()!r} is not an answer here: type a whole number from {LIKERT_MIN} (strongly "
+                     f"disagree) to {LIKERT_MAX} (strongly agree), then Enter")
         if on_answer is not None:
             on_answer(item, out[item])
     return out
@@ -237,7 +237,7 @@ def ask_likert_terminal(items: list[str], ask: LikertSource, tell: Callable[[str
 
 def _input_ask(item: str, prompt: str) -> str:
     try:
-        return input(f"{prompt} [1 = strongly disagree .. 7 = strongly agree]: ")
+        return input(f"{prompt} [{LIKERT_MIN} = strongly disagree .. {LIKERT_MAX} = strongly agree]: ")
     except EOFError:  # Ctrl-D: the message goes on a line of its own, not after the prompt
         print()
         raise SessionInterrupted("no terminal input for the questionnaire; resume with --resume", exit_code=2) from None
