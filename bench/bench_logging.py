@@ -3,7 +3,8 @@
 1. Logging overhead: the same closed-loop trial (MuJoCo robot, simulated participant, static
    policy, the core's arbitration; identical seeds, so identical steps) run alternately without
    any `on_step` sink (the baseline) and with the MCAP `TrialLogger` plus the Rerun
-   `RerunTrialRecorder` (their per-step cost *and* the finish/flush at the end). Target: <= 5 %.
+   `RerunTrialRecorder` drawing the arm as a session's does (their per-step cost *and* the
+   finish/flush at the end). Target: <= 5 %.
 2. MCAP size per simulated minute of trial. Target: <= 2 MB.
 3. Peak memory (max RSS) of a whole `ilsa-study session` process. Target: < 2 GB.
 
@@ -64,6 +65,7 @@ def one_trial(ckpt: Path, seconds: float, seed: int, log_dir: Path | None):
     from ilsa.trial import run_trial
     from study.logs.mcap_log import TrialLogger
     from study.logs.rerun_log import RerunTrialRecorder
+    from study.session import _arm_points_for
 
     task = get_task("cereal")
     layout = task.sample_layouts(seed, 1)[0]
@@ -79,7 +81,8 @@ def one_trial(ckpt: Path, seconds: float, seed: int, log_dir: Path | None):
     if log_dir is not None:
         obstacles = task.obstacles(layout)
         logger = TrialLogger(log_dir / f"trial{seed}.mcap", meta, obstacles=obstacles)
-        recorder = RerunTrialRecorder(log_dir / f"trial{seed}.rrd", meta, obstacles=obstacles)
+        recorder = RerunTrialRecorder(log_dir / f"trial{seed}.rrd", meta, obstacles=obstacles,
+                                      link_positions=_arm_points_for(robot))  # the arm, as a session draws it
 
         def sink(rec, obs, ev):
             c = time.process_time()

@@ -807,21 +807,14 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
               f"pauses={s.pauses}, contacts={s.contacts}")
 
 
-def _arm_points_for(robot: Any) -> Callable[[Any], Any] | None:
-    """obs -> (9, 3) arm polyline (base, joints, flange, TCP) [m] for the Rerun scene, from the
-    observation's joint angles by the Gen3 forward kinematics; None when the robot has no base pose."""
-    from study.logs.rerun_log import gen3_link_points
+def _arm_points_for(robot: Any) -> Any:
+    """The arm polyline for the Rerun scene (`study.logs.rerun_log.Gen3ArmPoints`: base, joints,
+    flange, TCP [m] from a pose's joint angles by the Gen3 forward kinematics); None when the robot
+    has no base pose."""
+    from study.logs.rerun_log import Gen3ArmPoints
 
     base = getattr(getattr(robot, "config", None), "base_pos", None)
-    if base is None:
-        return None
-
-    def points(obs: Any) -> Any:
-        if obs is None or obs.joints is None:
-            return None
-        return np.vstack([gen3_link_points(obs.joints, base), np.asarray(obs.ee_pos, dtype=float)[None]])
-
-    return points
+    return None if base is None else Gen3ArmPoints(tuple(float(x) for x in base))
 
 
 def _block_trials(study: Any, state: dict, block: dict, upto: int) -> list[Any]:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -70,6 +71,8 @@ class RerunTrialRecorder:
     `obstacles`: `ilsa.geometry.Box` list; `link_positions`: optional callable(pose) -> (n, 3)
     array of arm joint/link positions [m] in the world frame (drawn as a polyline per step), where
     `pose` has `joints` and `ee_pos`: the step's record when it holds joints, else the observation.
+    Only the poses are kept per step; the arm is drawn at flush, every step at once when the callable
+    has a `batch(joints, ee_pos)` method (`Gen3ArmPoints`).
     """
 
     def __init__(self, path: str | Path, metadata: dict, obstacles: list[Any] | None = None,
@@ -87,7 +90,7 @@ class RerunTrialRecorder:
         self._cos: list[float] = []
         self._exec: list[str] = []
         self._objects: dict[str, list[tuple[float, list[float]]]] = {}
-        self._links: list[tuple[float, np.ndarray]] = []
+        self._poses: list[tuple[float, tuple, tuple]] = []  # (t, joints, ee_pos) of the steps the arm is drawn at
         self._events: list[tuple[float, str, str]] = []
         self._prev_exec: str | None = None
         self._prev_contacts: set[str] = set()
@@ -110,12 +113,11 @@ class RerunTrialRecorder:
         self._exec.append(ex)
         for name, pos in (record.objects or {}).items():
             self._objects.setdefault(str(name), []).append((t, list(pos)))
-        # the step's own pose, as world/ee's: the trial loop passes the observation *after* the step
+        # the step's own pose, as world/ee's: the trial loop passes the observation *after* the step;
+        # only its joints and TCP are kept here, the arm is drawn at flush (`_arm_strips`)
         pose = record if len(getattr(record, "joints", None) or ()) else obs
-        if self.link_positions is not None and pose is not None:
-            pts = self.link_positions(pose)
-            if pts is not None:
-                self._links.append((t, np.asarray(pts, dtype=float)))
+        if self.link_positions is not None and pose is not None and getattr(pose, "joints", None) is not None:
+            self._poses.append((t, tuple(pose.joints), tuple(pose.ee_pos)))
         if ex in ("paused", "user") and ex != self._prev_exec:
             self._events.append((t, "WARN" if ex == "paused" else "INFO",
                                  "robot paused" if ex == "paused" else "user override"))
@@ -190,9 +192,10 @@ class RerunTrialRecorder:
                 rec.log(f"world/objects/{name}/box", rr.Boxes3D(half_sizes=[[OBJECT_HALF_SIZE] * 3], labels=[name],
                                                                  colors=[(60, 180, 90, 255)]), static=True)
             self._write_trail(rec, ee)
-            if self._links:
-                lt = rr.TimeColumn(TIMELINE, duration=np.asarray([x[0] for x in self._links]))
-                strips = rr.LineStrips3D.columns(strips=[x[1] for x in self._links]).partition([1] * len(self._links))
+            times_arm, arm = self._arm_strips()
+            if arm:
+                lt = rr.TimeColumn(TIMELINE, duration=np.asarray(times_arm))
+                strips = rr.LineStrips3D.columns(strips=arm).partition([1] * len(arm))
                 rec.log("world/arm", rr.LineStrips3D.from_fields(colors=[(90, 90, 90, 255)], radii=[0.02]), static=True)
                 rec.send_columns("world/arm", indexes=[lt], columns=strips)
         if self._events:
@@ -202,6 +205,24 @@ class RerunTrialRecorder:
         if summary is not None:
             d = summary.to_dict() if hasattr(summary, "to_dict") else dict(summary)
             rec.log("trial/summary", rr.TextDocument(", ".join(f"{k}={v}" for k, v in d.items())), static=True)
+
+    def _arm_strips(self) -> tuple[list[float], list[np.ndarray]]:
+        """(times, one (n, 3) polyline per step) of the arm: every step at once when `link_positions`
+        has a `batch` method (`Gen3ArmPoints`), else pose by pose; a pose it gives None for is left out."""
+        if not self._poses:
+            return [], []
+        times = [p[0] for p in self._poses]
+        batch = getattr(self.link_positions, "batch", None)
+        if batch is not None:
+            pts = batch(np.asarray([p[1] for p in self._poses], dtype=float), np.asarray([p[2] for p in self._poses], dtype=float))
+            return times, list(pts)
+        out_t, out = [], []
+        for t, joints, ee_pos in self._poses:
+            pts = self.link_positions(_Pose(list(joints), list(ee_pos)))
+            if pts is not None:
+                out_t.append(t)
+                out.append(np.asarray(pts, dtype=float))
+        return out_t, out
 
     def _write_trail(self, rec: rr.RecordingStream, ee: np.ndarray) -> None:
         strips, colors, labels = [], [], []
@@ -227,6 +248,51 @@ def _gen3_chain() -> tuple[tuple[np.ndarray, np.ndarray], ...]:
 
     links = tuple((np.asarray(link.xyz, dtype=float), rpy_to_matrix(link.rpy)) for link in GEN3_LINKS)
     return links + ((np.asarray(FLANGE_OFFSET, dtype=float), np.eye(3)),)
+
+
+@dataclass(frozen=True)
+class _Pose:
+    joints: list[float]
+    ee_pos: list[float]
+
+
+@dataclass(frozen=True)
+class Gen3ArmPoints:
+    """The arm polyline the recordings draw: pose -> (9, 3) [m], the base, the six joint origins and
+    the flange by the Gen3 forward kinematics (`gen3_link_points`) from the pose's `joints`, then the
+    TCP (`ee_pos`); the base at `base_pos`. `batch` draws every step of a trial at once, which the
+    recorder does at flush, outside the control loop (per step in the loop it took 72 us)."""
+
+    base_pos: tuple[float, float, float]
+
+    def __call__(self, pose: Any) -> np.ndarray | None:
+        if pose is None or getattr(pose, "joints", None) is None or len(pose.joints) != 6:
+            return None
+        return self.batch(np.asarray([pose.joints], dtype=float), np.asarray([pose.ee_pos], dtype=float))[0]
+
+    def batch(self, joints: np.ndarray, ee_pos: np.ndarray) -> np.ndarray:
+        """(N, 9, 3) polylines of N poses: `joints` (N, 6) [rad], `ee_pos` (N, 3) [m]."""
+        return np.concatenate([gen3_link_points_batch(joints, self.base_pos), np.asarray(ee_pos, dtype=float)[:, None]], axis=1)
+
+
+def gen3_link_points_batch(joints: Any, base_pos: Any) -> np.ndarray:
+    """`gen3_link_points` of N poses at once: `joints` (N, 6) [rad] -> (N, 8, 3) [m]."""
+    *links, (flange, _) = _gen3_chain()
+    q = np.asarray(joints, dtype=float).reshape(-1, 6)
+    n = len(q)
+    pts = np.empty((n, len(links) + 2, 3))
+    pos = np.broadcast_to(np.asarray(base_pos, dtype=float), (n, 3)).copy()
+    pts[:, 0] = pos
+    rot = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    turn = np.broadcast_to(np.eye(3), (n, 3, 3)).copy()
+    for i, ((xyz, fixed), angle) in enumerate(zip(links, q.T, strict=False), start=1):
+        pos = pos + rot @ xyz
+        c, s = np.cos(angle), np.sin(angle)
+        turn[:, 0, 0], turn[:, 0, 1], turn[:, 1, 0], turn[:, 1, 1] = c, -s, s, c
+        rot = rot @ fixed @ turn
+        pts[:, i] = pos
+    pts[:, len(links) + 1] = pos + rot @ flange
+    return pts
 
 
 def gen3_link_points(joints: Any, base_pos: Any) -> np.ndarray:

@@ -239,6 +239,40 @@ def test_arm_forward_kinematics_matches_the_mujoco_bodies():
     robot.close()
 
 
+def test_the_arm_is_drawn_at_flush_all_steps_at_once_and_as_pose_by_pose(tmp_path, records):
+    """Drawn pose by pose in the control loop, the Gen3 forward kinematics took 72 us a step, more
+    than the rest of the logging together (bench_logging's loop-thread share 11.5-13.4 % with the arm,
+    4.6 % without); the recorder now keeps the poses and draws them in one batch at flush."""
+    from study.logs.rerun_log import Gen3ArmPoints, RerunTrialRecorder, gen3_link_points, gen3_link_points_batch
+
+    base = (-0.25, -0.03, 0.0)
+    q = np.random.default_rng(3).uniform(-3.0, 3.0, (50, 6))
+    batch = gen3_link_points_batch(q, base)
+    assert np.array_equal(batch, np.stack([gen3_link_points(x, base) for x in q]))  # the same arithmetic, bit for bit
+
+    calls = {"batch": 0, "pose": 0}
+
+    class Counting(Gen3ArmPoints):
+        def __call__(self, pose):
+            calls["pose"] += 1
+            return super().__call__(pose)
+
+        def batch(self, joints, ee_pos):
+            calls["batch"] += 1
+            return super().batch(joints, ee_pos)
+
+    arm = Counting(base)
+    rec = RerunTrialRecorder(tmp_path / "t.rrd", {"participant": "P1"}, link_positions=arm)
+    for r in records:
+        rec.on_step(r, None, None)
+    assert calls == {"batch": 0, "pose": 0}  # nothing drawn in the loop
+    times, strips = rec._arm_strips()
+    assert calls == {"batch": 1, "pose": 0} and times == [r.t for r in records]
+    for pts, r in zip(strips, records, strict=True):
+        assert pts.shape == (9, 3) and np.array_equal(pts, Gen3ArmPoints(base)(r))
+        assert np.array_equal(pts[-1], np.asarray(r.ee_pos, dtype=float))
+
+
 def test_replay_of_an_interrupted_trial_says_it_was_interrupted_not_damaged(tmp_path, records):
     """A trial stopped by Ctrl-C is closed without a footer on purpose; rebuilding its recording
     names the interruption, not a cut or damaged file."""
