@@ -193,7 +193,7 @@ class RerunTrialRecorder:
                                                                  colors=[(60, 180, 90, 255)]), static=True)
             self._write_trail(rec, ee)
             times_arm, arm = self._arm_strips()
-            if arm:
+            if len(arm):
                 lt = rr.TimeColumn(TIMELINE, duration=np.asarray(times_arm))
                 strips = rr.LineStrips3D.columns(strips=arm).partition([1] * len(arm))
                 rec.log("world/arm", rr.LineStrips3D.from_fields(colors=[(90, 90, 90, 255)], radii=[0.02]), static=True)
@@ -206,16 +206,17 @@ class RerunTrialRecorder:
             d = summary.to_dict() if hasattr(summary, "to_dict") else dict(summary)
             rec.log("trial/summary", rr.TextDocument(", ".join(f"{k}={v}" for k, v in d.items())), static=True)
 
-    def _arm_strips(self) -> tuple[list[float], list[np.ndarray]]:
+    def _arm_strips(self) -> tuple[list[float], np.ndarray | list[np.ndarray]]:
         """(times, one (n, 3) polyline per step) of the arm: every step at once when `link_positions`
-        has a `batch` method (`Gen3ArmPoints`), else pose by pose; a pose it gives None for is left out."""
+        has a `batch` method (`Gen3ArmPoints`; then one (steps, n, 3) array, which Rerun converts in
+        one go instead of strip by strip), else pose by pose; a pose it gives None for is left out."""
         if not self._poses:
             return [], []
         times = [p[0] for p in self._poses]
         batch = getattr(self.link_positions, "batch", None)
         if batch is not None:
             pts = batch(np.asarray([p[1] for p in self._poses], dtype=float), np.asarray([p[2] for p in self._poses], dtype=float))
-            return times, list(pts)
+            return times, pts
         out_t, out = [], []
         for t, joints, ee_pos in self._poses:
             pts = self.link_positions(_Pose(list(joints), list(ee_pos)))
