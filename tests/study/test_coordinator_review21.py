@@ -124,6 +124,18 @@ def test_ctrl_s_during_a_trial_does_not_freeze_it(term):
 
 
 # ------------------------------------------------------------------------------------ gamepad
+def _fake_pygame(tmp_path, monkeypatch, init_body: str, seen: str = "{}") -> None:
+    """A stand-in pygame package first on sys.path: `seen` (a dict literal, evaluated at import) and
+    an `init()` running `init_body`; SDL sees no gamepad."""
+    pkg = tmp_path / "fakepg" / "pygame"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text(
+        f"import os, types\nseen = {seen}\ndef init():\n{init_body}    return (1, 0)\n"
+        "joystick = types.SimpleNamespace(init=lambda: None, get_count=lambda: 0)\n")
+    monkeypatch.syspath_prepend(str(tmp_path / "fakepg"))
+    monkeypatch.delitem(sys.modules, "pygame", raising=False)
+
+
 def test_pygame_starts_quietly_without_a_display_or_sound_card(tmp_path, monkeypatch):
     # with pygame installed and no gamepad, the one-line error came after pygame's banner on
     # stdout ("pygame 2.6.1 ... Hello from the pygame community") and SDL's and ALSA's start-up
@@ -131,18 +143,9 @@ def test_pygame_starts_quietly_without_a_display_or_sound_card(tmp_path, monkeyp
     from ilsa.exceptions import OperatorError
     from ilsa.operators import GamepadOperator
 
-    pkg = tmp_path / "fakepg" / "pygame"
-    pkg.mkdir(parents=True)
-    (pkg / "__init__.py").write_text(
-        "import os, types\n"
-        "seen = {'import': os.environ.get('PYGAME_HIDE_SUPPORT_PROMPT')}\n"
-        "def init():\n"
-        "    seen['video'] = os.environ.get('SDL_VIDEODRIVER')\n"
-        "    seen['audio'] = os.environ.get('SDL_AUDIODRIVER')\n"
-        "    return (1, 0)\n"
-        "joystick = types.SimpleNamespace(init=lambda: None, get_count=lambda: 0)\n")
-    monkeypatch.syspath_prepend(str(tmp_path / "fakepg"))
-    monkeypatch.delitem(sys.modules, "pygame", raising=False)
+    _fake_pygame(tmp_path, monkeypatch, "    seen['video'] = os.environ.get('SDL_VIDEODRIVER')\n"
+                 "    seen['audio'] = os.environ.get('SDL_AUDIODRIVER')\n",
+                 seen="{'import': os.environ.get('PYGAME_HIDE_SUPPORT_PROMPT')}")
     for var in ("DISPLAY", "WAYLAND_DISPLAY", "PYGAME_HIDE_SUPPORT_PROMPT", "SDL_VIDEODRIVER", "SDL_AUDIODRIVER"):
         monkeypatch.delenv(var, raising=False)
     with pytest.raises(OperatorError, match="no gamepad found"):
@@ -159,14 +162,7 @@ def test_the_banner_switch_is_set_for_pygames_import_only(tmp_path, monkeypatch)
     from ilsa.exceptions import OperatorError
     from ilsa.operators import GamepadOperator
 
-    pkg = tmp_path / "fakepg" / "pygame"
-    pkg.mkdir(parents=True)
-    (pkg / "__init__.py").write_text(
-        "import os, types\nseen = {'import': os.environ.get('PYGAME_HIDE_SUPPORT_PROMPT')}\n"
-        "def init():\n    return (1, 0)\n"
-        "joystick = types.SimpleNamespace(init=lambda: None, get_count=lambda: 0)\n")
-    monkeypatch.syspath_prepend(str(tmp_path / "fakepg"))
-    monkeypatch.delitem(sys.modules, "pygame", raising=False)
+    _fake_pygame(tmp_path, monkeypatch, "", seen="{'import': os.environ.get('PYGAME_HIDE_SUPPORT_PROMPT')}")
     monkeypatch.delenv("PYGAME_HIDE_SUPPORT_PROMPT", raising=False)
     with pytest.raises(OperatorError, match="no gamepad found"):
         GamepadOperator()
@@ -183,14 +179,7 @@ def test_a_video_driver_the_coordinator_chose_is_kept(tmp_path, monkeypatch):
     from ilsa.exceptions import OperatorError
     from ilsa.operators import GamepadOperator
 
-    pkg = tmp_path / "fakepg" / "pygame"
-    pkg.mkdir(parents=True)
-    (pkg / "__init__.py").write_text(
-        "import os, types\nseen = {}\n"
-        "def init():\n    seen['video'] = os.environ.get('SDL_VIDEODRIVER')\n    return (1, 0)\n"
-        "joystick = types.SimpleNamespace(init=lambda: None, get_count=lambda: 0)\n")
-    monkeypatch.syspath_prepend(str(tmp_path / "fakepg"))
-    monkeypatch.delitem(sys.modules, "pygame", raising=False)
+    _fake_pygame(tmp_path, monkeypatch, "    seen['video'] = os.environ.get('SDL_VIDEODRIVER')\n")
     monkeypatch.setenv("SDL_VIDEODRIVER", "x11")
     with pytest.raises(OperatorError):
         GamepadOperator()
