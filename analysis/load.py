@@ -130,17 +130,18 @@ def environment_text(env: Any) -> str | None:
 
 def platform_path(meta: dict, study_kind: str) -> str | None:
     """Where the platform keeps the log `meta` describes, relative to the study directory
-    (`study.paths.StudyPaths.trial_mcap`: participants/<pid>/trials/<condition>/<task>/trial<k>.mcap;
-    an ablation's participants/<pid>/trials/exp<e>/<variant>/<task>/trial<k>.mcap); None when the
-    log names no participant (older ablation logs), so its place cannot be checked."""
+    (`study.paths.StudyPaths.trial_mcap`; an ablation's cell is exp<e>/<variant>); None when the log
+    names no participant (older ablation logs), so its place cannot be checked."""
+    from study.paths import StudyPaths
+
     pid = meta.get("participant")
     if pid in (None, ""):
         return None
-    if study_kind == ABLATION:
-        cell = f"exp{meta.get('experiment')}/{meta.get('variant') or meta['condition']}"
-    else:
-        cell = str(meta["condition"])
-    return f"participants/{pid}/trials/{cell}/{meta['task']}/trial{int(meta['trial'])}.mcap"
+    ablation = study_kind == ABLATION
+    experiment = meta.get("experiment") if ablation else None
+    cell = (meta.get("variant") or meta["condition"]) if ablation else meta["condition"]
+    return str(StudyPaths(Path()).trial_mcap(str(pid), str(cell), str(meta["task"]), int(meta["trial"]),
+                                             None if experiment is None else int(experiment)))
 
 
 def trial_row(log: Any, path: str) -> dict:
