@@ -76,6 +76,22 @@ _SUMMARY_FIELDS = ("completion_time_s", "success", "overrides", "pauses", "conta
                    "pause_steps", "robot_steps", "contact_steps", "timed_out", "aborted")
 
 
+STEP_EVENT_TEXTS = (("grasped", "grasp {}"), ("released", "release {}"), ("phase_done", "phase {} done"))
+"""How a step's `ilsa.robot.StepEvents` fields are written as /events text (the Rerun recording's
+too; `study.logs.replay.step_events` reads them back), and `SUCCESS_TEXT` for its success."""
+SUCCESS_TEXT = "task success"
+
+
+def step_event_texts(events: Any) -> list[str]:
+    """The /events texts of a step's StepEvents (None: none), in `STEP_EVENT_TEXTS` order."""
+    if events is None:
+        return []
+    out = [fmt.format(v) for attr, fmt in STEP_EVENT_TEXTS if (v := getattr(events, attr, None))]
+    if getattr(events, "success", False):
+        out.append(SUCCESS_TEXT)
+    return out
+
+
 def rpy_to_quaternion(rpy: Any) -> tuple[float, float, float, float]:
     """Extrinsic X-Y-Z angles [rad] (R = Rz Ry Rx, `ilsa.geometry`) -> unit quaternion (x, y, z, w)."""
     r, p, y = (0.5 * float(v) for v in rpy)
@@ -490,15 +506,7 @@ class TrialLogger:
         for c in sorted(contacts - self._prev_contacts):
             msgs.append((Log.WARNING, f"contact {c}"))
         self._prev_contacts = contacts
-        if events is not None:
-            if getattr(events, "grasped", None):
-                msgs.append((Log.INFO, f"grasp {events.grasped}"))
-            if getattr(events, "released", None):
-                msgs.append((Log.INFO, f"release {events.released}"))
-            if getattr(events, "phase_done", None):
-                msgs.append((Log.INFO, f"phase {events.phase_done} done"))
-            if getattr(events, "success", False):
-                msgs.append((Log.INFO, "task success"))
+        msgs += [(Log.INFO, text) for text in step_event_texts(events)]
         for level, text in msgs:
             self._write_event(text, level, t_ns)
         return bool(msgs)

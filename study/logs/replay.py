@@ -9,7 +9,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 from ilsa.exceptions import ConfigError, DataError
-from study.logs.mcap_log import read_trial
+from study.logs.mcap_log import STEP_EVENT_TEXTS, SUCCESS_TEXT, read_trial
 from study.logs.rerun_log import RerunTrialRecorder
 from study.paths import check_output_folder, rrd_for
 
@@ -43,8 +43,7 @@ def rebuild_rrd(mcap_path: Path, out: Path, warn: Callable[[str], None] | None =
     try:
         rec = RerunTrialRecorder(out, log.metadata, obstacles=obstacles, link_positions=arm)
         for i, r in enumerate(records):
-            obs = SimpleNamespace(joints=r.joints, ee_pos=r.ee_pos) if len(r.joints or ()) == 6 else None
-            rec.on_step(r, obs, happened.get(i))
+            rec.on_step(r, None, happened.get(i))  # the arm is drawn from the record's own joints
         return rec.flush(log.summary)
     except RuntimeError as e:  # the Rerun SDK reports a file it cannot create this way
         raise DataError(f"cannot write the recording {str(out)!r}: {e}") from None
@@ -52,22 +51,22 @@ def rebuild_rrd(mcap_path: Path, out: Path, warn: Callable[[str], None] | None =
 
 def step_events(events: list[tuple[float, str]], records: list) -> dict[int, SimpleNamespace]:
     """The grasps, releases, completed phases and the success the log's /events hold (written by
-    `TrialLogger` from each step's StepEvents, at the step's time), per step index, as the
-    StepEvents fields the Rerun recorder reads; events at no step's time are left out."""
+    `TrialLogger` from each step's StepEvents at the step's time, `STEP_EVENT_TEXTS`), per step
+    index, as the StepEvents fields the Rerun recorder reads; events at no step's time are left out."""
     at = {round(float(r.t) * 1e9): i for i, r in enumerate(records)}
     out: dict[int, SimpleNamespace] = {}
     for t, text in events:
         text = str(text)
-        if text.startswith("grasp "):
-            field, value = "grasped", text[len("grasp "):]
-        elif text.startswith("release "):
-            field, value = "released", text[len("release "):]
-        elif text.startswith("phase ") and text.endswith(" done"):
-            field, value = "phase_done", text[len("phase "):-len(" done")]
-        elif text == "task success":
+        if text == SUCCESS_TEXT:
             field, value = "success", True
         else:
-            continue
+            for field, fmt in STEP_EVENT_TEXTS:
+                head, tail = fmt.split("{}")
+                if text.startswith(head) and text.endswith(tail) and len(text) > len(head) + len(tail):
+                    value = text[len(head):len(text) - len(tail)]
+                    break
+            else:
+                continue
         i = at.get(round(float(t) * 1e9))
         if i is not None:
             ev = out.setdefault(i, SimpleNamespace(grasped=None, released=None, phase_done=None, success=False))
@@ -76,15 +75,16 @@ def step_events(events: list[tuple[float, str]], records: list) -> dict[int, Sim
 
 
 def _arm_points() -> Callable | None:
-    """The arm polyline the session draws (`study.session._arm_points_for`), from a step's logged
-    joints, with the base where the simulated Gen3 stands (`ilsa.sim.env.SimConfig.base_pos`: the
-    logs do not record it, and no protocol moves it)."""
+    """The arm polyline the session draws (`study.logs.rerun_log.Gen3ArmPoints`), from a step's
+    logged joints, with the base where the simulated Gen3 stands (`ilsa.sim.env.SimConfig.base_pos`:
+    the logs do not record it, and no protocol moves it)."""
     try:
         from ilsa.sim.env import SimConfig
-        from study.session import _arm_points_for
     except ImportError:  # pragma: no cover - no simulator installed: no arm
         return None
-    return _arm_points_for(SimpleNamespace(config=SimConfig()))
+    from study.logs.rerun_log import Gen3ArmPoints
+
+    return Gen3ArmPoints(tuple(float(x) for x in SimConfig().base_pos))
 
 
 def recording_complete(rrd: Path) -> bool:

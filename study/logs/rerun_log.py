@@ -31,7 +31,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from study.logs.mcap_log import EXECUTED_CODES, rpy_to_quaternion
+from study.logs.mcap_log import EXECUTED_CODES, rpy_to_quaternion, step_event_texts
 
 APP_ID = "ilsa-study"
 TIMELINE = "sim_time"
@@ -126,13 +126,7 @@ class RerunTrialRecorder:
         for c in sorted(contacts - self._prev_contacts):
             self._events.append((t, "WARN", f"contact {c}"))
         self._prev_contacts = contacts
-        if events is not None:
-            for attr, fmt in (("grasped", "grasp {}"), ("released", "release {}"), ("phase_done", "phase {} done")):
-                v = getattr(events, attr, None)
-                if v:
-                    self._events.append((t, "INFO", fmt.format(v)))
-            if getattr(events, "success", False):
-                self._events.append((t, "INFO", "task success"))
+        self._events += [(t, "INFO", text) for text in step_event_texts(events)]
 
     def event(self, text: str, level: str = "INFO") -> None:
         self._events.append((self._t[-1] if self._t else 0.0, level, text))
