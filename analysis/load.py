@@ -345,9 +345,9 @@ def _summary_crc_ok(f: BinaryIO) -> bool:
     size = f.seek(0, io.SEEK_END)
     if size < _MAGIC_BYTES * 2 + _FOOTER_TAIL.size:
         return False
-    f.seek(size - _MAGIC_BYTES)
-    if f.read(_MAGIC_BYTES) != _MCAP_MAGIC:
-        f.seek(0)
+    from study.logs.mcap_log import _ends_with_magic
+
+    if not _ends_with_magic(f):
         return False
     f.seek(size - _MAGIC_BYTES - _FOOTER_TAIL.size)
     summary_start, _, crc = _FOOTER_TAIL.unpack(f.read(_FOOTER_TAIL.size))
