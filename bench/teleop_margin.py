@@ -18,21 +18,17 @@ import numpy as np
 import pandas as pd
 
 from _common import at_least, fail, names_of, positive, run_script
-from analysis.stats import wilcoxon_arrays
+from analysis.stats import paired_table, wilcoxon_arrays
 from ilsa.tasks import TASKS
 
 NEEDED = ("participant", "condition", "task", "trial", "completion_time_s")
 
 
 def paired_times(trials: pd.DataFrame, task: str) -> tuple[np.ndarray, np.ndarray]:
-    """(ILSA, teleop) completion times (n,) each, paired by participant and trial, in participant then
-    trial order."""
-    t = trials[trials["task"] == task]
-    wide = t.pivot_table(index=["participant", "trial"], columns="condition", values="completion_time_s",
-                         aggfunc="first")
-    if not {"ilsa", "teleop"} <= set(wide.columns):
-        return np.empty(0), np.empty(0)
-    wide = wide[["ilsa", "teleop"]].dropna().sort_index()
+    """(ILSA, teleop) completion times (n,) each, paired by participant and trial as `analyze` pairs
+    them (`analysis.stats.paired_table`), in participant then trial order."""
+    wide = paired_table(trials[trials["task"] == task], "completion_time_s", "condition", "participant",
+                        "ilsa", "teleop", pair_by=["trial"]).sort_index()
     return wide["ilsa"].to_numpy(float), wide["teleop"].to_numpy(float)
 
 
