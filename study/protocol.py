@@ -8,11 +8,12 @@ the file, the key and what is allowed, which the CLI prints with exit code 2.
 
 from __future__ import annotations
 
+import datetime
 import json
 import re
 import tomllib
 from pathlib import Path
-from typing import Annotated, Any, Literal, get_args, get_origin
+from typing import Any, Literal, get_args, get_origin
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
@@ -39,6 +40,19 @@ class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
+def _not_blank(v: str, info: ValidationInfo, what: str) -> str:
+    """Refuse (new studies) a text of white space only, which `status`, the logs and the consent
+    events would show as nothing."""
+    if v and not v.strip() and _new_study(info):
+        raise ValueError(f"{what} is blank (white space only); {_BLANK_HINTS[what]}")
+    return v
+
+
+_BLANK_HINTS = {"name": "give the study's title", "version": 'give the protocol\'s version, e.g. "1"',
+                "consent_form_version": 'give the consent form\'s version, e.g. "1"',
+                "description": "say what the variant changes, or leave it out (it is then described by its changes)"}
+
+
 class StudySection(_Model):
     """[study]: what kind of study this is."""
 
@@ -46,6 +60,11 @@ class StudySection(_Model):
     name: str = Field(min_length=1, description="human-readable title")
     version: str = Field(default="1", min_length=1, description="protocol version, recorded in every log")
     consent_form_version: str = Field(default="1", min_length=1, description="consent form recorded at enrolment")
+
+    @field_validator("name", "version", "consent_form_version")
+    @classmethod
+    def _texts(cls, v: str, info: ValidationInfo) -> str:
+        return _not_blank(v, info, str(info.field_name))
 
 
 class SeedsSection(_Model):
@@ -202,6 +221,8 @@ class FinetuneSection(_Model):
                                   "(unset: no for an ablation, yes for a user study, as before this key)")
 
 
+GROUP_NAME = r"[A-Za-z][A-Za-z0-9_-]{0,15}"
+"""What a user study's group may be called ([groups.NAME])."""
 VARIANT_NAME = r"[A-Za-z][A-Za-z0-9_-]{0,31}"
 """What a protocol's own variant may be called (it names folders of the ablation's logs)."""
 RESERVED_NAMES = frozenset({"CON", "PRN", "AUX", "NUL", *(f"COM{i}" for i in range(1, 10)),
@@ -222,6 +243,11 @@ class VariantSpec(_Model):
     trainable: Literal["transformer", "all", "rest"] | None = Field(default=None, description="what the update trains")
     epochs: int | None = Field(default=None, ge=1, le=10_000,
                                description="epochs per update (unset: [finetune] epochs)")
+
+    @field_validator("description")
+    @classmethod
+    def _described(cls, v: str, info: ValidationInfo) -> str:
+        return _not_blank(v, info, "description")
 
     @model_validator(mode="before")
     @classmethod
@@ -327,8 +353,7 @@ class Protocol(_Model):
     study: StudySection
     seeds: SeedsSection = SeedsSection()
     tasks: TasksSection
-    groups: dict[Annotated[str, Field(pattern=r"^[A-Za-z][A-Za-z0-9_-]{0,15}$")], GroupSection] = Field(
-        default_factory=dict)
+    groups: dict[str, GroupSection] = Field(default_factory=dict)
     allocation: AllocationSection = AllocationSection()
     questionnaire: QuestionnaireSection = QuestionnaireSection()
     model: ModelSection = ModelSection()
@@ -363,6 +388,15 @@ class Protocol(_Model):
             if name.casefold() in conditions:  # "ilsa vs teleop" in a report would read as teleoperation
                 raise ValueError(f"[variants.{name}]: {conditions[name.casefold()]!r} is a study condition's name; "
                                  f"give the protocol's own variant another name (conditions: {', '.join(CONDITIONS.names())})")
+        return v
+
+    @field_validator("groups", mode="before")
+    @classmethod
+    def _group_names(cls, v: Any) -> Any:
+        for name in v if isinstance(v, dict) else ():  # not a table: the type check says so
+            if not re.fullmatch(GROUP_NAME, name):
+                raise ValueError(f"{_table_header('groups', name)}: a group's name starts with a letter and has "
+                                 f"at most 16 letters, digits, _ or - (got {name!r})")
         return v
 
     @field_validator("groups")
@@ -446,6 +480,12 @@ class Protocol(_Model):
         return self.study.kind != "ablation"
 
 
+def _table_header(table: str, name: str) -> str:
+    """The TOML header of the table `name` of `table` as one writes it: `[groups.G1]`,
+    `[groups."1 bad"]` (a name that is no bare key is quoted)."""
+    return f"[{table}.{name if re.fullmatch(r'[A-Za-z0-9_-]+', name) else json.dumps(name, ensure_ascii=False)}]"
+
+
 def _loc(loc: tuple[Any, ...]) -> str:
     return ".".join(str(p) for p in loc if not (isinstance(p, str) and p in ("function-after", "function-before")))
 
@@ -470,6 +510,16 @@ def _allowed_keys(loc: tuple[Any, ...]) -> list[str]:
     return list(model.model_fields)
 
 
+def _shown(v: Any) -> str:
+    """A value as an error names it: repr, but a table and an unquoted TOML date or time as such."""
+    if isinstance(v, dict):
+        return "a table"
+    if isinstance(v, (datetime.date, datetime.time)):  # `version = 2025-04-01` without quotes
+        kind = "date-time" if isinstance(v, datetime.datetime) else type(v).__name__
+        return f"the {kind} {v.isoformat()}, unquoted"
+    return repr(v)
+
+
 def _one_line(path: Path, err: ValidationError) -> str:
     e = err.errors()[0]
     loc = tuple(e.get("loc", ()))
@@ -481,8 +531,13 @@ def _one_line(path: Path, err: ValidationError) -> str:
     if typ == "missing":
         return f"protocol {path}: missing key {key!r}"
     msg = str(e.get("msg", "invalid value")).replace("Value error, ", "")
+    if typ == "dict_type":  # [groups.NAME], [variants.NAME]: pydantic's "a valid dictionary"
+        msg = f"Input should be a table of [{key}.NAME] tables"
+    elif typ == "model_type":  # pydantic's "a valid dictionary or instance of SimSection"
+        msg = f"Input should be a table ({_table_header(*map(str, loc)) if len(loc) == 2 else f'[{key}]'})"
     got = e.get("input")
-    got_s = "" if isinstance(got, dict) or "got " in msg else f" (got {got!r})"  # not twice
+    # a rule's input is the whole table it checks (not shown); its message names what it relates
+    got_s = "" if (isinstance(got, dict) and typ == "value_error") or "got " in msg else f" (got {_shown(got)})"
     if not key:  # a rule across tables: its message names the keys it relates
         return f"protocol {path}: {msg}{got_s}".replace("\n", " ")
     return f"protocol {path}: key {key!r}: {msg}{got_s}".replace("\n", " ")
