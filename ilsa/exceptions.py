@@ -33,3 +33,9 @@ class OperatorError(IlsaError):
 
 class StudyError(IlsaError):
     """A study-management rule was broken (double enrolment, unknown participant, bad resume)."""
+
+
+class TerminalHungUp(KeyboardInterrupt):
+    """The operator's terminal went away in a trial (its input reads EOF or fails: a dropped ssh
+    connection, a closed window). A KeyboardInterrupt, so a session stops on it as on Ctrl-C or
+    SIGHUP: the trial in flight is kept as an aborted attempt and `--resume` reruns it."""

@@ -44,12 +44,12 @@ from typing import Any
 
 import numpy as np
 
-from ilsa.exceptions import ConfigError, DataError, StudyError
+from ilsa.exceptions import ConfigError, DataError, StudyError, TerminalHungUp
 from ilsa.questionnaire import LIKERT_MAX, LIKERT_MIN, LIKERT_PROMPTS, parse_likert
 from ilsa.records import Executed, StepRecord, TrialSummary
 from ilsa.atomic import sha256_file, write_json_atomic
 from study.audit import EventType, utc_now
-from study.logs.mcap_log import QuestionnaireLogger, TrialLogger, read_trial
+from study.logs.mcap_log import QuestionnaireLogger, TrialLogger, aborted_text, read_trial
 from study.manifest import add_file
 from study.paths import StudyPaths, rrd_for
 
@@ -372,15 +372,17 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
     robots: dict[str, Any] = {}
     kinematic: dict[str, Any] = {}
     trials_run = 0
-    # SIGTERM behaves like Ctrl-C: the partial log is closed (a "trial aborted" event, no summary,
-    # no footer: `TrialLogger.close_aborted`) and kept. Both are latched
+    # SIGTERM and SIGHUP (the terminal hung up: a dropped ssh connection, a closed window) behave
+    # like Ctrl-C: the partial log is closed (a "trial aborted" event, no summary, no footer:
+    # `TrialLogger.close_aborted`) and kept, and the session's end is recorded. A signal the
+    # session was started to ignore (`nohup`: SIGHUP) stays ignored. All are latched
     # (`_interrupted`), so an interrupt that some library code catches and drops still stops the
     # session at the next control step or between trials
-    global _interrupted
-    _interrupted = False
+    global _interrupted, _interrupt_cause, _terminal_outputs
+    _interrupted, _interrupt_cause = False, None
+    _terminal_outputs = _ttys((1, 2))
     main = threading.current_thread() is threading.main_thread()
-    old_term = signal.signal(signal.SIGTERM, _raise_interrupt) if main else None
-    old_int = signal.signal(signal.SIGINT, _raise_interrupt) if main else None
+    old_handlers = {sig: signal.signal(sig, _raise_interrupt) for sig in _interrupt_causes()} if main else {}
     try:
         for bi, block in enumerate(state["blocks"]):
             for k in range(1, block["trials"] + 1):
@@ -410,19 +412,18 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
         con.print(f"[bold green]session of {pid} complete[/]")
         return state
     except KeyboardInterrupt:
-        audit.append(EventType.SESSION_END, {"participant": pid, "status": "interrupted"})
+        audit.append(EventType.SESSION_END, _interrupted_end(pid))
         if _withdrawal(study, pid) is not None:  # no --resume to advise: it would be refused
             raise SessionInterrupted(f"session of {pid} interrupted; {pid} has withdrawn, so no session runs "
                                      "for them again (everything recorded is kept)") from None
         raise SessionInterrupted(f"session of {pid} interrupted; continue with "
                                  f"`ilsa-study session {paths.root} --participant {pid} --resume`") from None
     except SessionInterrupted:
-        audit.append(EventType.SESSION_END, {"participant": pid, "status": "interrupted"})
+        audit.append(EventType.SESSION_END, _interrupted_end(pid))
         raise
     finally:
-        if main:
-            signal.signal(signal.SIGTERM, old_term)
-            signal.signal(signal.SIGINT, old_int)
+        for sig, old in old_handlers.items():
+            signal.signal(sig, old)
         for r in robots.values():
             try:
                 r.close()
@@ -493,10 +494,35 @@ def check_study_files(study: Any, state: dict) -> None:
                              "restore it from a backup before running a session")
 
 
+def _interrupt_causes() -> list[int]:
+    """The signals a session stops on as on Ctrl-C: SIGINT, SIGTERM and SIGHUP, unless SIGHUP is
+    ignored (`nohup`: the session was started to outlive its terminal) or absent (Windows)."""
+    sigs = [signal.SIGINT, signal.SIGTERM]
+    hup = getattr(signal, "SIGHUP", None)
+    if hup is not None and signal.getsignal(hup) is not signal.SIG_IGN:
+        sigs.append(hup)
+    return sigs
+
+
 _interrupted = False
-"""True once an interrupt (Ctrl-C, SIGTERM) arrived, so it is remembered even if the KeyboardInterrupt
-raised for it was caught and dropped by code the session does not own (a library's cleanup). A plain
-flag, not a threading.Event: the signal handler must not take a lock the interrupted code may hold."""
+"""True once an interrupt (Ctrl-C, SIGTERM, SIGHUP) arrived, so it is remembered even if the
+KeyboardInterrupt raised for it was caught and dropped by code the session does not own (a library's
+cleanup). A plain flag, not a threading.Event: the signal handler must not take a lock the
+interrupted code may hold."""
+
+_interrupt_cause: str | None = None
+"""What first interrupted the session: a signal's name (SIGINT, SIGTERM, SIGHUP) or "terminal hung
+up" (the keyboard's input failed before the SIGHUP came), recorded as the `cause` of its
+`session_end` event; None for a stop without one (the operator's `q`, a withdrawal)."""
+
+
+def _interrupted_end(pid: str) -> dict:
+    """The `session_end` payload of an interrupted session, with its cause when a signal or the
+    terminal's loss stopped it."""
+    end = {"participant": pid, "status": "interrupted"}
+    if _interrupt_cause is not None:
+        end["cause"] = _interrupt_cause
+    return end
 
 
 def _check_interrupt() -> None:
@@ -506,9 +532,52 @@ def _check_interrupt() -> None:
 
 
 def _raise_interrupt(signum: int, frame: Any) -> None:
-    global _interrupted
+    global _interrupted, _interrupt_cause
     _interrupted = True
+    if _interrupt_cause is None:
+        _interrupt_cause = signal.Signals(signum).name
+    if signum == getattr(signal, "SIGHUP", None):
+        _lost_terminal("SIGHUP")
     raise KeyboardInterrupt
+
+
+_terminal_outputs: tuple[int, ...] = ()
+"""Which of standard output and error were a terminal when the session started. Taken then, not
+when the terminal hangs up: on a hung-up terminal `isatty` fails (EIO) and says no."""
+
+
+def _ttys(fds: tuple[int, ...]) -> tuple[int, ...]:
+    out = []
+    for fd in fds:
+        try:
+            if os.isatty(fd):
+                out.append(fd)
+        except OSError:
+            pass
+    return tuple(out)
+
+
+def _lost_terminal(cause: str) -> None:
+    """The session's terminal hung up (`cause`: SIGHUP, or its input failing first): the stop is
+    latched, and standard output and error are pointed away from the terminal (a write there fails
+    with EIO), so the trial's clean-up, the audit event and the exit go on; the last message, which
+    nobody can read, goes to /dev/null. A file or pipe they were redirected to is kept."""
+    global _interrupted, _interrupt_cause
+    _interrupted = True
+    if _interrupt_cause is None:
+        _interrupt_cause = cause
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+    except OSError:
+        return
+    try:
+        for fd in _terminal_outputs:
+            try:
+                os.dup2(devnull, fd)
+            except OSError:
+                pass
+    finally:
+        os.close(devnull)
 
 
 def _between_trials(study: Any, state: dict, block: dict, k: int, operator: Any, opts: SessionOptions,
@@ -772,8 +841,14 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
         result = run_trial(robot, task, layout, block["condition"], operator, policy=policy, seed=trial_seed,
                            max_time_s=protocol.tasks.timeout_s, on_step=on_step, arbiter=arbiter)
     except BaseException as e:
-        logger.close_aborted(type(e).__name__)
+        if isinstance(e, TerminalHungUp):  # its input went first; the SIGHUP may be on its way
+            _lost_terminal("terminal hung up")
+        reason = type(e).__name__
+        if isinstance(e, KeyboardInterrupt) and _interrupt_cause is not None:
+            reason += f" ({_interrupt_cause})"
+        logger.close_aborted(reason)
         if recorder is not None:
+            recorder.event(aborted_text(reason), "ERROR")
             recorder.flush()
         raise
     finally:

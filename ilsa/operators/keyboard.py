@@ -32,7 +32,7 @@ from typing import IO, TYPE_CHECKING
 
 import numpy as np
 
-from ilsa.exceptions import ConfigError, OperatorError
+from ilsa.exceptions import ConfigError, OperatorError, TerminalHungUp
 from ilsa.operators.base import UserInput
 
 if TYPE_CHECKING:
@@ -171,11 +171,16 @@ class KeyboardOperator:
             pass
 
     def _read_keys(self) -> str:
+        """The keys typed since the last call. A terminal that reads as ready but gives end of file
+        or an I/O error has hung up: `TerminalHungUp` (no key can come from it any more)."""
         chunks = []
         while select.select([self.fd], [], [], 0)[0]:
-            data = os.read(self.fd, 1024)
-            if not data:
-                break
+            try:
+                data = os.read(self.fd, 1024)
+            except OSError as e:  # EIO: the terminal hung up (its other end closed)
+                raise TerminalHungUp(f"the keyboard's terminal failed ({e.strerror or e})") from None
+            if not data:  # cbreak mode: Ctrl-D is a key, so an empty read is the terminal's end
+                raise TerminalHungUp("the keyboard's terminal closed")
             chunks.append(data.decode("utf-8", errors="ignore"))
         return self._drop_escape_sequences("".join(chunks))
 

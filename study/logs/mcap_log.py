@@ -80,6 +80,14 @@ STEP_EVENT_TEXTS = (("grasped", "grasp {}"), ("released", "release {}"), ("phase
 """How a step's `ilsa.robot.StepEvents` fields are written as /events text (the Rerun recording's
 too; `study.logs.replay.step_events` reads them back), and `SUCCESS_TEXT` for its success."""
 SUCCESS_TEXT = "task success"
+ABORTED_PREFIX = "trial aborted"
+"""The start of the /events text an attempt closed at an interruption ends with ("trial aborted:
+REASON", `aborted_text`); the Rerun recording of such an attempt ends with it too."""
+
+
+def aborted_text(reason: str) -> str:
+    """The /events (and Rerun) text of an attempt closed at an interruption: "trial aborted: REASON"."""
+    return f"{ABORTED_PREFIX}: {reason}"
 
 
 def step_event_texts(events: Any) -> list[str]:
@@ -545,7 +553,7 @@ class TrialLogger:
         """Mark the log as aborted (an event, no summary) and close it without a footer."""
         try:
             self._stop_writer()
-            self.event(f"trial aborted: {reason}", level=Log.ERROR)
+            self.event(aborted_text(reason), level=Log.ERROR)
         finally:
             self._mc.close_unfinished()
         return self.path

@@ -9,7 +9,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 from ilsa.exceptions import ConfigError, DataError
-from study.logs.mcap_log import STEP_EVENT_TEXTS, SUCCESS_TEXT, read_trial
+from study.logs.mcap_log import ABORTED_PREFIX, STEP_EVENT_TEXTS, SUCCESS_TEXT, read_trial
 from study.logs.rerun_log import RerunTrialRecorder
 from study.paths import check_output_folder, rrd_for
 
@@ -24,7 +24,7 @@ def rebuild_rrd(mcap_path: Path, out: Path, warn: Callable[[str], None] | None =
 
     log = read_trial(mcap_path, recover=True)
     if warn is not None and (log.recovered or log.summary is None):
-        stopped = next((text for _, text in log.events if str(text).startswith("trial aborted")), None)
+        stopped = _aborted_event(log.events)
         if stopped is not None:  # closed at an interruption (Ctrl-C, SIGTERM, q): no footer by design
             how = f"an interrupted attempt ({stopped})"
         else:
@@ -44,9 +44,17 @@ def rebuild_rrd(mcap_path: Path, out: Path, warn: Callable[[str], None] | None =
         rec = RerunTrialRecorder(out, log.metadata, obstacles=obstacles, link_positions=arm)
         for i, r in enumerate(records):
             rec.on_step(r, None, happened.get(i))  # the arm is drawn from the record's own joints
+        stopped = _aborted_event(log.events)
+        if stopped is not None:  # the attempt's recording ends with its interruption, as the session's does
+            rec.event(stopped, "ERROR")
         return rec.flush(log.summary)
     except RuntimeError as e:  # the Rerun SDK reports a file it cannot create this way
         raise DataError(f"cannot write the recording {str(out)!r}: {e}") from None
+
+
+def _aborted_event(events: list[tuple[float, str]]) -> str | None:
+    """The "trial aborted: REASON" text of an attempt closed at an interruption (None: there is none)."""
+    return next((str(text) for _, text in events if str(text).startswith(ABORTED_PREFIX)), None)
 
 
 def step_events(events: list[tuple[float, str]], records: list) -> dict[int, SimpleNamespace]:

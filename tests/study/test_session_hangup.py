@@ -1,0 +1,202 @@
+"""A session whose terminal hangs up (SIGHUP: a dropped ssh connection, a closed terminal window)
+stops as on Ctrl-C: the trial in flight is closed as an aborted attempt (its log and its Rerun
+recording say so), the session's end is recorded with the signal, and the process exits 130 even
+though its terminal is gone. Under `nohup` the session goes on."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+from study.logs.mcap_log import read_trial
+from tests.study.test_commands import init_teleop_study, invoke
+
+ROOT = Path(__file__).resolve().parents[2]
+CLI = [sys.executable, "-c", "from study.cli import main; main()"]
+
+# Run in tmux as the terminal's own process, as a login shell would be: the session is its child on
+# the same terminal. When the terminal hangs up the kernel signals this process (the session
+# leader), which passes SIGHUP on to its job as a shell does, then records the job's exit code.
+WRAPPER = textwrap.dedent("""
+    import json, os, signal, subprocess, sys
+    rc_file, cmd = sys.argv[1], json.loads(sys.argv[2])
+    child = subprocess.Popen(cmd, cwd={root!r})
+    signal.signal(signal.SIGHUP, lambda *_: child.send_signal(signal.SIGHUP))
+    rc = child.wait()
+    with open(rc_file + ".tmp", "w") as f:
+        f.write(str(rc))
+    os.replace(rc_file + ".tmp", rc_file)
+""")
+
+
+def _wait_for(cond, timeout: float, what: str) -> None:
+    t0 = time.monotonic()
+    while not cond():
+        if time.monotonic() - t0 > timeout:
+            raise AssertionError(f"timed out waiting for {what}")
+        time.sleep(0.1)
+
+
+def _events(d: Path) -> list[dict]:
+    return [json.loads(line) for line in (d / "audit.jsonl").read_text().splitlines()]
+
+
+def _rrd_texts(rrd: Path) -> list[str]:
+    from rerun.chunk import RrdReader
+
+    texts: list[str] = []
+    for chunk in RrdReader(rrd).store().stream():
+        if str(chunk.entity_path) == "/events":
+            cols = chunk.to_record_batch().to_pydict()
+            [key] = [k for k in cols if k.endswith("TextLog:text")]
+            texts += [str(v[0]) for v in cols[key]]
+    return texts
+
+
+@pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed")
+@pytest.mark.timeout(180)
+def test_a_keyboard_session_whose_terminal_hangs_up_closes_its_trial_and_records_its_end(tmp_path):
+    d = init_teleop_study(tmp_path, timeout=60.0, rerun=True)
+    pid = invoke("enroll", d).output.strip().splitlines()[-1]
+    wrapper = tmp_path / "wrapper.py"
+    wrapper.write_text(WRAPPER.format(root=str(ROOT)))
+    rc_file = tmp_path / "rc"
+    cmd = [*CLI, "session", str(d), "--participant", pid, "--operator", "keyboard"]
+    tmux = f"ilsa-hup-{uuid.uuid4().hex[:8]}"
+    subprocess.run(["tmux", "new-session", "-d", "-s", tmux, "-x", "200", "-y", "30",
+                    f"{sys.executable} {wrapper} {rc_file} '{json.dumps(cmd)}'"], check=True)
+    trial1 = d / "participants" / pid / "trials" / "teleop" / "cereal" / "trial1.mcap"
+    try:
+        def at_prompt() -> bool:
+            pane = subprocess.run(["tmux", "capture-pane", "-p", "-t", tmux], capture_output=True, text=True).stdout
+            return "Enter = start" in pane
+
+        _wait_for(at_prompt, 60, "the first trial's prompt")
+        subprocess.run(["tmux", "send-keys", "-t", tmux, "Enter"], check=True)
+        _wait_for(lambda: trial1.exists() and trial1.stat().st_size > 5_000, 60, "the first trial's log")
+        time.sleep(0.5)
+    finally:
+        subprocess.run(["tmux", "kill-session", "-t", tmux], capture_output=True)  # the terminal hangs up
+    _wait_for(rc_file.exists, 60, "the session's exit")
+    # 130, as for Ctrl-C: its last message went to a terminal that was gone and did not fail the exit
+    assert rc_file.read_text() == "130"
+    end = _events(d)[-1]
+    # the keyboard's input fails (EIO) at the hang-up, often before the SIGHUP arrives: either stops it
+    assert end["type"] == "session_end" and end["data"] in (
+        {"participant": pid, "status": "interrupted", "cause": "SIGHUP"},
+        {"participant": pid, "status": "interrupted", "cause": "terminal hung up"})
+    log = read_trial(trial1)  # closed, not cut: every step the trial ran is readable
+    assert log.aborted and log.summary is None and len(log.steps) > 0
+    said = {"SIGHUP": "trial aborted: KeyboardInterrupt (SIGHUP)",
+            "terminal hung up": "trial aborted: TerminalHungUp (terminal hung up)"}[end["data"]["cause"]]
+    assert said in [t for _, t in log.events]
+    assert said in _rrd_texts(trial1.with_suffix(".rrd"))  # the recording ends with it too
+    st = json.loads((d / "participants" / pid / "state.json").read_text())
+    assert st["status"] == "in_progress" and all(not b["completed"] for b in st["blocks"])
+    assert invoke("verify", d).exit_code == 0
+
+
+def _paced_session(d: Path, pid: str, tmp: Path, **popen) -> tuple[subprocess.Popen, Path]:
+    """A simulated session at 5x real time, its output to files (not a terminal)."""
+    out, err = open(tmp / "out.txt", "w"), open(tmp / "err.txt", "w")
+    proc = subprocess.Popen([*CLI, "session", str(d), "--participant", pid, "--operator", "sim", "--pace", "5"],
+                            cwd=ROOT, stdout=out, stderr=err, stdin=subprocess.DEVNULL, **popen)
+    out.close()
+    err.close()
+    return proc, d / "participants" / pid / "trials" / "teleop" / "cereal" / "trial1.mcap"
+
+
+@pytest.mark.timeout(180)
+def test_sighup_to_a_session_writing_to_files_keeps_its_message_there(tmp_path):
+    # a session whose output goes to files (`> session.log 2>&1`) is stopped by SIGHUP all the same,
+    # and its files still get the last message: only a terminal is detached
+    d = init_teleop_study(tmp_path, timeout=60.0)
+    pid = invoke("enroll", d).output.strip().splitlines()[-1]
+    proc, trial1 = _paced_session(d, pid, tmp_path)
+    _wait_for(lambda: trial1.exists() and trial1.stat().st_size > 5_000 or proc.poll() is not None, 120,
+              "the first trial's log")
+    proc.send_signal(signal.SIGHUP)
+    assert proc.wait(timeout=60) == 130
+    err = (tmp_path / "err.txt").read_text()
+    last = err.strip().splitlines()[-1]  # after the progress lines
+    assert last.startswith("interrupted: session of ") and last.endswith("--resume`") and "Traceback" not in err
+    assert _events(d)[-1]["data"]["cause"] == "SIGHUP"
+    assert read_trial(trial1).aborted
+
+
+@pytest.mark.timeout(180)
+def test_under_nohup_a_hangup_does_not_stop_the_session(tmp_path):
+    d = init_teleop_study(tmp_path, timeout=60.0)
+    pid = invoke("enroll", d).output.strip().splitlines()[-1]
+    proc, trial1 = _paced_session(d, pid, tmp_path,
+                                  preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN))  # as nohup does
+    try:
+        _wait_for(lambda: trial1.exists() and trial1.stat().st_size > 5_000 or proc.poll() is not None, 120,
+                  "the first trial's log")
+        proc.send_signal(signal.SIGHUP)
+        time.sleep(1.0)
+        assert proc.poll() is None  # still running
+        assert [e["type"] for e in _events(d)][-1] == "trial_start"
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=60)
+    assert rc == 130 and _events(d)[-1]["data"]["cause"] == "SIGTERM"
+
+
+def test_the_first_signal_is_the_one_recorded():
+    from study import session as S
+
+    S._interrupted, S._interrupt_cause = False, None
+    try:
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            with pytest.raises(KeyboardInterrupt):
+                S._raise_interrupt(sig, None)
+        assert S._interrupted_end("P") == {"participant": "P", "status": "interrupted", "cause": "SIGTERM"}
+    finally:
+        S._interrupted, S._interrupt_cause = False, None
+    assert S._interrupted_end("P") == {"participant": "P", "status": "interrupted"}  # a stop without a signal
+    assert signal.SIGHUP in S._interrupt_causes()
+    old = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        assert signal.SIGHUP not in S._interrupt_causes() and signal.SIGTERM in S._interrupt_causes()
+    finally:
+        signal.signal(signal.SIGHUP, old)
+
+
+def test_a_keyboard_whose_terminal_closes_mid_trial_raises_terminal_hung_up():
+    import io
+    import pty
+
+    from ilsa.exceptions import TerminalHungUp
+    from ilsa.operators import KeyboardOperator
+
+    class _Task:
+        name, phase_names = "cereal", ()
+
+    m, s = pty.openpty()
+    op = KeyboardOperator(fd=s, out=io.StringIO(), realtime=False, status=False)
+    try:
+        op.reset(_Task(), None, "teleop", 0.05)
+        os.write(m, b"w")
+        time.sleep(0.05)
+        assert op.act(None, None, None).translation[0] == 1.0  # a key still moves it
+        os.close(m)  # the terminal's other end goes: a dropped ssh connection
+        with pytest.raises(TerminalHungUp, match="the keyboard's terminal"):
+            for _ in range(3):
+                op.act(None, None, None)
+    finally:
+        try:
+            op.close()
+        except Exception:  # noqa: BLE001 - restoring a terminal that is gone may fail
+            pass
+        os.close(s)
