@@ -269,8 +269,9 @@ def replay(
     save: Annotated[Optional[Path], typer.Option(parser=nonempty_path, help="write the recording here instead of opening the viewer")] = None,
 ) -> None:
     """Open a trial's Rerun recording in the viewer, or save it (rebuilt from the MCAP if needed)."""
-    from study.logs.replay import recording_for
+    from study.logs.replay import check_trial_path, recording_for
 
+    check_trial_path(trial)  # a wrong path is named before what the viewer lacks
     exe = None
     if save is None:  # the viewer's needs checked before any recording is rebuilt
         exe = shutil.which("rerun")

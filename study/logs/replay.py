@@ -127,15 +127,23 @@ def _check_save(save: Path, src: Path | None) -> None:
     check_output_folder(save, "--save")  # before the recording is rebuilt (a refused write would end it)
 
 
-def recording_for(trial: Path, save: Path | None = None, warn: Callable[[str], None] | None = None) -> Path:
-    """The .rrd for `trial` (.rrd or .mcap); with `save`, a copy written there. A recording beside
-    the log that was cut while written (no RRD footer) is rebuilt from the log instead; that, a
-    recording rebuilt from a cut or damaged log, and a cut .rrd given itself are reported through `warn`."""
+def check_trial_path(trial: Path) -> Path:
+    """`trial` if it names an existing .mcap trial log or .rrd recording; a DataError naming it if not."""
     trial = Path(trial)
     if not trial.exists():
         raise DataError(f"no such trial file: {trial}")
     if trial.is_dir():
         raise DataError(f"{trial} is a folder; give a trial's .mcap log or .rrd recording")
+    if trial.suffix not in (".mcap", ".rrd"):
+        raise DataError(f"{trial} is neither a .mcap trial log nor a .rrd recording")
+    return trial
+
+
+def recording_for(trial: Path, save: Path | None = None, warn: Callable[[str], None] | None = None) -> Path:
+    """The .rrd for `trial` (.rrd or .mcap); with `save`, a copy written there. A recording beside
+    the log that was cut while written (no RRD footer) is rebuilt from the log instead; that, a
+    recording rebuilt from a cut or damaged log, and a cut .rrd given itself are reported through `warn`."""
+    trial = check_trial_path(trial)
     if trial.suffix == ".rrd":
         src = trial
         if warn is not None and not recording_complete(src):
@@ -158,8 +166,6 @@ def recording_for(trial: Path, save: Path | None = None, warn: Callable[[str], N
             finally:
                 part.unlink(missing_ok=True)
             return save
-    else:
-        raise DataError(f"{trial} is neither a .mcap trial log nor a .rrd recording")
     if save is None:
         return src
     _check_save(save, src)
