@@ -378,11 +378,11 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
     # session was started to ignore (`nohup`: SIGHUP) stays ignored. All are latched
     # (`_interrupted`), so an interrupt that some library code catches and drops still stops the
     # session at the next control step or between trials
-    global _interrupted, _interrupt_cause, _terminal_outputs
-    _interrupted, _interrupt_cause = False, None
-    _terminal_outputs = _ttys((1, 2))
+    global _interrupted, _interrupt_cause, _terminal_outputs, _hung_up
+    _interrupted, _interrupt_cause, _hung_up = False, None, False
+    _terminal_outputs = tty_outputs()
     main = threading.current_thread() is threading.main_thread()
-    old_handlers = {sig: signal.signal(sig, _raise_interrupt) for sig in _interrupt_causes()} if main else {}
+    old_handlers = {sig: signal.signal(sig, _raise_interrupt) for sig in interrupt_signals()} if main else {}
     try:
         for bi, block in enumerate(state["blocks"]):
             for k in range(1, block["trials"] + 1):
@@ -494,7 +494,7 @@ def check_study_files(study: Any, state: dict) -> None:
                              "restore it from a backup before running a session")
 
 
-def _interrupt_causes() -> list[int]:
+def interrupt_signals() -> list[int]:
     """The signals a session stops on as on Ctrl-C: SIGINT, SIGTERM and SIGHUP, unless SIGHUP is
     ignored (`nohup`: the session was started to outlive its terminal) or absent (Windows)."""
     sigs = [signal.SIGINT, signal.SIGTERM]
@@ -537,6 +537,8 @@ def _raise_interrupt(signum: int, frame: Any) -> None:
     if _interrupt_cause is None:
         _interrupt_cause = signal.Signals(signum).name
     if signum == getattr(signal, "SIGHUP", None):
+        if _hung_up:  # the terminal already went (its input failed, or this hang-up relayed again by the
+            return    # shell and by `simulate`): one stop, whose clean-up is not cut short
         _lost_terminal("SIGHUP")
     raise KeyboardInterrupt
 
@@ -546,9 +548,10 @@ _terminal_outputs: tuple[int, ...] = ()
 when the terminal hangs up: on a hung-up terminal `isatty` fails (EIO) and says no."""
 
 
-def _ttys(fds: tuple[int, ...]) -> tuple[int, ...]:
+def tty_outputs() -> tuple[int, ...]:
+    """Which of standard output and error (1, 2) are a terminal now."""
     out = []
-    for fd in fds:
+    for fd in (1, 2):
         try:
             if os.isatty(fd):
                 out.append(fd)
@@ -562,16 +565,26 @@ def _lost_terminal(cause: str) -> None:
     latched, and standard output and error are pointed away from the terminal (a write there fails
     with EIO), so the trial's clean-up, the audit event and the exit go on; the last message, which
     nobody can read, goes to /dev/null. A file or pipe they were redirected to is kept."""
-    global _interrupted, _interrupt_cause
-    _interrupted = True
+    global _interrupted, _interrupt_cause, _hung_up
+    _interrupted = _hung_up = True
     if _interrupt_cause is None:
         _interrupt_cause = cause
+    detach_from_terminal(_terminal_outputs)
+
+
+_hung_up = False
+"""True once the session's terminal hung up (`_lost_terminal`)."""
+
+
+def detach_from_terminal(fds: tuple[int, ...]) -> None:
+    """Point the file descriptors `fds` (those of `tty_outputs` taken before the terminal hung up)
+    at /dev/null, so that writing a last message to a hung-up terminal does not fail with EIO."""
     try:
         devnull = os.open(os.devnull, os.O_WRONLY)
     except OSError:
         return
     try:
-        for fd in _terminal_outputs:
+        for fd in fds:
             try:
                 os.dup2(devnull, fd)
             except OSError:

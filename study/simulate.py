@@ -9,6 +9,7 @@ and the enrolment index); each session's randomness comes from the participant's
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import signal
 import sys
 import threading
@@ -21,7 +22,7 @@ import numpy as np
 from ilsa.exceptions import ConfigError
 from study.audit import EventType, withdrawal_of
 from study.management import enroll, enrolled_ids, open_study, participant_states
-from study.session import SessionInterrupted
+from study.session import SessionInterrupted, detach_from_terminal, interrupt_signals, tty_outputs
 
 SIM_STAFF = "SIM"
 """Staff initials recorded for simulated enrolments."""
@@ -109,11 +110,16 @@ def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, 
     else:
         ctx = mp.get_context("spawn")
         main = threading.current_thread() is threading.main_thread()
-        # installed before the first session process exists: a SIGTERM at any moment is passed on
-        old_term = signal.signal(signal.SIGTERM, _term_stops_sessions) if main else None
+        # installed before the first session process exists: a SIGTERM or SIGHUP at any moment is
+        # passed on (SIGINT, Ctrl-C, reaches the session processes from the terminal itself)
+        global _outputs, _hung_up
+        _outputs, _hung_up = tty_outputs(), False
+        stops = [sig for sig in interrupt_signals() if sig != signal.SIGINT]
+        old_handlers = {sig: signal.signal(sig, _signal_stops_sessions) for sig in stops} if main else {}
         ex: ProcessPoolExecutor | None = None
         futures: dict[str, Future] = {}
         try:
+            _start_resource_tracker_deaf_to_hangups()
             ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
             for pid, resume in todo:
                 futures[pid] = ex.submit(_run_one, str(root), pid, resume, rerun)
@@ -131,20 +137,54 @@ def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, 
         finally:
             if ex is not None:
                 ex.shutdown(wait=True, cancel_futures=True)
-            if main:
-                signal.signal(signal.SIGTERM, old_term)
+            for sig, old in old_handlers.items():
+                signal.signal(sig, old)
     if stopped:
         raise SessionInterrupted(f"{len(stopped)} of {len(todo)} sessions did not finish "
                                  f"({', '.join(sorted(set(stopped)))}); finish them with "
                                  f"`ilsa-study simulate {root} --participants 0 --jobs {jobs}`")
 
 
-def _term_stops_sessions(signum, frame) -> None:
-    """SIGTERM to the process running sessions in parallel (`simulate`, `ablation`, `demo` with
-    --jobs > 1): passed on to the session processes (each closes its trial and stops as on Ctrl-C),
-    then raised here as a Ctrl-C. Without it the parent died at once and its session processes were
-    left behind, never ending."""
+def _start_resource_tracker_deaf_to_hangups() -> None:
+    """Start multiprocessing's resource tracker (a helper process the pool needs) with SIGHUP
+    blocked, as it already has SIGINT and SIGTERM ignored. A hang-up the shell relays to the whole
+    job otherwise killed it mid-run, and the pool's clean-up then printed KeyError tracebacks.
+    Blocked, not ignored, here: a SIGHUP arriving meanwhile is delivered once it is unblocked."""
+    from multiprocessing import resource_tracker
+
+    hup = getattr(signal, "SIGHUP", None)
+    if hup is None or not hasattr(signal, "pthread_sigmask"):
+        resource_tracker.ensure_running()
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {hup})
+    try:
+        resource_tracker.ensure_running()
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+_outputs: tuple[int, ...] = ()
+_hung_up = False
+
+
+def _signal_stops_sessions(signum, frame) -> None:
+    """SIGTERM or SIGHUP to the process running sessions in parallel (`simulate`, `ablation`, `demo`
+    with --jobs > 1): passed on to the session processes (each closes its trial and stops as on
+    Ctrl-C, recording the signal as the cause), then raised here as a Ctrl-C. Without it the parent
+    died at once and its session processes were left behind, never ending. On SIGHUP (the terminal
+    hung up) this process's output is detached from the terminal first, as a session's is, so that
+    its last message does not fail; a hang-up relayed twice (by the shell, then again) stops once."""
+    global _hung_up
+    hup = signum == getattr(signal, "SIGHUP", None)
+    if hup:
+        if _hung_up:
+            return
+        _hung_up = True
+        detach_from_terminal(_outputs)
     for p in mp.active_children():
-        p.terminate()
+        try:
+            os.kill(p.pid, signum)
+        except OSError:  # it ended meanwhile
+            pass
     raise KeyboardInterrupt
 

@@ -165,10 +165,10 @@ def test_the_first_signal_is_the_one_recorded():
     finally:
         S._interrupted, S._interrupt_cause = False, None
     assert S._interrupted_end("P") == {"participant": "P", "status": "interrupted"}  # a stop without a signal
-    assert signal.SIGHUP in S._interrupt_causes()
+    assert signal.SIGHUP in S.interrupt_signals()
     old = signal.signal(signal.SIGHUP, signal.SIG_IGN)
     try:
-        assert signal.SIGHUP not in S._interrupt_causes() and signal.SIGTERM in S._interrupt_causes()
+        assert signal.SIGHUP not in S.interrupt_signals() and signal.SIGTERM in S.interrupt_signals()
     finally:
         signal.signal(signal.SIGHUP, old)
 
@@ -200,3 +200,35 @@ def test_a_keyboard_whose_terminal_closes_mid_trial_raises_terminal_hung_up():
         except Exception:  # noqa: BLE001 - restoring a terminal that is gone may fail
             pass
         os.close(s)
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("to_group", [False, True], ids=["parent", "process-group"])
+def test_a_hangup_stops_a_parallel_simulate_and_each_session_records_it(tmp_path, to_group):
+    # `simulate --jobs 2` over ssh: the dropped connection's SIGHUP reaches the parent (`kill -HUP`)
+    # or, relayed by the shell, the whole job (the parent and its session processes), and the parent
+    # passes it on as well: each session stops once, closes its trial and records SIGHUP
+    from study.logs.mcap_log import iter_trial_logs
+    from tests.study.test_pretraining import all_gone, children_of
+    from tests.study.test_resume import _wait_for as _wait_for_proc
+
+    d = init_teleop_study(tmp_path, timeout=30.0)
+    proc = subprocess.Popen([*CLI, "simulate", str(d), "--participants", "2", "--jobs", "2"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+                            start_new_session=True)
+    _wait_for_proc(lambda: len(list(d.glob("participants/*/trials/**/*.mcap"))) >= 2, 120, proc)
+    kids = children_of(proc.pid)
+    if to_group:
+        os.killpg(proc.pid, signal.SIGHUP)
+    else:
+        proc.send_signal(signal.SIGHUP)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert err.strip().splitlines()[-1].startswith("interrupted: ") and "--participants 0" in err, err
+    assert all_gone(kids, within_s=30)
+    ends = [e["data"] for e in _events(d) if e["type"] == "session_end"]
+    assert len(ends) == 2 and all(e == {**e, "status": "interrupted", "cause": "SIGHUP"} for e in ends), ends
+    logs = [read_trial(p, recover=True) for p in iter_trial_logs(d)]
+    assert all(log.summary is not None or log.aborted for log in logs)
+    aborted = [log.metadata["participant"] for log in logs if log.aborted]
+    assert len(aborted) == len(set(aborted))  # at most the one in flight in each session, closed as aborted
