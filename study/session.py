@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from ilsa.exceptions import ConfigError, DataError, StudyError, TerminalHungUp
+from ilsa.exceptions import ConfigError, DataError, OperatorError, StudyError, TerminalHungUp
 from ilsa.questionnaire import LIKERT_MAX, LIKERT_MIN, LIKERT_PROMPTS, parse_likert
 from ilsa.records import Executed, StepRecord, TrialSummary
 from ilsa.atomic import sha256_file, write_json_atomic
@@ -62,7 +62,7 @@ class SessionInterrupted(StudyError):
 
     `exit_code` is what the CLI exits with: 130 for an interruption (Ctrl-C, SIGTERM, the operator
     or coordinator quitting), 0 for a stop that was asked for (`--max-trials`), 2 for a session
-    that cannot go on here (no terminal input)."""
+    that cannot go on here (no terminal input), 1 for an input device that failed in a trial."""
 
     def __init__(self, message: str, exit_code: int = 130) -> None:
         super().__init__(message)
@@ -421,6 +421,12 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
     except SessionInterrupted:
         audit.append(EventType.SESSION_END, _interrupted_end(pid))
         raise
+    except OperatorError as e:  # the input device failed in a trial (a gamepad unplugged)
+        audit.append(EventType.SESSION_END, {"participant": pid, "status": "interrupted",
+                                             "cause": f"operator failed: {e}"})
+        raise SessionInterrupted(f"{e}; the trial in flight is kept as an aborted attempt; continue with "
+                                 f"`ilsa-study session {paths.root} --participant {pid} --resume`",
+                                 exit_code=1) from None
     finally:
         for sig, old in old_handlers.items():
             signal.signal(sig, old)

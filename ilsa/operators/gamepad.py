@@ -121,6 +121,8 @@ class GamepadOperator:
                                 f"gamepad(s): valid indices 0..{n - 1}")
         self._js = pg.joystick.Joystick(self.config.index)
         self._js.init()
+        self._name = str(self._js.get_name()) if hasattr(self._js, "get_name") else "gamepad"
+        self._instance = self._js.get_instance_id() if hasattr(self._js, "get_instance_id") else None
         self._buttons: dict[int, bool] = {}
         self._mode = False
         self._dt = 0.05
@@ -131,8 +133,20 @@ class GamepadOperator:
         self._dt = float(control_dt)
         self._mode = False
         self._buttons = {}
-        self._pg.event.pump()
+        self._check_attached()
         self._deadline = time.monotonic() + self._dt
+
+    def _check_attached(self) -> None:
+        """Take SDL's pending events (the sticks and buttons are read as states, so none is needed;
+        a queue left to fill would drop new events, a removal among them) and raise OperatorError if
+        this gamepad was disconnected: SDL reads a removed gamepad's sticks as 0, so the trial would
+        otherwise run on, without input, to its time-out."""
+        pg = self._pg
+        removed = getattr(pg, "JOYDEVICEREMOVED", None)
+        for ev in pg.event.get():
+            if removed is not None and ev.type == removed and getattr(ev, "instance_id", None) == self._instance:
+                raise OperatorError(f"the gamepad ({self._name}, index {self.config.index}) was disconnected; "
+                                    "reconnect it")
 
     def _pressed(self, button: int) -> bool:
         """True on the step a button goes down (edge, not level)."""
@@ -143,7 +157,7 @@ class GamepadOperator:
 
     def act(self, obs: Observation, events: StepEvents, last: StepRecord | None) -> UserInput:
         c = self.config
-        self._pg.event.pump()
+        self._check_attached()
         if self._pressed(c.button_rotation):
             self._mode = not self._mode
         toggle = self._pressed(c.button_gripper)

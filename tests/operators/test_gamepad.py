@@ -17,7 +17,7 @@ from ilsa.robot import Observation, StepEvents
 
 def _fake_pygame(n_joysticks: int, axes=(0.0, 0.0, 0.0, 0.0, 0.0), buttons=None):
     pg = types.ModuleType("pygame")
-    state = {"axes": list(axes), "buttons": dict(buttons or {})}
+    state = {"axes": list(axes), "buttons": dict(buttons or {}), "events": []}
 
     class Joystick:
         def __init__(self, i):
@@ -35,9 +35,20 @@ def _fake_pygame(n_joysticks: int, axes=(0.0, 0.0, 0.0, 0.0, 0.0), buttons=None)
         def get_button(self, k):
             return state["buttons"].get(k, 0)
 
+        def get_instance_id(self):
+            return 100 + self.i
+
+        def get_name(self):
+            return "Fake Pad"
+
+    def get_events():
+        events, state["events"] = state["events"], []
+        return events
+
     pg.init = lambda: None
     pg.joystick = types.SimpleNamespace(init=lambda: None, get_count=lambda: n_joysticks, Joystick=Joystick)
-    pg.event = types.SimpleNamespace(pump=lambda: None)
+    pg.event = types.SimpleNamespace(pump=lambda: None, get=get_events)
+    pg.JOYDEVICEREMOVED = 0x606  # SDL_JOYDEVICEREMOVED
     return pg, state
 
 
@@ -90,3 +101,20 @@ def test_buttons_toggle_on_the_press_not_while_held(monkeypatch):
     np.testing.assert_allclose(a.translation, [1.0, 0.0, 0.0])
     assert c.rotation_mode and not a.rotation_mode
     np.testing.assert_allclose(c.rotation, [0.0, 1.0, 0.0])  # left stick up -> pitch in rotation mode
+
+
+def test_a_gamepad_unplugged_mid_trial_stops_it_with_its_name_not_a_silent_stick(monkeypatch):
+    # SDL reads a removed gamepad's sticks as 0: the trial ran on without input until its time-out
+    pg, state = _fake_pygame(2, axes=(0.0, -1.0, 0.0, 0.0, 0.0))
+    monkeypatch.setitem(sys.modules, "pygame", pg)
+    op = GamepadOperator(GamepadConfig(index=1), realtime=False)
+    op.reset(None, None, "teleop", 0.05)
+    obs = Observation(0.0, np.zeros(3), np.zeros(3), 0.0, {}, 0)
+    motion = types.SimpleNamespace(type=0x600)  # an axis event: only taken off the queue
+    state["events"] = [motion, types.SimpleNamespace(type=pg.JOYDEVICEREMOVED, instance_id=100)]  # the other pad
+    np.testing.assert_allclose(op.act(obs, StepEvents(), None).translation, [1.0, 0.0, 0.0])
+    assert state["events"] == []  # the queue is drained every step, so it never fills and drops a removal
+    state["events"] = [types.SimpleNamespace(type=pg.JOYDEVICEREMOVED, instance_id=101)]
+    with pytest.raises(OperatorError) as e:
+        op.act(obs, StepEvents(), None)
+    assert str(e.value) == "the gamepad (Fake Pad, index 1) was disconnected; reconnect it"

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from ilsa.exceptions import DataError
 from study.logs.mcap_log import read_trial
 from tests.study.test_commands import init_teleop_study, invoke
 
@@ -216,7 +217,8 @@ def test_a_hangup_stops_a_parallel_simulate_and_each_session_records_it(tmp_path
     proc = subprocess.Popen([*CLI, "simulate", str(d), "--participants", "2", "--jobs", "2"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
                             start_new_session=True)
-    _wait_for_proc(lambda: len(list(d.glob("participants/*/trials/**/*.mcap"))) >= 2, 120, proc)
+    _wait_for_proc(lambda: sum(p.stat().st_size > 5_000 for p in d.glob("participants/*/trials/**/*.mcap")) >= 2,
+                   120, proc)
     kids = children_of(proc.pid)
     if to_group:
         os.killpg(proc.pid, signal.SIGHUP)
@@ -228,7 +230,55 @@ def test_a_hangup_stops_a_parallel_simulate_and_each_session_records_it(tmp_path
     assert all_gone(kids, within_s=30)
     ends = [e["data"] for e in _events(d) if e["type"] == "session_end"]
     assert len(ends) == 2 and all(e == {**e, "status": "interrupted", "cause": "SIGHUP"} for e in ends), ends
-    logs = [read_trial(p, recover=True) for p in iter_trial_logs(d)]
-    assert all(log.summary is not None or log.aborted for log in logs)
-    aborted = [log.metadata["participant"] for log in logs if log.aborted]
-    assert len(aborted) == len(set(aborted))  # at most the one in flight in each session, closed as aborted
+    unfinished = []
+    for p in iter_trial_logs(d):
+        try:
+            log = read_trial(p, recover=True)
+        except DataError as e:  # the signal came as the file was made: no step was in it yet
+            assert "before its first complete chunk" in str(e)
+            unfinished.append(p.parts[-5])
+            continue
+        assert log.summary is not None or log.aborted
+        if log.aborted:
+            unfinished.append(log.metadata["participant"])
+    assert len(unfinished) == len(set(unfinished))  # at most the one in flight in each session
+
+
+def test_an_input_device_that_fails_mid_trial_keeps_the_trial_and_says_how_to_go_on(tmp_path, monkeypatch, capsys):
+    # a gamepad unplugged mid-trial (OperatorError from its act): one line with --resume, exit 1,
+    # the trial kept as an aborted attempt, the session's end recorded with the cause; --resume reruns it
+    from ilsa.exceptions import OperatorError
+    from study import session as S
+    from tests.study.test_bad_input_review20 import run_main
+
+    d = init_teleop_study(tmp_path, timeout=20.0)
+    pid = invoke("enroll", d).output.strip().splitlines()[-1]
+    real = S.make_operator
+
+    class Unplugged:
+        def __init__(self, inner):
+            self.inner, self.steps = inner, 0
+
+        def __getattr__(self, name):
+            return getattr(self.inner, name)
+
+        def act(self, *a, **kw):
+            self.steps += 1
+            if self.steps > 30:
+                raise OperatorError("the gamepad (Fake Pad, index 0) was disconnected; reconnect it")
+            return self.inner.act(*a, **kw)
+
+    monkeypatch.setattr(S, "make_operator", lambda kind, seed: Unplugged(real(kind, seed)))
+    code, err = run_main(monkeypatch, capsys, "session", d, "--participant", pid, "--operator", "sim")
+    last = err.strip().splitlines()[-1]
+    assert code == 1 and "Traceback" not in err
+    assert last == ("error: the gamepad (Fake Pad, index 0) was disconnected; reconnect it; the trial in flight "
+                    f"is kept as an aborted attempt; continue with `ilsa-study session {d} --participant {pid} --resume`")
+    end = _events(d)[-1]
+    assert end["type"] == "session_end" and end["data"]["cause"].startswith("operator failed: the gamepad")
+    trial1 = d / "participants" / pid / "trials" / "teleop" / "cereal" / "trial1.mcap"
+    assert read_trial(trial1, recover=True).aborted
+    monkeypatch.setattr(S, "make_operator", real)
+    code, err = run_main(monkeypatch, capsys, "session", d, "--participant", pid, "--resume")
+    assert code == 0, err
+
