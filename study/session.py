@@ -549,6 +549,20 @@ def _raise_interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
+def _hold_interrupts() -> Any:
+    """Block the interrupt signals (SIGINT, SIGTERM, SIGHUP) in this thread; they stay pending
+    until `_release_interrupts` with what this returns (None where the platform cannot block)."""
+    if not hasattr(signal, "pthread_sigmask"):
+        return None
+    return signal.pthread_sigmask(signal.SIG_BLOCK, set(interrupt_signals()))
+
+
+def _release_interrupts(held: Any) -> None:
+    """Undo `_hold_interrupts`: a signal that came meanwhile is delivered (raised) now."""
+    if held is not None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+
+
 _terminal_outputs: tuple[int, ...] = ()
 """Which of standard output and error were a terminal when the session started. Taken then, not
 when the terminal hangs up: on a hung-up terminal `isatty` fails (EIO) and says no."""
@@ -820,13 +834,22 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
         meta["variant_definition"] = variant_definition(protocol, block["variant"])
     path = _trial_path(paths, pid, block, k)
     obstacles = task.obstacles(layout)
-    logger = TrialLogger(path, meta, obstacles=obstacles, flush_interval_s=protocol.logging.flush_interval_s,
-                         compression=protocol.logging.compression)
-    recorder = None
-    if use_rerun:
-        recorder = RerunTrialRecorder(rrd_for(path), meta, obstacles=obstacles,
-                                      link_positions=_arm_points_for(robot))
+    trial_seed = trial_seed_of(state, bi, k)
+    arbiter = None
+    if policy is not None:
+        from ilsa.arbitration import Arbiter
 
+        arbiter = Arbiter(None, float(robot.control_dt))  # the paper's rule with the core's defaults
+    # the log is made with the interrupts held, and they are let go inside the `try` that closes it
+    # as an aborted attempt: a signal as the file is created leaves a closed log, not a stub
+    held = _hold_interrupts()
+    try:
+        logger = TrialLogger(path, meta, obstacles=obstacles, flush_interval_s=protocol.logging.flush_interval_s,
+                             compression=protocol.logging.compression)
+    except BaseException:
+        _release_interrupts(held)
+        raise
+    recorder = None
     wall0 = time.monotonic()
     live: list[Any] = []  # the trial's live view, opened at its first step (after the robot's reset)
 
@@ -846,17 +869,15 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
             if ahead > 0:
                 time.sleep(ahead)
 
-    audit.append(EventType.TRIAL_START, {"participant": pid, "block": block["key"], "trial": k,
-                                         "layout_seed": layout.seed, "model_hash": model_hash,
-                                         "path": paths.rel(path)})
-    con.print(f"{pid} [bold]{block['key']}[/] trial {k}/{block['trials']} ...")
-    trial_seed = trial_seed_of(state, bi, k)
-    arbiter = None
-    if policy is not None:
-        from ilsa.arbitration import Arbiter
-
-        arbiter = Arbiter(None, float(robot.control_dt))  # the paper's rule with the core's defaults
     try:
+        _release_interrupts(held)  # one that came meanwhile is raised here
+        if use_rerun:
+            recorder = RerunTrialRecorder(rrd_for(path), meta, obstacles=obstacles,
+                                          link_positions=_arm_points_for(robot))
+        audit.append(EventType.TRIAL_START, {"participant": pid, "block": block["key"], "trial": k,
+                                             "layout_seed": layout.seed, "model_hash": model_hash,
+                                             "path": paths.rel(path)})
+        con.print(f"{pid} [bold]{block['key']}[/] trial {k}/{block['trials']} ...")
         result = run_trial(robot, task, layout, block["condition"], operator, policy=policy, seed=trial_seed,
                            max_time_s=protocol.tasks.timeout_s, on_step=on_step, arbiter=arbiter)
     except BaseException as e:

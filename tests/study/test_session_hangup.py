@@ -282,3 +282,27 @@ def test_an_input_device_that_fails_mid_trial_keeps_the_trial_and_says_how_to_go
     code, err = run_main(monkeypatch, capsys, "session", d, "--participant", pid, "--resume")
     assert code == 0, err
 
+
+def test_a_signal_as_the_trial_log_is_created_leaves_a_closed_aborted_log_not_a_stub(tmp_path, monkeypatch, capsys):
+    # the interrupts are held while the file is made and let go where the trial's clean-up closes it;
+    # before, a SIGTERM there left a 45-byte file that no reader could open
+    from study import session as S
+    from tests.study.test_bad_input_review20 import run_main
+
+    d = init_teleop_study(tmp_path, timeout=20.0)
+    pid = invoke("enroll", d).output.strip().splitlines()[-1]
+
+    class SignalledAsMade(S.TrialLogger):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            os.kill(os.getpid(), signal.SIGTERM)  # arrives while the log is being made
+
+    monkeypatch.setattr(S, "TrialLogger", SignalledAsMade)
+    code, err = run_main(monkeypatch, capsys, "session", d, "--participant", pid, "--operator", "sim")
+    assert code == 130 and "Traceback" not in err, err
+    log = read_trial(d / "participants" / pid / "trials" / "teleop" / "cereal" / "trial1.mcap")
+    assert log.aborted and log.steps == [] and log.metadata["participant"] == pid
+    assert [text for _, text in log.events][-1] == "trial aborted: KeyboardInterrupt (SIGTERM)"
+    assert _events(d)[-1]["data"]["cause"] == "SIGTERM"
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL or callable(signal.getsignal(signal.SIGTERM))
+    assert signal.SIGTERM not in signal.pthread_sigmask(signal.SIG_BLOCK, set())  # nothing left held
