@@ -133,6 +133,12 @@ class GamepadOperator:
         self._dt = float(control_dt)
         self._mode = False
         self._buttons = {}
+        try:
+            if not self._js.get_init():  # `close` between trials let the device go (the session
+                self._js.init()          # gives the terminal back before every trial)
+        except self._pg.error as e:
+            raise OperatorError(f"the gamepad ({self._name}, index {self.config.index}) cannot be opened "
+                                f"again: {e}; reconnect it") from None
         self._check_attached()
         self._deadline = time.monotonic() + self._dt
 
@@ -158,13 +164,17 @@ class GamepadOperator:
     def act(self, obs: Observation, events: StepEvents, last: StepRecord | None) -> UserInput:
         c = self.config
         self._check_attached()
-        if self._pressed(c.button_rotation):
-            self._mode = not self._mode
-        toggle = self._pressed(c.button_gripper)
-        quit_ = self._pressed(c.button_quit)
-        a = self._js.get_axis
-        trans, rot = sticks_to_axes(a(c.left_x), a(c.left_y), a(c.right_x), a(c.right_y),
-                                    self._mode, c.dead_zone)
+        try:
+            if self._pressed(c.button_rotation):
+                self._mode = not self._mode
+            toggle = self._pressed(c.button_gripper)
+            quit_ = self._pressed(c.button_quit)
+            a = self._js.get_axis
+            trans, rot = sticks_to_axes(a(c.left_x), a(c.left_y), a(c.right_x), a(c.right_y),
+                                        self._mode, c.dead_zone)
+        except self._pg.error as e:  # SDL let the device go ("Joystick not initialized")
+            raise OperatorError(f"the gamepad ({self._name}, index {self.config.index}) failed: {e}; "
+                                "reconnect it") from None
         if self.realtime:
             wait = self._deadline - time.monotonic()
             if wait > 0:

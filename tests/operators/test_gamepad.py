@@ -19,20 +19,30 @@ def _fake_pygame(n_joysticks: int, axes=(0.0, 0.0, 0.0, 0.0, 0.0), buttons=None)
     pg = types.ModuleType("pygame")
     state = {"axes": list(axes), "buttons": dict(buttons or {}), "events": []}
 
-    class Joystick:
+    class error(RuntimeError):  # pygame.error
+        pass
+
+    class Joystick:  # as pygame 2's: after quit() the device is let go and reads raise pygame.error
         def __init__(self, i):
-            self.i = i
+            self.i, self.open = i, False
 
         def init(self):
-            pass
+            self.open = True
 
         def quit(self):
-            pass
+            self.open = False
+
+        def get_init(self):
+            return self.open
 
         def get_axis(self, k):
+            if not self.open:
+                raise error("Joystick not initialized")
             return state["axes"][k]
 
         def get_button(self, k):
+            if not self.open:
+                raise error("Joystick not initialized")
             return state["buttons"].get(k, 0)
 
         def get_instance_id(self):
@@ -46,6 +56,7 @@ def _fake_pygame(n_joysticks: int, axes=(0.0, 0.0, 0.0, 0.0, 0.0), buttons=None)
         return events
 
     pg.init = lambda: None
+    pg.error = error
     pg.joystick = types.SimpleNamespace(init=lambda: None, get_count=lambda: n_joysticks, Joystick=Joystick)
     pg.event = types.SimpleNamespace(pump=lambda: None, get=get_events)
     pg.JOYDEVICEREMOVED = 0x606  # SDL_JOYDEVICEREMOVED
@@ -118,3 +129,20 @@ def test_a_gamepad_unplugged_mid_trial_stops_it_with_its_name_not_a_silent_stick
     with pytest.raises(OperatorError) as e:
         op.act(obs, StepEvents(), None)
     assert str(e.value) == "the gamepad (Fake Pad, index 1) was disconnected; reconnect it"
+
+
+def test_a_gamepad_closed_between_trials_is_opened_again_for_the_next(monkeypatch):
+    # the session closes the operator before every trial (to give the terminal back); pygame 2's
+    # Joystick.quit() lets the device go, so trial 2 raised pygame.error "Joystick not initialized"
+    pg, state = _fake_pygame(1, axes=(0.0, -1.0, 0.0, 0.0, 0.0))
+    monkeypatch.setitem(sys.modules, "pygame", pg)
+    op = GamepadOperator(realtime=False)
+    obs = Observation(0.0, np.zeros(3), np.zeros(3), 0.0, {}, 0)
+    for _ in range(2):
+        op.close()
+        op.reset(None, None, "teleop", 0.05)
+        np.testing.assert_allclose(op.act(obs, StepEvents(), None).translation, [1.0, 0.0, 0.0])
+    op._js.quit()  # SDL lets the device go mid-trial
+    with pytest.raises(OperatorError) as e:
+        op.act(obs, StepEvents(), None)
+    assert str(e.value) == "the gamepad (Fake Pad, index 0) failed: Joystick not initialized; reconnect it"
