@@ -20,6 +20,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from study.signals import start_resource_tracker_deaf_to_hangups
+
 TaskProgress = Callable[[str, int, int, float], None]
 """progress(task, step, total_steps, loss)."""
 PROGRESS_EVERY_S = 0.2
@@ -111,6 +113,7 @@ def _in_process(protocol_path: str | Path, todo: list[tuple[str, Path]], progres
 def _in_children(protocol_path: str | Path, todo: list[tuple[str, Path]], jobs: int,
                  progress: TaskProgress | None) -> None:
     ctx = mp.get_context("spawn")
+    start_resource_tracker_deaf_to_hangups()  # before the queue starts it (`demo`'s later pool shares it)
     q = ctx.Queue()
     pending = list(todo)
     running: dict[str, mp.process.BaseProcess] = {}

@@ -52,6 +52,7 @@ from study.audit import EventType, utc_now
 from study.logs.mcap_log import QuestionnaireLogger, TrialLogger, aborted_text, read_trial
 from study.manifest import add_file
 from study.paths import StudyPaths, rrd_for
+from study.signals import detach_from_terminal, interrupt_signals, is_hangup, tty_outputs
 
 OPERATOR_CHOICES = ("sim", "keyboard", "gamepad")
 """`--operator` values (the CLI's names; the simulated operator's own kind is "simulated")."""
@@ -378,8 +379,8 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
     # session was started to ignore (`nohup`: SIGHUP) stays ignored. All are latched
     # (`_interrupted`), so an interrupt that some library code catches and drops still stops the
     # session at the next control step or between trials
-    global _interrupted, _interrupt_cause, _terminal_outputs, _hung_up
-    _interrupted, _interrupt_cause, _hung_up = False, None, False
+    global _interrupted, _interrupt_cause, _terminal_outputs, _hung_up, _raised
+    _interrupted, _interrupt_cause, _hung_up, _raised = False, None, False, False
     _terminal_outputs = tty_outputs()
     main = threading.current_thread() is threading.main_thread()
     old_handlers = {sig: signal.signal(sig, _raise_interrupt) for sig in interrupt_signals()} if main else {}
@@ -411,34 +412,45 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
         audit.append(EventType.SESSION_END, {"participant": pid, "status": "completed"})
         con.print(f"[bold green]session of {pid} complete[/]")
         return state
-    except KeyboardInterrupt:
-        audit.append(EventType.SESSION_END, _interrupted_end(pid))
-        if _withdrawal(study, pid) is not None:  # no --resume to advise: it would be refused
-            raise SessionInterrupted(f"session of {pid} interrupted; {pid} has withdrawn, so no session runs "
-                                     "for them again (everything recorded is kept)") from None
-        raise SessionInterrupted(f"session of {pid} interrupted; continue with "
-                                 f"`ilsa-study session {paths.root} --participant {pid} --resume`") from None
+    except KeyboardInterrupt as e:
+        with _interrupts_deferred():  # the session's end is recorded whatever signal comes next
+            if isinstance(e, TerminalHungUp):
+                _lost_terminal("terminal hung up")
+            audit.append(EventType.SESSION_END, _interrupted_end(pid))
+            if _withdrawal(study, pid) is not None:  # no --resume to advise: it would be refused
+                raise SessionInterrupted(f"session of {pid} interrupted; {pid} has withdrawn, so no session runs "
+                                         "for them again (everything recorded is kept)") from None
+            raise SessionInterrupted(f"session of {pid} interrupted; continue with "
+                                     f"`ilsa-study session {paths.root} --participant {pid} --resume`") from None
     except SessionInterrupted:
-        audit.append(EventType.SESSION_END, _interrupted_end(pid))
+        with _interrupts_deferred():
+            audit.append(EventType.SESSION_END, _interrupted_end(pid))
         raise
     except OperatorError as e:  # the input device failed in a trial (a gamepad unplugged)
-        audit.append(EventType.SESSION_END, {"participant": pid, "status": "interrupted",
-                                             "cause": f"operator failed: {e}"})
-        raise SessionInterrupted(f"{e}; the trial in flight is kept as an aborted attempt; continue with "
-                                 f"`ilsa-study session {paths.root} --participant {pid} --resume`",
-                                 exit_code=1) from None
+        with _interrupts_deferred():
+            audit.append(EventType.SESSION_END, {"participant": pid, "status": "interrupted",
+                                                 "cause": f"operator failed: {e}"})
+            raise SessionInterrupted(f"{e}; the trial in flight is kept as an aborted attempt; continue with "
+                                     f"`ilsa-study session {paths.root} --participant {pid} --resume`",
+                                     exit_code=1) from None
     finally:
-        for sig, old in old_handlers.items():
+        with _interrupts_deferred():
+            _close_session(robots, operator)
+        for sig, old in old_handlers.items():  # last: until here a signal is only latched
             signal.signal(sig, old)
-        for r in robots.values():
-            try:
-                r.close()
-            except Exception:  # noqa: BLE001 - closing must not hide the real error
-                pass
+
+
+def _close_session(robots: dict, operator: Any) -> None:
+    """Close the session's robots and operator; a failure to close must not hide the real error."""
+    for r in robots.values():
         try:
-            operator.close()
-        except Exception:  # noqa: BLE001
+            r.close()
+        except Exception:  # noqa: BLE001 - closing must not hide the real error
             pass
+    try:
+        operator.close()
+    except Exception:  # noqa: BLE001
+        pass
 
 
 def _withdrawal(study: Any, pid: str) -> dict | None:
@@ -500,16 +512,6 @@ def check_study_files(study: Any, state: dict) -> None:
                              "restore it from a backup before running a session")
 
 
-def interrupt_signals() -> list[int]:
-    """The signals a session stops on as on Ctrl-C: SIGINT, SIGTERM and SIGHUP, unless SIGHUP is
-    ignored (`nohup`: the session was started to outlive its terminal) or absent (Windows)."""
-    sigs = [signal.SIGINT, signal.SIGTERM]
-    hup = getattr(signal, "SIGHUP", None)
-    if hup is not None and signal.getsignal(hup) is not signal.SIG_IGN:
-        sigs.append(hup)
-    return sigs
-
-
 _interrupted = False
 """True once an interrupt (Ctrl-C, SIGTERM, SIGHUP) arrived, so it is remembered even if the
 KeyboardInterrupt raised for it was caught and dropped by code the session does not own (a library's
@@ -518,8 +520,25 @@ interrupted code may hold."""
 
 _interrupt_cause: str | None = None
 """What first interrupted the session: a signal's name (SIGINT, SIGTERM, SIGHUP) or "terminal hung
-up" (the keyboard's input failed before the SIGHUP came), recorded as the `cause` of its
-`session_end` event; None for a stop without one (the operator's `q`, a withdrawal)."""
+up" (the keyboard's or the prompt's input failed before the SIGHUP came), recorded as the `cause`
+of its `session_end` event; None for a stop without one (the operator's `q`, a withdrawal)."""
+
+_deferred = 0
+"""While > 0 (`_interrupts_deferred`), an interrupt is recorded (latched) but not raised: where a
+KeyboardInterrupt would cut short what keeps the data (a trial log being created, an aborted
+trial being closed, the session's end being recorded). Python-level, not a signal mask: a process
+signal is delivered to whichever thread does not block it (Rerun's and tokio's threads block
+none), and Python then runs the handler in the main thread at once."""
+
+_hung_up = False
+"""True once the session's terminal hung up (`_lost_terminal`)."""
+
+_raised = False
+"""True once the handler raised KeyboardInterrupt: a later signal is only latched. The latch makes
+the next control step or trial boundary raise again should some library code drop the first."""
+
+_terminal_outputs: tuple[int, ...] = ()
+"""Which of standard output and error were a terminal when the session started (`tty_outputs`)."""
 
 
 def _interrupted_end(pid: str) -> dict:
@@ -542,42 +561,27 @@ def _raise_interrupt(signum: int, frame: Any) -> None:
     _interrupted = True
     if _interrupt_cause is None:
         _interrupt_cause = signal.Signals(signum).name
-    if signum == getattr(signal, "SIGHUP", None):
+    if is_hangup(signum):
         if _hung_up:  # the terminal already went (its input failed, or this hang-up relayed again by the
-            return    # shell and by `simulate`): one stop, whose clean-up is not cut short
+            return    # shell and by `simulate`): one stop
         _lost_terminal("SIGHUP")
+    global _raised
+    if _deferred or _raised:  # latched: `_check_interrupt` raises it where the data are safe, or
+        return                # the stop already under way, whose clean-up a second one must not cut
+    _raised = True
     raise KeyboardInterrupt
 
 
-def _hold_interrupts() -> Any:
-    """Block the interrupt signals (SIGINT, SIGTERM, SIGHUP) in this thread; they stay pending
-    until `_release_interrupts` with what this returns (None where the platform cannot block)."""
-    if not hasattr(signal, "pthread_sigmask"):
-        return None
-    return signal.pthread_sigmask(signal.SIG_BLOCK, set(interrupt_signals()))
-
-
-def _release_interrupts(held: Any) -> None:
-    """Undo `_hold_interrupts`: a signal that came meanwhile is delivered (raised) now."""
-    if held is not None:
-        signal.pthread_sigmask(signal.SIG_SETMASK, held)
-
-
-_terminal_outputs: tuple[int, ...] = ()
-"""Which of standard output and error were a terminal when the session started. Taken then, not
-when the terminal hangs up: on a hung-up terminal `isatty` fails (EIO) and says no."""
-
-
-def tty_outputs() -> tuple[int, ...]:
-    """Which of standard output and error (1, 2) are a terminal now."""
-    out = []
-    for fd in (1, 2):
-        try:
-            if os.isatty(fd):
-                out.append(fd)
-        except OSError:
-            pass
-    return tuple(out)
+@contextlib.contextmanager
+def _interrupts_deferred() -> Iterator[None]:
+    """A block no interrupt cuts short: one arriving in it is latched (`_check_interrupt` raises it
+    afterwards), not raised."""
+    global _deferred
+    _deferred += 1
+    try:
+        yield
+    finally:
+        _deferred -= 1
 
 
 def _lost_terminal(cause: str) -> None:
@@ -590,27 +594,6 @@ def _lost_terminal(cause: str) -> None:
     if _interrupt_cause is None:
         _interrupt_cause = cause
     detach_from_terminal(_terminal_outputs)
-
-
-_hung_up = False
-"""True once the session's terminal hung up (`_lost_terminal`)."""
-
-
-def detach_from_terminal(fds: tuple[int, ...]) -> None:
-    """Point the file descriptors `fds` (those of `tty_outputs` taken before the terminal hung up)
-    at /dev/null, so that writing a last message to a hung-up terminal does not fail with EIO."""
-    try:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-    except OSError:
-        return
-    try:
-        for fd in fds:
-            try:
-                os.dup2(devnull, fd)
-            except OSError:
-                pass
-    finally:
-        os.close(devnull)
 
 
 def _between_trials(study: Any, state: dict, block: dict, k: int, operator: Any, opts: SessionOptions,
@@ -662,7 +645,11 @@ def _input_prompt(text: str) -> str:
     try:
         return input(text)
     except EOFError:
-        print()
+        try:
+            print()
+        except OSError:  # EIO: the terminal hung up (its SIGHUP may be on its way), not Ctrl-D
+            _lost_terminal("terminal hung up")
+            raise TerminalHungUp("the coordinator's terminal hung up") from None
         raise SessionInterrupted("no terminal input; resume with --resume", exit_code=2) from None
     except KeyboardInterrupt:  # Ctrl-C: the "interrupted" line starts on a line of its own, not after the prompt
         print()
@@ -840,15 +827,7 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
         from ilsa.arbitration import Arbiter
 
         arbiter = Arbiter(None, float(robot.control_dt))  # the paper's rule with the core's defaults
-    # the log is made with the interrupts held, and they are let go inside the `try` that closes it
-    # as an aborted attempt: a signal as the file is created leaves a closed log, not a stub
-    held = _hold_interrupts()
-    try:
-        logger = TrialLogger(path, meta, obstacles=obstacles, flush_interval_s=protocol.logging.flush_interval_s,
-                             compression=protocol.logging.compression)
-    except BaseException:
-        _release_interrupts(held)
-        raise
+    logger: TrialLogger | None = None
     recorder = None
     wall0 = time.monotonic()
     live: list[Any] = []  # the trial's live view, opened at its first step (after the robot's reset)
@@ -870,7 +849,12 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
                 time.sleep(ahead)
 
     try:
-        _release_interrupts(held)  # one that came meanwhile is raised here
+        # the log is made with interrupts deferred, inside the `try` that closes it as an aborted
+        # attempt: a signal as the file is created leaves a closed log, not an unreadable stub
+        with _interrupts_deferred():
+            logger = TrialLogger(path, meta, obstacles=obstacles, flush_interval_s=protocol.logging.flush_interval_s,
+                                 compression=protocol.logging.compression)
+        _check_interrupt()  # one that came meanwhile
         if use_rerun:
             recorder = RerunTrialRecorder(rrd_for(path), meta, obstacles=obstacles,
                                           link_positions=_arm_points_for(robot))
@@ -881,15 +865,20 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
         result = run_trial(robot, task, layout, block["condition"], operator, policy=policy, seed=trial_seed,
                            max_time_s=protocol.tasks.timeout_s, on_step=on_step, arbiter=arbiter)
     except BaseException as e:
-        if isinstance(e, TerminalHungUp):  # its input went first; the SIGHUP may be on its way
-            _lost_terminal("terminal hung up")
-        reason = type(e).__name__
-        if isinstance(e, KeyboardInterrupt) and _interrupt_cause is not None:
-            reason += f" ({_interrupt_cause})"
-        logger.close_aborted(reason)
-        if recorder is not None:
-            recorder.event(aborted_text(reason), "ERROR")
-            recorder.flush()
+        if logger is None:  # the log could not be made (the file system refused): nothing to close
+            raise
+        with _interrupts_deferred():  # a second signal must not cut the closing short
+            if isinstance(e, TerminalHungUp):  # its input went first; the SIGHUP may be on its way
+                _lost_terminal("terminal hung up")
+            reason = type(e).__name__
+            if isinstance(e, KeyboardInterrupt) and _interrupt_cause is not None:
+                reason += f" ({_interrupt_cause})"
+            elif isinstance(e, OperatorError):
+                reason += f" ({e})"
+            logger.close_aborted(reason)
+            if recorder is not None:
+                recorder.event(aborted_text(reason), "ERROR")
+                recorder.flush()
         raise
     finally:
         for v in live:

@@ -22,7 +22,9 @@ import numpy as np
 from ilsa.exceptions import ConfigError
 from study.audit import EventType, withdrawal_of
 from study.management import enroll, enrolled_ids, open_study, participant_states
-from study.session import SessionInterrupted, detach_from_terminal, interrupt_signals, tty_outputs
+from study.session import SessionInterrupted
+from study.signals import (detach_from_terminal, interrupt_signals, is_hangup,
+                           start_resource_tracker_deaf_to_hangups, tty_outputs)
 
 SIM_STAFF = "SIM"
 """Staff initials recorded for simulated enrolments."""
@@ -112,14 +114,14 @@ def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, 
         main = threading.current_thread() is threading.main_thread()
         # installed before the first session process exists: a SIGTERM or SIGHUP at any moment is
         # passed on (SIGINT, Ctrl-C, reaches the session processes from the terminal itself)
-        global _outputs, _hung_up
-        _outputs, _hung_up = tty_outputs(), False
+        global _outputs, _hung_up, _stopping
+        _outputs, _hung_up, _stopping = tty_outputs(), False, False
         stops = [sig for sig in interrupt_signals() if sig != signal.SIGINT]
         old_handlers = {sig: signal.signal(sig, _signal_stops_sessions) for sig in stops} if main else {}
         ex: ProcessPoolExecutor | None = None
         futures: dict[str, Future] = {}
         try:
-            _start_resource_tracker_deaf_to_hangups()
+            start_resource_tracker_deaf_to_hangups()
             ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
             for pid, resume in todo:
                 futures[pid] = ex.submit(_run_one, str(root), pid, resume, rerun)
@@ -145,26 +147,9 @@ def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, 
                                  f"`ilsa-study simulate {root} --participants 0 --jobs {jobs}`")
 
 
-def _start_resource_tracker_deaf_to_hangups() -> None:
-    """Start multiprocessing's resource tracker (a helper process the pool needs) with SIGHUP
-    blocked, as it already has SIGINT and SIGTERM ignored. A hang-up the shell relays to the whole
-    job otherwise killed it mid-run, and the pool's clean-up then printed KeyError tracebacks.
-    Blocked, not ignored, here: a SIGHUP arriving meanwhile is delivered once it is unblocked."""
-    from multiprocessing import resource_tracker
-
-    hup = getattr(signal, "SIGHUP", None)
-    if hup is None or not hasattr(signal, "pthread_sigmask"):
-        resource_tracker.ensure_running()
-        return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {hup})
-    try:
-        resource_tracker.ensure_running()
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
 _outputs: tuple[int, ...] = ()
 _hung_up = False
+_stopping = False
 
 
 def _signal_stops_sessions(signum, frame) -> None:
@@ -173,10 +158,11 @@ def _signal_stops_sessions(signum, frame) -> None:
     Ctrl-C, recording the signal as the cause), then raised here as a Ctrl-C. Without it the parent
     died at once and its session processes were left behind, never ending. On SIGHUP (the terminal
     hung up) this process's output is detached from the terminal first, as a session's is, so that
-    its last message does not fail; a hang-up relayed twice (by the shell, then again) stops once."""
-    global _hung_up
-    hup = signum == getattr(signal, "SIGHUP", None)
-    if hup:
+    its last message does not fail. A hang-up relayed twice (by the shell, then again) is passed on
+    once, and a signal after the first is passed on but not raised, so the pool's shut-down, which
+    waits for the sessions to close their trials, is not cut short."""
+    global _hung_up, _stopping
+    if is_hangup(signum):
         if _hung_up:
             return
         _hung_up = True
@@ -186,5 +172,7 @@ def _signal_stops_sessions(signum, frame) -> None:
             os.kill(p.pid, signum)
         except OSError:  # it ended meanwhile
             pass
-    raise KeyboardInterrupt
+    if not _stopping:
+        _stopping = True
+        raise KeyboardInterrupt
 

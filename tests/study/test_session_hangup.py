@@ -157,14 +157,14 @@ def test_under_nohup_a_hangup_does_not_stop_the_session(tmp_path):
 def test_the_first_signal_is_the_one_recorded():
     from study import session as S
 
-    S._interrupted, S._interrupt_cause = False, None
+    S._interrupted, S._interrupt_cause, S._raised = False, None, False
     try:
-        for sig in (signal.SIGTERM, signal.SIGINT):
-            with pytest.raises(KeyboardInterrupt):
-                S._raise_interrupt(sig, None)
+        with pytest.raises(KeyboardInterrupt):
+            S._raise_interrupt(signal.SIGTERM, None)
+        S._raise_interrupt(signal.SIGINT, None)  # latched, not raised again
         assert S._interrupted_end("P") == {"participant": "P", "status": "interrupted", "cause": "SIGTERM"}
     finally:
-        S._interrupted, S._interrupt_cause = False, None
+        S._interrupted, S._interrupt_cause, S._raised = False, None, False
     assert S._interrupted_end("P") == {"participant": "P", "status": "interrupted"}  # a stop without a signal
     assert signal.SIGHUP in S.interrupt_signals()
     old = signal.signal(signal.SIGHUP, signal.SIG_IGN)
@@ -294,8 +294,9 @@ def test_a_signal_as_the_trial_log_is_created_leaves_a_closed_aborted_log_not_a_
 
     class SignalledAsMade(S.TrialLogger):
         def __init__(self, *a, **kw):
+            os.kill(os.getpid(), signal.SIGTERM)  # arrives as the log is being made
+            time.sleep(0.02)  # the handler has run (in the main thread, whichever thread got the signal)
             super().__init__(*a, **kw)
-            os.kill(os.getpid(), signal.SIGTERM)  # arrives while the log is being made
 
     monkeypatch.setattr(S, "TrialLogger", SignalledAsMade)
     code, err = run_main(monkeypatch, capsys, "session", d, "--participant", pid, "--operator", "sim")
@@ -304,5 +305,85 @@ def test_a_signal_as_the_trial_log_is_created_leaves_a_closed_aborted_log_not_a_
     assert log.aborted and log.steps == [] and log.metadata["participant"] == pid
     assert [text for _, text in log.events][-1] == "trial aborted: KeyboardInterrupt (SIGTERM)"
     assert _events(d)[-1]["data"]["cause"] == "SIGTERM"
-    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL or callable(signal.getsignal(signal.SIGTERM))
-    assert signal.SIGTERM not in signal.pthread_sigmask(signal.SIG_BLOCK, set())  # nothing left held
+    assert signal.getsignal(signal.SIGTERM) is not S._raise_interrupt  # the handlers are given back
+    assert S._deferred == 0
+
+
+def test_a_second_signal_is_latched_not_raised_and_a_deferred_one_waits_for_the_check():
+    from study import session as S
+
+    S._interrupted, S._interrupt_cause, S._raised = False, None, False
+    try:
+        with S._interrupts_deferred():
+            S._raise_interrupt(signal.SIGTERM, None)  # latched only
+        assert S._interrupted and S._interrupt_cause == "SIGTERM"
+        with pytest.raises(KeyboardInterrupt):
+            S._check_interrupt()
+        with pytest.raises(KeyboardInterrupt):
+            S._raise_interrupt(signal.SIGINT, None)  # the first raise
+        S._raise_interrupt(signal.SIGINT, None)  # a second: the stop's clean-up is not cut short
+        assert S._interrupt_cause == "SIGTERM"
+    finally:
+        S._interrupted, S._interrupt_cause, S._raised = False, None, False
+
+
+def test_end_of_input_at_the_prompt_of_a_hung_up_terminal_is_a_hang_up_not_no_input(monkeypatch):
+    # the prompt's input() sees end of file before the SIGHUP comes; writing the newline then fails
+    # with EIO. Before, that OSError escaped the session and its end was never recorded
+    import builtins
+
+    from ilsa.exceptions import TerminalHungUp
+    from study import session as S
+
+    def eof(_text):
+        raise EOFError
+
+    def eio(*a, **kw):
+        raise OSError(5, "Input/output error")
+
+    monkeypatch.setattr(builtins, "input", eof)
+    monkeypatch.setattr(builtins, "print", eio)
+    monkeypatch.setattr(S, "_terminal_outputs", ())
+    S._interrupted, S._interrupt_cause, S._hung_up = False, None, False
+    try:
+        with pytest.raises(TerminalHungUp):
+            S._input_prompt("> ")
+        assert S._interrupt_cause == "terminal hung up" and S._hung_up
+    finally:
+        S._interrupted, S._interrupt_cause, S._hung_up = False, None, False
+    monkeypatch.setattr(builtins, "print", lambda *a, **kw: None)  # Ctrl-D on a live terminal: as before
+    with pytest.raises(S.SessionInterrupted) as e:
+        S._input_prompt("> ")
+    assert e.value.exit_code == 2 and "no terminal input" in str(e.value)
+
+
+@pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed")
+@pytest.mark.timeout(180)
+def test_a_hang_up_at_the_coordinators_prompt_records_the_sessions_end(tmp_path):
+    # the prompt's input() sees end of file, often before the SIGHUP; its newline to the dead
+    # terminal failed with EIO, that OSError escaped, and the session's end was never recorded
+    d = init_teleop_study(tmp_path, timeout=60.0)
+    pid = invoke("enroll", d).output.strip().splitlines()[-1]
+    wrapper = tmp_path / "wrapper.py"
+    wrapper.write_text(WRAPPER.format(root=str(ROOT)))
+    rc_file = tmp_path / "rc"
+    cmd = [*CLI, "session", str(d), "--participant", pid, "--operator", "keyboard"]
+    tmux = f"ilsa-hup-{uuid.uuid4().hex[:8]}"
+    subprocess.run(["tmux", "new-session", "-d", "-s", tmux, "-x", "200", "-y", "30",
+                    f"{sys.executable} {wrapper} {rc_file} '{json.dumps(cmd)}'"], check=True)
+    try:
+        def at_prompt() -> bool:
+            pane = subprocess.run(["tmux", "capture-pane", "-p", "-t", tmux], capture_output=True, text=True).stdout
+            return "Enter = start" in pane
+
+        _wait_for(at_prompt, 60, "the first trial's prompt")
+    finally:
+        subprocess.run(["tmux", "kill-session", "-t", tmux], capture_output=True)  # the terminal hangs up
+    _wait_for(rc_file.exists, 60, "the session's exit")
+    assert rc_file.read_text() == "130"
+    end = _events(d)[-1]
+    assert end["type"] == "session_end" and end["data"] in (
+        {"participant": pid, "status": "interrupted", "cause": "SIGHUP"},
+        {"participant": pid, "status": "interrupted", "cause": "terminal hung up"})
+    assert not list(d.glob("participants/*/trials/**/*.mcap"))  # no trial had started
+    assert invoke("verify", d).exit_code == 0
