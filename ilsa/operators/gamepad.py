@@ -121,8 +121,7 @@ class GamepadOperator:
                                 f"gamepad(s): valid indices 0..{n - 1}")
         self._js = pg.joystick.Joystick(self.config.index)
         self._js.init()
-        self._name = str(self._js.get_name()) if hasattr(self._js, "get_name") else "gamepad"
-        self._instance = self._js.get_instance_id() if hasattr(self._js, "get_instance_id") else None
+        self._name, self._instance = self._identity()
         self._buttons: dict[int, bool] = {}
         self._mode = False
         self._dt = 0.05
@@ -135,12 +134,22 @@ class GamepadOperator:
         self._buttons = {}
         try:
             if not self._js.get_init():  # `close` between trials let the device go (the session
-                self._js.init()          # gives the terminal back before every trial)
+                # gives the terminal back before every trial). Events queued meanwhile are about
+                # the pad as it was (unplugged and plugged in again: a new instance), so they go
+                self._pg.event.get()
+                self._js.init()
+                self._name, self._instance = self._identity()
         except self._pg.error as e:
             raise OperatorError(f"the gamepad ({self._name}, index {self.config.index}) cannot be opened "
                                 f"again: {e}; reconnect it") from None
         self._check_attached()
         self._deadline = time.monotonic() + self._dt
+
+    def _identity(self) -> tuple[str, int | None]:
+        """The open pad's name and SDL instance id (a pad plugged in again gets a new one)."""
+        js = self._js
+        return (str(js.get_name()) if hasattr(js, "get_name") else "gamepad",
+                js.get_instance_id() if hasattr(js, "get_instance_id") else None)
 
     def _check_attached(self) -> None:
         """Take SDL's pending events (the sticks and buttons are read as states, so none is needed;

@@ -46,7 +46,7 @@ def _fake_pygame(n_joysticks: int, axes=(0.0, 0.0, 0.0, 0.0, 0.0), buttons=None)
             return state["buttons"].get(k, 0)
 
         def get_instance_id(self):
-            return 100 + self.i
+            return 100 * state.get("plugged", 1) + self.i
 
         def get_name(self):
             return "Fake Pad"
@@ -146,3 +146,20 @@ def test_a_gamepad_closed_between_trials_is_opened_again_for_the_next(monkeypatc
     with pytest.raises(OperatorError) as e:
         op.act(obs, StepEvents(), None)
     assert str(e.value) == "the gamepad (Fake Pad, index 0) failed: Joystick not initialized; reconnect it"
+
+
+def test_a_gamepad_plugged_in_again_between_trials_is_followed_under_its_new_instance(monkeypatch):
+    # unplugged and plugged in again while closed between trials: SDL gives it a new instance id and
+    # queues the old one's removal, which must neither fail the next trial nor hide a later unplug
+    pg, state = _fake_pygame(1, axes=(0.0, -1.0, 0.0, 0.0, 0.0))
+    monkeypatch.setitem(sys.modules, "pygame", pg)
+    op = GamepadOperator(realtime=False)
+    obs = Observation(0.0, np.zeros(3), np.zeros(3), 0.0, {}, 0)
+    op.close()
+    state["events"] = [types.SimpleNamespace(type=pg.JOYDEVICEREMOVED, instance_id=100)]  # the old one
+    state["plugged"] = 2  # plugged in again: instance 200
+    op.reset(None, None, "teleop", 0.05)
+    np.testing.assert_allclose(op.act(obs, StepEvents(), None).translation, [1.0, 0.0, 0.0])
+    state["events"] = [types.SimpleNamespace(type=pg.JOYDEVICEREMOVED, instance_id=200)]
+    with pytest.raises(OperatorError, match="was disconnected"):
+        op.act(obs, StepEvents(), None)
