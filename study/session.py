@@ -237,13 +237,30 @@ def ask_likert_terminal(items: list[str], ask: LikertSource, tell: Callable[[str
 
 
 def _input_ask(item: str, prompt: str) -> str:
+    return _terminal_input(f"{prompt} [{LIKERT_MIN} = strongly disagree .. {LIKERT_MAX} = strongly agree]: ",
+                           "no terminal input for the questionnaire; resume with --resume")
+
+
+def _terminal_input(text: str, no_input: str) -> str:
+    """A line typed at the coordinator's or participant's prompt. End of input is Ctrl-D (a
+    SessionInterrupted saying `no_input`, exit 2) or, when the newline after it cannot be written
+    (EIO), the terminal hanging up (`TerminalHungUp`, its SIGHUP perhaps still on its way). An
+    interrupt latched before the prompt stops the session here, not after the answer."""
+    _check_interrupt()
     try:
-        return input(f"{prompt} [{LIKERT_MIN} = strongly disagree .. {LIKERT_MAX} = strongly agree]: ")
-    except EOFError:  # Ctrl-D: the message goes on a line of its own, not after the prompt
-        print()
-        raise SessionInterrupted("no terminal input for the questionnaire; resume with --resume", exit_code=2) from None
+        return input(text)
+    except EOFError:
+        try:
+            print()  # the message goes on a line of its own, not after the prompt
+        except OSError:  # EIO: the terminal hung up, not Ctrl-D
+            _lost_terminal("terminal hung up")
+            raise TerminalHungUp("the terminal hung up at a prompt") from None
+        raise SessionInterrupted(no_input, exit_code=2) from None
     except KeyboardInterrupt:  # Ctrl-C: the same
-        print()
+        try:
+            print()
+        except OSError:
+            pass
         raise
 
 
@@ -379,8 +396,8 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
     # session was started to ignore (`nohup`: SIGHUP) stays ignored. All are latched
     # (`_interrupted`), so an interrupt that some library code catches and drops still stops the
     # session at the next control step or between trials
-    global _interrupted, _interrupt_cause, _terminal_outputs, _hung_up, _raised
-    _interrupted, _interrupt_cause, _hung_up, _raised = False, None, False, False
+    global _interrupted, _interrupt_cause, _terminal_outputs, _hung_up, _raised, _latched
+    _interrupted, _interrupt_cause, _hung_up, _raised, _latched = False, None, False, False, None
     _terminal_outputs = tty_outputs()
     main = threading.current_thread() is threading.main_thread()
     old_handlers = {sig: signal.signal(sig, _raise_interrupt) for sig in interrupt_signals()} if main else {}
@@ -407,9 +424,10 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
                         _stop_if_withdrawn(study, state)
                     _questionnaire(study, state, bi, operator, opts, con)
         _check_interrupt()
-        state["status"], state["completed_utc"] = "completed", utc_now()
-        save_state(paths, state)
-        audit.append(EventType.SESSION_END, {"participant": pid, "status": "completed"})
+        with _interrupts_deferred():  # the state and the audit trail agree, whatever signal comes
+            state["status"], state["completed_utc"] = "completed", utc_now()
+            save_state(paths, state)
+            audit.append(EventType.SESSION_END, {"participant": pid, "status": "completed"})
         con.print(f"[bold green]session of {pid} complete[/]")
         return state
     except KeyboardInterrupt as e:
@@ -537,8 +555,18 @@ _raised = False
 """True once the handler raised KeyboardInterrupt: a later signal is only latched. The latch makes
 the next control step or trial boundary raise again should some library code drop the first."""
 
+_latched: int | None = None
+"""The first SIGINT or SIGTERM latched without being raised (it came in a deferred block)."""
+
 _terminal_outputs: tuple[int, ...] = ()
 """Which of standard output and error were a terminal when the session started (`tty_outputs`)."""
+
+
+def stop_latched() -> bool:
+    """Whether a Ctrl-C or SIGTERM came as the last session run in this process finished and was
+    only latched (it came in a deferred block, and the session completed): a caller running
+    sessions one after another (`simulate`) starts no next one."""
+    return _latched is not None and not _raised
 
 
 def _interrupted_end(pid: str) -> dict:
@@ -551,8 +579,11 @@ def _interrupted_end(pid: str) -> dict:
 
 
 def _check_interrupt() -> None:
-    """Raise KeyboardInterrupt if an interrupt arrived since the session started."""
+    """Raise KeyboardInterrupt if an interrupt arrived since the session started (a later signal is
+    then only latched, as after the handler's own raise)."""
+    global _raised
     if _interrupted:
+        _raised = True
         raise KeyboardInterrupt
 
 
@@ -565,9 +596,11 @@ def _raise_interrupt(signum: int, frame: Any) -> None:
         if _hung_up:  # the terminal already went (its input failed, or this hang-up relayed again by the
             return    # shell and by `simulate`): one stop
         _lost_terminal("SIGHUP")
-    global _raised
+    global _raised, _latched
     if _deferred or _raised:  # latched: `_check_interrupt` raises it where the data are safe, or
-        return                # the stop already under way, whose clean-up a second one must not cut
+        if _latched is None and not is_hangup(signum):  # the stop already under way, whose
+            _latched = signum                           # clean-up a second one must not cut
+        return
     _raised = True
     raise KeyboardInterrupt
 
@@ -642,18 +675,7 @@ def _stop_if_withdrawn(study: Any, state: dict) -> None:
 
 
 def _input_prompt(text: str) -> str:
-    try:
-        return input(text)
-    except EOFError:
-        try:
-            print()
-        except OSError:  # EIO: the terminal hung up (its SIGHUP may be on its way), not Ctrl-D
-            _lost_terminal("terminal hung up")
-            raise TerminalHungUp("the coordinator's terminal hung up") from None
-        raise SessionInterrupted("no terminal input; resume with --resume", exit_code=2) from None
-    except KeyboardInterrupt:  # Ctrl-C: the "interrupted" line starts on a line of its own, not after the prompt
-        print()
-        raise
+    return _terminal_input(text, "no terminal input; resume with --resume")
 
 
 def update_due(protocol: Any, block: dict, k: int) -> bool:
@@ -714,12 +736,13 @@ def _adopt_finished_trial(study: Any, state: dict, block: dict, k: int, con: _Co
             and e["data"].get("trial") == k]
     if not ends or ends[-1].get("sha256") != sha256_file(path):
         return False
-    block["completed"].append(k)
-    study.audit.append(EventType.TRIAL_RECOVERED, {
-        "participant": pid, "block": block["key"], "trial": k, "sha256": ends[-1]["sha256"],
-        "path": study.paths.rel(path), "note": "finished and audited before the session stopped; "
-                                             "its state save was lost"})
-    save_state(study.paths, state)
+    with _interrupts_deferred():  # audited and counted together
+        block["completed"].append(k)
+        study.audit.append(EventType.TRIAL_RECOVERED, {
+            "participant": pid, "block": block["key"], "trial": k, "sha256": ends[-1]["sha256"],
+            "path": study.paths.rel(path), "note": "finished and audited before the session stopped; "
+                                                 "its state save was lost"})
+        save_state(study.paths, state)
     con.print(f"{pid} {block['key']} trial {k}: finished before the session stopped; kept, not run again")
     return True
 
@@ -731,6 +754,17 @@ def _keep_aborted(study: Any, state: dict, block: dict, k: int, con: _Console | 
     path = _trial_path(paths, state["participant"], block, k)
     if not path.exists():
         return
+    with _interrupts_deferred():  # renamed, hashed, audited and counted together
+        dst, steps = _keep_aborted_file(study, state, block, k, path)
+    if con is not None:
+        con.print(f"{state['participant']} {block['key']} trial {k}: the interrupted attempt is kept as "
+                  f"{dst.name} ({steps} steps); the trial runs again")
+    _check_interrupt()
+
+
+def _keep_aborted_file(study: Any, state: dict, block: dict, k: int, path: Path) -> tuple[Path, int]:
+    """`_keep_aborted`'s work on the log at `path`: its new path and the steps it kept."""
+    paths = study.paths
     n = int(block["aborted_attempts"].get(str(k), 0)) + 1
     dst = path.with_name(f"trial{k}.aborted{n}.mcap")
     os.replace(path, dst)
@@ -747,9 +781,7 @@ def _keep_aborted(study: Any, state: dict, block: dict, k: int, con: _Console | 
                                                  "trial": k, "path": entry["path"], "steps_kept": steps})
     block["aborted_attempts"][str(k)] = n
     save_state(paths, state)
-    if con is not None:
-        con.print(f"{state['participant']} {block['key']} trial {k}: the interrupted attempt is kept as "
-                  f"{dst.name} ({steps} steps); the trial runs again")
+    return dst, steps
 
 
 def _policy_for(study: Any, block: dict) -> tuple[Any, str | None]:
@@ -891,24 +923,29 @@ def _run_one_trial(study: Any, state: dict, bi: int, k: int, operator: Any, robo
     end_line = getattr(operator, "end_status_line", None)
     if end_line is not None:  # the keyboard's live status line ends before the trial's summary
         end_line()
+    # a trial that ran to its end is finished, hashed, audited and counted whatever signal comes
+    # meanwhile (one is latched, and raised once the trial is safe)
     if result.summary.aborted:  # the operator quit: keep the log as an aborted attempt, stop
+        with _interrupts_deferred():
+            logger.finish(result.summary)
+            if recorder is not None:
+                recorder.flush(result.summary)
+            _keep_aborted(study, state, block, k)
+        raise SessionInterrupted(f"the operator quit during {block['key']} trial {k}; continue with --resume")
+    with _interrupts_deferred():
         logger.finish(result.summary)
+        entry = add_file(paths, path, "trial", audit)
         if recorder is not None:
             recorder.flush(result.summary)
-        _keep_aborted(study, state, block, k)
-        raise SessionInterrupted(f"the operator quit during {block['key']} trial {k}; continue with --resume")
-    logger.finish(result.summary)
-    entry = add_file(paths, path, "trial", audit)
-    if recorder is not None:
-        recorder.flush(result.summary)
-        add_file(paths, rrd_for(path), "trial_rrd", audit)
-    s = result.summary
-    audit.append(EventType.TRIAL_END, {"participant": pid, "block": block["key"], "trial": k,
-                                       "sha256": entry["sha256"], "summary": s.to_dict()})
-    block["completed"].append(k)
-    save_state(paths, state)
+            add_file(paths, rrd_for(path), "trial_rrd", audit)
+        s = result.summary
+        audit.append(EventType.TRIAL_END, {"participant": pid, "block": block["key"], "trial": k,
+                                           "sha256": entry["sha256"], "summary": s.to_dict()})
+        block["completed"].append(k)
+        save_state(paths, state)
     con.print(f"  done: {s.completion_time_s:.1f} s, success={s.success}, overrides={s.overrides}, "
               f"pauses={s.pauses}, contacts={s.contacts}")
+    _check_interrupt()
 
 
 def _arm_points_for(robot: Any) -> Any:
@@ -968,17 +1005,19 @@ def _update_model(study: Any, state: dict, bi: int, k: int, kinematic: dict, con
                                           train_config=protocol_train_config(protocol))
     out = paths.update_checkpoint(pid, model_dir_name(block), block["task"], k)
     out.parent.mkdir(parents=True, exist_ok=True)
-    save_checkpoint(out, model, ck.config, ck.normalizer, {**ck.meta, "update": _jsonable(stats), "after_trial": k,
-                                                           "block": block["key"]})
-    entry = add_file(paths, out, "checkpoint", audit)
-    audit.append(EventType.MODEL_UPDATE, {"participant": pid, "block": block["key"], "after_trial": k,
-                                          "variant": variant.name, "from_sha256": sha256_file(prev),
-                                          "sha256": entry["sha256"], "path": entry["path"],
-                                          "stats": _jsonable(stats)})
-    block["updates_done"] = k
-    block["checkpoint"], block["checkpoint_sha256"] = entry["path"], entry["sha256"]
-    save_state(paths, state)
+    with _interrupts_deferred():  # the checkpoint, its manifest entry, the audit event and the state agree
+        save_checkpoint(out, model, ck.config, ck.normalizer, {**ck.meta, "update": _jsonable(stats),
+                                                               "after_trial": k, "block": block["key"]})
+        entry = add_file(paths, out, "checkpoint", audit)
+        audit.append(EventType.MODEL_UPDATE, {"participant": pid, "block": block["key"], "after_trial": k,
+                                              "variant": variant.name, "from_sha256": sha256_file(prev),
+                                              "sha256": entry["sha256"], "path": entry["path"],
+                                              "stats": _jsonable(stats)})
+        block["updates_done"] = k
+        block["checkpoint"], block["checkpoint_sha256"] = entry["path"], entry["sha256"]
+        save_state(paths, state)
     con.print(f"  model updated after trial {k} ({stats.get('wall_s', 0.0):.1f} s)")
+    _check_interrupt()
 
 
 def _questionnaire(study: Any, state: dict, bi: int, operator: Any, opts: SessionOptions, con: _Console) -> None:
@@ -1038,17 +1077,20 @@ def _questionnaire(study: Any, state: dict, bi: int, operator: Any, opts: Sessio
                                       on_answer=lambda item, value: record(item, value, utc_now()))
             answers = {i: (kept[i][0] if i in kept else new[i]) for i in items}
     except BaseException:
-        ql.close_unfinished()  # the answers given so far stay in the file (no footer: cut, not finished)
+        with _interrupts_deferred():
+            ql.close_unfinished()  # the answers given so far stay in the file (no footer: cut, not finished)
         raise
-    ql.finish()
-    entry = add_file(paths, qpath, "questionnaire", audit)
-    data: dict[str, Any] = {"participant": pid, "block": block["key"], "answers": answers,
-                            "simulated": simulated, "sha256": entry["sha256"]}
-    if kept:
-        data["kept_from"] = {"path": aborted_rel, "items": [i for i in items if i in kept]}
-    audit.append(EventType.QUESTIONNAIRE, data)
-    block["questionnaire_done"] = True
-    save_state(paths, state)
+    with _interrupts_deferred():  # the answers' file, its manifest entry, the audit event and the state agree
+        ql.finish()
+        entry = add_file(paths, qpath, "questionnaire", audit)
+        data: dict[str, Any] = {"participant": pid, "block": block["key"], "answers": answers,
+                                "simulated": simulated, "sha256": entry["sha256"]}
+        if kept:
+            data["kept_from"] = {"path": aborted_rel, "items": [i for i in items if i in kept]}
+        audit.append(EventType.QUESTIONNAIRE, data)
+        block["questionnaire_done"] = True
+        save_state(paths, state)
+    _check_interrupt()
 
 
 def questionnaire_path(paths: StudyPaths, pid: str, block: dict) -> Path:

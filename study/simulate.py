@@ -31,14 +31,16 @@ SIM_STAFF = "SIM"
 SEED_DOMAIN_IDS = 37
 
 
-def _run_one(root: str, pid: str, resume: bool, rerun: bool | None) -> str:
+def _run_one(root: str, pid: str, resume: bool, rerun: bool | None) -> bool:
+    """Run one simulated session to its end; True if a stop signal came as it finished (it was
+    kept and completed: no other session should start)."""
     import torch
 
-    from study.session import SessionOptions, run_session
+    from study.session import SessionOptions, run_session, stop_latched
 
     torch.set_num_threads(1)
     run_session(root, pid, SessionOptions(operator="sim", resume=resume, rerun=rerun, quiet=True))
-    return pid
+    return stop_latched()
 
 
 def simulate_study(root: str | Path, participants: int, jobs: int = 1, rerun: bool | None = None) -> list[str]:
@@ -105,9 +107,12 @@ def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, 
     if jobs == 1 or len(todo) <= 1:
         for i, (pid, resume) in enumerate(todo):
             try:
-                _run_one(str(root), pid, resume, rerun)
+                stop = _run_one(str(root), pid, resume, rerun)
             except (SessionInterrupted, KeyboardInterrupt):
                 stopped += [p for p, _ in todo[i:]]  # this one and every one not started
+                break
+            if stop:  # a signal came as this one completed: none of the rest starts
+                stopped += [p for p, _ in todo[i + 1:]]
                 break
     else:
         ctx = mp.get_context("spawn")
@@ -127,10 +132,12 @@ def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, 
                 futures[pid] = ex.submit(_run_one, str(root), pid, resume, rerun)
             for pid, f in futures.items():
                 try:
-                    f.result()
+                    stop = f.result()
                 except (SessionInterrupted, BrokenProcessPool):
                     stopped.append(pid)
                     raise KeyboardInterrupt from None  # the others stop too
+                if stop:  # a signal came as it completed: the others stop
+                    raise KeyboardInterrupt
         except KeyboardInterrupt:  # Ctrl-C (the workers got it too): running sessions end, queued ones never start
             if ex is not None:
                 ex.shutdown(wait=True, cancel_futures=True)

@@ -157,14 +157,14 @@ def test_under_nohup_a_hangup_does_not_stop_the_session(tmp_path):
 def test_the_first_signal_is_the_one_recorded():
     from study import session as S
 
-    S._interrupted, S._interrupt_cause, S._raised = False, None, False
+    S._interrupted, S._interrupt_cause, S._raised, S._latched = False, None, False, None
     try:
         with pytest.raises(KeyboardInterrupt):
             S._raise_interrupt(signal.SIGTERM, None)
         S._raise_interrupt(signal.SIGINT, None)  # latched, not raised again
         assert S._interrupted_end("P") == {"participant": "P", "status": "interrupted", "cause": "SIGTERM"}
     finally:
-        S._interrupted, S._interrupt_cause, S._raised = False, None, False
+        S._interrupted, S._interrupt_cause, S._raised, S._latched = False, None, False, None
     assert S._interrupted_end("P") == {"participant": "P", "status": "interrupted"}  # a stop without a signal
     assert signal.SIGHUP in S.interrupt_signals()
     old = signal.signal(signal.SIGHUP, signal.SIG_IGN)
@@ -312,19 +312,22 @@ def test_a_signal_as_the_trial_log_is_created_leaves_a_closed_aborted_log_not_a_
 def test_a_second_signal_is_latched_not_raised_and_a_deferred_one_waits_for_the_check():
     from study import session as S
 
-    S._interrupted, S._interrupt_cause, S._raised = False, None, False
+    S._interrupted, S._interrupt_cause, S._raised, S._latched = False, None, False, None
     try:
         with S._interrupts_deferred():
             S._raise_interrupt(signal.SIGTERM, None)  # latched only
         assert S._interrupted and S._interrupt_cause == "SIGTERM"
         with pytest.raises(KeyboardInterrupt):
-            S._check_interrupt()
-        with pytest.raises(KeyboardInterrupt):
-            S._raise_interrupt(signal.SIGINT, None)  # the first raise
-        S._raise_interrupt(signal.SIGINT, None)  # a second: the stop's clean-up is not cut short
+            S._check_interrupt()  # the stop is raised here
+        S._raise_interrupt(signal.SIGINT, None)  # a second signal: the stop's clean-up is not cut short
         assert S._interrupt_cause == "SIGTERM"
+        S._interrupted, S._interrupt_cause, S._raised, S._latched = False, None, False, None
+        with pytest.raises(KeyboardInterrupt):
+            S._raise_interrupt(signal.SIGINT, None)  # the first, outside a deferred block: raised
+        S._raise_interrupt(signal.SIGTERM, None)  # the next: latched only
+        assert S._interrupt_cause == "SIGINT"
     finally:
-        S._interrupted, S._interrupt_cause, S._raised = False, None, False
+        S._interrupted, S._interrupt_cause, S._raised, S._latched = False, None, False, None
 
 
 def test_end_of_input_at_the_prompt_of_a_hung_up_terminal_is_a_hang_up_not_no_input(monkeypatch):
@@ -387,3 +390,53 @@ def test_a_hang_up_at_the_coordinators_prompt_records_the_sessions_end(tmp_path)
         {"participant": pid, "status": "interrupted", "cause": "terminal hung up"})
     assert not list(d.glob("participants/*/trials/**/*.mcap"))  # no trial had started
     assert invoke("verify", d).exit_code == 0
+
+
+def test_a_signal_as_a_finished_trial_is_written_keeps_the_trial_then_stops(tmp_path, monkeypatch, capsys):
+    # a SIGTERM while the finished trial's log is written, hashed and audited cut that work: the
+    # trial's steps and summary were lost and it ran again. Now it is latched until the trial is safe
+    from study import session as S
+    from tests.study.test_bad_input_review20 import run_main
+
+    d = init_teleop_study(tmp_path, timeout=20.0)
+    pid = invoke("enroll", d).output.strip().splitlines()[-1]
+    real_finish = S.TrialLogger.finish
+
+    def finish(self, summary):
+        S._raise_interrupt(signal.SIGTERM, None)  # as the signal handler runs mid-finish
+        return real_finish(self, summary)
+
+    monkeypatch.setattr(S.TrialLogger, "finish", finish)
+    code, err = run_main(monkeypatch, capsys, "session", d, "--participant", pid, "--operator", "sim")
+    assert code == 130 and "Traceback" not in err, err
+    trial1 = d / "participants" / pid / "trials" / "teleop" / "cereal" / "trial1.mcap"
+    log = read_trial(trial1)
+    assert log.summary is not None and not log.aborted and len(log.steps) > 0
+    st = json.loads((d / "participants" / pid / "state.json").read_text())
+    assert st["blocks"][0]["completed"] == [1]  # counted: --resume goes on with trial 2
+    types_ = [e["type"] for e in _events(d)]
+    assert types_[-2:] == ["trial_end", "session_end"] and _events(d)[-1]["data"]["cause"] == "SIGTERM"
+
+
+def test_a_signal_as_a_simulated_session_completes_starts_no_next_one(tmp_path, monkeypatch):
+    # `simulate --jobs 1` runs the sessions one after another in this process: a Ctrl-C that came
+    # as one completed was latched there, and the next session cleared the latch and ran on
+    from study import session as S
+    from study import simulate as sim
+
+    d = init_teleop_study(tmp_path, timeout=20.0)
+    real_close = S._close_session
+    calls = []
+
+    def close(robots, operator):
+        if not calls:
+            S._raise_interrupt(signal.SIGINT, None)  # deferred there: latched
+        calls.append(1)
+        return real_close(robots, operator)
+
+    monkeypatch.setattr(S, "_close_session", close)
+    with pytest.raises(S.SessionInterrupted) as e:
+        sim.simulate_study(d, 2, jobs=1)
+    assert str(e.value).startswith("1 of 2 sessions did not finish") and len(calls) == 1
+    ends = [ev["data"] for ev in _events(d) if ev["type"] == "session_end"]
+    assert [x["status"] for x in ends] == ["completed"]  # the first completed; the second never started
