@@ -428,7 +428,7 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
             state["status"], state["completed_utc"] = "completed", utc_now()
             save_state(paths, state)
             audit.append(EventType.SESSION_END, {"participant": pid, "status": "completed"})
-        con.print(f"[bold green]session of {pid} complete[/]")
+            con.print(f"[bold green]session of {pid} complete[/]")
         return state
     except KeyboardInterrupt as e:
         with _interrupts_deferred():  # the session's end is recorded whatever signal comes next
@@ -556,7 +556,8 @@ _raised = False
 the next control step or trial boundary raise again should some library code drop the first."""
 
 _latched: int | None = None
-"""The first SIGINT or SIGTERM latched without being raised (it came in a deferred block)."""
+"""The first SIGINT or SIGTERM latched without being raised (it came in a deferred block); kept
+for diagnosis (`stop_latched` asks `_interrupted` and `_raised`, which a hang-up sets too)."""
 
 _terminal_outputs: tuple[int, ...] = ()
 """Which of standard output and error were a terminal when the session started (`tty_outputs`)."""
@@ -566,7 +567,7 @@ def stop_latched() -> bool:
     """Whether a Ctrl-C or SIGTERM came as the last session run in this process finished and was
     only latched (it came in a deferred block, and the session completed): a caller running
     sessions one after another (`simulate`) starts no next one."""
-    return _latched is not None and not _raised
+    return _interrupted and not _raised
 
 
 def _interrupted_end(pid: str) -> dict:
@@ -744,6 +745,7 @@ def _adopt_finished_trial(study: Any, state: dict, block: dict, k: int, con: _Co
                                                  "its state save was lost"})
         save_state(study.paths, state)
     con.print(f"{pid} {block['key']} trial {k}: finished before the session stopped; kept, not run again")
+    _check_interrupt()
     return True
 
 

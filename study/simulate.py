@@ -13,7 +13,7 @@ import os
 import signal
 import sys
 import threading
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
@@ -31,16 +31,30 @@ SIM_STAFF = "SIM"
 SEED_DOMAIN_IDS = 37
 
 
+_stopped_here = False
+"""Set in a process once a session run there was stopped (or a stop came as it completed): the
+process starts no further session. A pool's worker may hold a session handed to it in advance,
+which `cancel_futures` cannot cancel; it is refused instead of run to its end."""
+
+
 def _run_one(root: str, pid: str, resume: bool, rerun: bool | None) -> bool:
     """Run one simulated session to its end; True if a stop signal came as it finished (it was
     kept and completed: no other session should start)."""
+    global _stopped_here
     import torch
 
     from study.session import SessionOptions, run_session, stop_latched
 
+    if _stopped_here:
+        raise SessionInterrupted(f"session of {pid} not started: a stop came before it")
     torch.set_num_threads(1)
-    run_session(root, pid, SessionOptions(operator="sim", resume=resume, rerun=rerun, quiet=True))
-    return stop_latched()
+    try:
+        run_session(root, pid, SessionOptions(operator="sim", resume=resume, rerun=rerun, quiet=True))
+    except BaseException:
+        _stopped_here = True
+        raise
+    _stopped_here = stop_latched()
+    return _stopped_here
 
 
 def simulate_study(root: str | Path, participants: int, jobs: int = 1, rerun: bool | None = None) -> list[str]:
@@ -103,6 +117,8 @@ def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, 
     if jobs > 1 and len(todo) > jobs:
         cost = session_costs(root, [pid for pid, _ in todo])
         todo = sorted(todo, key=lambda item: -cost[item[0]])  # stable: ties keep the enrolment order
+    global _stopped_here
+    _stopped_here = False  # sessions run in this process (jobs 1); each pool worker starts afresh
     stopped: list[str] = []
     if jobs == 1 or len(todo) <= 1:
         for i, (pid, resume) in enumerate(todo):
@@ -130,7 +146,9 @@ def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, 
             ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
             for pid, resume in todo:
                 futures[pid] = ex.submit(_run_one, str(root), pid, resume, rerun)
-            for pid, f in futures.items():
+            by_future = {f: pid for pid, f in futures.items()}
+            for f in as_completed(by_future):  # a stop in any session is seen as it ends
+                pid = by_future[f]
                 try:
                     stop = f.result()
                 except (SessionInterrupted, BrokenProcessPool):

@@ -91,3 +91,20 @@ def trial_metadata(**over) -> dict:
 @pytest.fixture
 def records() -> list[StepRecord]:
     return synth_records()
+
+
+@pytest.fixture(autouse=True)
+def _fresh_session_signal_state():
+    """The session's interrupt latch is module state (a signal handler must not take locks): a test
+    that ran or interrupted a session in this process must not leave it set for the next, whose
+    prompt would then stop at once."""
+    from study import session as S
+    from study import simulate as sim
+
+    def reset():
+        S._interrupted, S._interrupt_cause, S._raised, S._latched, S._hung_up = False, None, False, None, False
+        S._deferred, sim._stopped_here = 0, False
+
+    reset()
+    yield
+    reset()

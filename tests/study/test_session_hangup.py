@@ -418,19 +418,21 @@ def test_a_signal_as_a_finished_trial_is_written_keeps_the_trial_then_stops(tmp_
     assert types_[-2:] == ["trial_end", "session_end"] and _events(d)[-1]["data"]["cause"] == "SIGTERM"
 
 
-def test_a_signal_as_a_simulated_session_completes_starts_no_next_one(tmp_path, monkeypatch):
-    # `simulate --jobs 1` runs the sessions one after another in this process: a Ctrl-C that came
-    # as one completed was latched there, and the next session cleared the latch and ran on
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGHUP], ids=["SIGINT", "SIGHUP"])
+def test_a_signal_as_a_simulated_session_completes_starts_no_next_one(tmp_path, monkeypatch, sig):
+    # `simulate --jobs 1` runs the sessions one after another in this process: a Ctrl-C or hang-up
+    # that came as one completed was latched there, and the next session cleared the latch and ran on
     from study import session as S
     from study import simulate as sim
 
     d = init_teleop_study(tmp_path, timeout=20.0)
     real_close = S._close_session
     calls = []
+    monkeypatch.setattr(S, "detach_from_terminal", lambda fds: None)  # pytest's own terminal stays
 
     def close(robots, operator):
         if not calls:
-            S._raise_interrupt(signal.SIGINT, None)  # deferred there: latched
+            S._raise_interrupt(sig, None)  # deferred there: latched
         calls.append(1)
         return real_close(robots, operator)
 
@@ -440,3 +442,13 @@ def test_a_signal_as_a_simulated_session_completes_starts_no_next_one(tmp_path, 
     assert str(e.value).startswith("1 of 2 sessions did not finish") and len(calls) == 1
     ends = [ev["data"] for ev in _events(d) if ev["type"] == "session_end"]
     assert [x["status"] for x in ends] == ["completed"]  # the first completed; the second never started
+
+
+def test_a_pool_worker_that_saw_a_stop_refuses_the_session_handed_to_it_in_advance(tmp_path, monkeypatch):
+    # ProcessPoolExecutor hands each worker a session in advance, which cancel_futures cannot
+    # cancel: after a stop it was run to its end while the shut-down waited for it
+    from study import simulate as sim
+
+    monkeypatch.setattr(sim, "_stopped_here", True)
+    with pytest.raises(sim.SessionInterrupted, match="session of PXXXXXX not started: a stop came before it"):
+        sim._run_one(str(tmp_path), "PXXXXXX", False, None)
