@@ -114,52 +114,57 @@ def test_buttons_toggle_on_the_press_not_while_held(monkeypatch):
     np.testing.assert_allclose(c.rotation, [0.0, 1.0, 0.0])  # left stick up -> pitch in rotation mode
 
 
+OBS = Observation(0.0, np.zeros(3), np.zeros(3), 0.0, {}, 0)
+
+
+def _pad(monkeypatch, n: int = 1, index: int = 0):
+    """A GamepadOperator on a stand-in pygame with `n` pads, the left stick pushed fully up."""
+    pg, state = _fake_pygame(n, axes=(0.0, -1.0, 0.0, 0.0, 0.0))
+    monkeypatch.setitem(sys.modules, "pygame", pg)
+    return GamepadOperator(GamepadConfig(index=index), realtime=False), pg, state
+
+
+def _removed(pg, instance: int):
+    return types.SimpleNamespace(type=pg.JOYDEVICEREMOVED, instance_id=instance)
+
+
 def test_a_gamepad_unplugged_mid_trial_stops_it_with_its_name_not_a_silent_stick(monkeypatch):
     # SDL reads a removed gamepad's sticks as 0: the trial ran on without input until its time-out
-    pg, state = _fake_pygame(2, axes=(0.0, -1.0, 0.0, 0.0, 0.0))
-    monkeypatch.setitem(sys.modules, "pygame", pg)
-    op = GamepadOperator(GamepadConfig(index=1), realtime=False)
+    op, pg, state = _pad(monkeypatch, n=2, index=1)
     op.reset(None, None, "teleop", 0.05)
-    obs = Observation(0.0, np.zeros(3), np.zeros(3), 0.0, {}, 0)
     motion = types.SimpleNamespace(type=0x600)  # an axis event: only taken off the queue
-    state["events"] = [motion, types.SimpleNamespace(type=pg.JOYDEVICEREMOVED, instance_id=100)]  # the other pad
-    np.testing.assert_allclose(op.act(obs, StepEvents(), None).translation, [1.0, 0.0, 0.0])
+    state["events"] = [motion, _removed(pg, 100)]  # the other pad
+    np.testing.assert_allclose(op.act(OBS, StepEvents(), None).translation, [1.0, 0.0, 0.0])
     assert state["events"] == []  # the queue is drained every step, so it never fills and drops a removal
-    state["events"] = [types.SimpleNamespace(type=pg.JOYDEVICEREMOVED, instance_id=101)]
+    state["events"] = [_removed(pg, 101)]
     with pytest.raises(OperatorError) as e:
-        op.act(obs, StepEvents(), None)
+        op.act(OBS, StepEvents(), None)
     assert str(e.value) == "the gamepad (Fake Pad, index 1) was disconnected; reconnect it"
 
 
 def test_a_gamepad_closed_between_trials_is_opened_again_for_the_next(monkeypatch):
     # the session closes the operator before every trial (to give the terminal back); pygame 2's
     # Joystick.quit() lets the device go, so trial 2 raised pygame.error "Joystick not initialized"
-    pg, state = _fake_pygame(1, axes=(0.0, -1.0, 0.0, 0.0, 0.0))
-    monkeypatch.setitem(sys.modules, "pygame", pg)
-    op = GamepadOperator(realtime=False)
-    obs = Observation(0.0, np.zeros(3), np.zeros(3), 0.0, {}, 0)
+    op, pg, state = _pad(monkeypatch)
     for _ in range(2):
         op.close()
         op.reset(None, None, "teleop", 0.05)
-        np.testing.assert_allclose(op.act(obs, StepEvents(), None).translation, [1.0, 0.0, 0.0])
+        np.testing.assert_allclose(op.act(OBS, StepEvents(), None).translation, [1.0, 0.0, 0.0])
     op._js.quit()  # SDL lets the device go mid-trial
     with pytest.raises(OperatorError) as e:
-        op.act(obs, StepEvents(), None)
+        op.act(OBS, StepEvents(), None)
     assert str(e.value) == "the gamepad (Fake Pad, index 0) failed: Joystick not initialized; reconnect it"
 
 
 def test_a_gamepad_plugged_in_again_between_trials_is_followed_under_its_new_instance(monkeypatch):
     # unplugged and plugged in again while closed between trials: SDL gives it a new instance id and
     # queues the old one's removal, which must neither fail the next trial nor hide a later unplug
-    pg, state = _fake_pygame(1, axes=(0.0, -1.0, 0.0, 0.0, 0.0))
-    monkeypatch.setitem(sys.modules, "pygame", pg)
-    op = GamepadOperator(realtime=False)
-    obs = Observation(0.0, np.zeros(3), np.zeros(3), 0.0, {}, 0)
+    op, pg, state = _pad(monkeypatch)
     op.close()
-    state["events"] = [types.SimpleNamespace(type=pg.JOYDEVICEREMOVED, instance_id=100)]  # the old one
+    state["events"] = [_removed(pg, 100)]  # the old one
     state["plugged"] = 2  # plugged in again: instance 200
     op.reset(None, None, "teleop", 0.05)
-    np.testing.assert_allclose(op.act(obs, StepEvents(), None).translation, [1.0, 0.0, 0.0])
-    state["events"] = [types.SimpleNamespace(type=pg.JOYDEVICEREMOVED, instance_id=200)]
+    np.testing.assert_allclose(op.act(OBS, StepEvents(), None).translation, [1.0, 0.0, 0.0])
+    state["events"] = [_removed(pg, 200)]
     with pytest.raises(OperatorError, match="was disconnected"):
-        op.act(obs, StepEvents(), None)
+        op.act(OBS, StepEvents(), None)

@@ -48,6 +48,37 @@ def _wait_for(cond, timeout: float, what: str) -> None:
         time.sleep(0.1)
 
 
+def _keyboard_session_in_tmux(tmp: Path, d: Path, pid: str) -> tuple[str, Path]:
+    """`ilsa-study session D --participant PID --operator keyboard` as the job of a tmux terminal's
+    shell (`WRAPPER`): the tmux session's name, and the file its exit code is written to."""
+    wrapper = tmp / "wrapper.py"
+    wrapper.write_text(WRAPPER.format(root=str(ROOT)))
+    rc_file = tmp / "rc"
+    cmd = [*CLI, "session", str(d), "--participant", pid, "--operator", "keyboard"]
+    tmux = f"ilsa-hup-{uuid.uuid4().hex[:8]}"
+    subprocess.run(["tmux", "new-session", "-d", "-s", tmux, "-x", "200", "-y", "30",
+                    f"{sys.executable} {wrapper} {rc_file} '{json.dumps(cmd)}'"], check=True)
+    return tmux, rc_file
+
+
+def _hung_up_exit(d: Path, pid: str, rc_file: Path) -> dict:
+    """After the tmux terminal was killed: the session exited 130, as for Ctrl-C (its last message
+    went to a terminal that was gone and did not fail the exit), and its last audit event records
+    its end. The input fails (EIO or end of file) at the hang-up, often before the SIGHUP arrives:
+    either stops it. Returns that event."""
+    _wait_for(rc_file.exists, 60, "the session's exit")
+    assert rc_file.read_text() == "130"
+    end = _events(d)[-1]
+    assert end["type"] == "session_end" and end["data"] in (
+        {"participant": pid, "status": "interrupted", "cause": "SIGHUP"},
+        {"participant": pid, "status": "interrupted", "cause": "terminal hung up"})
+    return end
+
+
+def _pane(tmux: str) -> str:
+    return subprocess.run(["tmux", "capture-pane", "-p", "-t", tmux], capture_output=True, text=True).stdout
+
+
 def _events(d: Path) -> list[dict]:
     return [json.loads(line) for line in (d / "audit.jsonl").read_text().splitlines()]
 
@@ -69,33 +100,16 @@ def _rrd_texts(rrd: Path) -> list[str]:
 def test_a_keyboard_session_whose_terminal_hangs_up_closes_its_trial_and_records_its_end(tmp_path):
     d = init_teleop_study(tmp_path, timeout=60.0, rerun=True)
     pid = invoke("enroll", d).output.strip().splitlines()[-1]
-    wrapper = tmp_path / "wrapper.py"
-    wrapper.write_text(WRAPPER.format(root=str(ROOT)))
-    rc_file = tmp_path / "rc"
-    cmd = [*CLI, "session", str(d), "--participant", pid, "--operator", "keyboard"]
-    tmux = f"ilsa-hup-{uuid.uuid4().hex[:8]}"
-    subprocess.run(["tmux", "new-session", "-d", "-s", tmux, "-x", "200", "-y", "30",
-                    f"{sys.executable} {wrapper} {rc_file} '{json.dumps(cmd)}'"], check=True)
+    tmux, rc_file = _keyboard_session_in_tmux(tmp_path, d, pid)
     trial1 = d / "participants" / pid / "trials" / "teleop" / "cereal" / "trial1.mcap"
     try:
-        def at_prompt() -> bool:
-            pane = subprocess.run(["tmux", "capture-pane", "-p", "-t", tmux], capture_output=True, text=True).stdout
-            return "Enter = start" in pane
-
-        _wait_for(at_prompt, 60, "the first trial's prompt")
+        _wait_for(lambda: "Enter = start" in _pane(tmux), 60, "the first trial's prompt")
         subprocess.run(["tmux", "send-keys", "-t", tmux, "Enter"], check=True)
         _wait_for(lambda: trial1.exists() and trial1.stat().st_size > 5_000, 60, "the first trial's log")
         time.sleep(0.5)
     finally:
         subprocess.run(["tmux", "kill-session", "-t", tmux], capture_output=True)  # the terminal hangs up
-    _wait_for(rc_file.exists, 60, "the session's exit")
-    # 130, as for Ctrl-C: its last message went to a terminal that was gone and did not fail the exit
-    assert rc_file.read_text() == "130"
-    end = _events(d)[-1]
-    # the keyboard's input fails (EIO) at the hang-up, often before the SIGHUP arrives: either stops it
-    assert end["type"] == "session_end" and end["data"] in (
-        {"participant": pid, "status": "interrupted", "cause": "SIGHUP"},
-        {"participant": pid, "status": "interrupted", "cause": "terminal hung up"})
+    end = _hung_up_exit(d, pid, rc_file)
     log = read_trial(trial1)  # closed, not cut: every step the trial ran is readable
     assert log.aborted and log.summary is None and len(log.steps) > 0
     said = {"SIGHUP": "trial aborted: KeyboardInterrupt (SIGHUP)",
@@ -367,27 +381,12 @@ def test_a_hang_up_at_the_coordinators_prompt_records_the_sessions_end(tmp_path)
     # terminal failed with EIO, that OSError escaped, and the session's end was never recorded
     d = init_teleop_study(tmp_path, timeout=60.0)
     pid = invoke("enroll", d).output.strip().splitlines()[-1]
-    wrapper = tmp_path / "wrapper.py"
-    wrapper.write_text(WRAPPER.format(root=str(ROOT)))
-    rc_file = tmp_path / "rc"
-    cmd = [*CLI, "session", str(d), "--participant", pid, "--operator", "keyboard"]
-    tmux = f"ilsa-hup-{uuid.uuid4().hex[:8]}"
-    subprocess.run(["tmux", "new-session", "-d", "-s", tmux, "-x", "200", "-y", "30",
-                    f"{sys.executable} {wrapper} {rc_file} '{json.dumps(cmd)}'"], check=True)
+    tmux, rc_file = _keyboard_session_in_tmux(tmp_path, d, pid)
     try:
-        def at_prompt() -> bool:
-            pane = subprocess.run(["tmux", "capture-pane", "-p", "-t", tmux], capture_output=True, text=True).stdout
-            return "Enter = start" in pane
-
-        _wait_for(at_prompt, 60, "the first trial's prompt")
+        _wait_for(lambda: "Enter = start" in _pane(tmux), 60, "the first trial's prompt")
     finally:
         subprocess.run(["tmux", "kill-session", "-t", tmux], capture_output=True)  # the terminal hangs up
-    _wait_for(rc_file.exists, 60, "the session's exit")
-    assert rc_file.read_text() == "130"
-    end = _events(d)[-1]
-    assert end["type"] == "session_end" and end["data"] in (
-        {"participant": pid, "status": "interrupted", "cause": "SIGHUP"},
-        {"participant": pid, "status": "interrupted", "cause": "terminal hung up"})
+    _hung_up_exit(d, pid, rc_file)
     assert not list(d.glob("participants/*/trials/**/*.mcap"))  # no trial had started
     assert invoke("verify", d).exit_code == 0
 
