@@ -3,9 +3,9 @@ separate processes (`jobs`), with one progress callback for all of them.
 
 Each pretraining runs on the recipe's own torch thread count in its own process, so a base model
 pretrained beside another has the same weights as one pretrained alone (`tests/study/
-test_pretraining.py` checks it). Child processes ignore Ctrl-C; the parent stops them and raises
-`KeyboardInterrupt`, so an interrupted `init` cleans up as before; SIGTERM does the same while
-children run, and a child whose parent was killed outright ends itself.
+test_pretraining.py` checks it). Child processes ignore Ctrl-C and a hang-up; the parent stops them
+and raises `KeyboardInterrupt`, so an interrupted `init` cleans up as before; SIGTERM and SIGHUP do
+the same while children run, and a child whose parent was killed outright ends itself.
 """
 
 from __future__ import annotations
@@ -20,7 +20,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from study.signals import start_resource_tracker_deaf_to_hangups
+from study.signals import (detach_from_terminal, interrupt_signals, is_hangup, start_resource_tracker_deaf_to_hangups,
+                           tty_outputs)
 
 TaskProgress = Callable[[str, int, int, float], None]
 """progress(task, step, total_steps, loss)."""
@@ -36,7 +37,8 @@ def _orphan_watch(parent: int) -> None:  # pragma: no cover - runs in a child pr
 
 
 def _child(task: str, out: str, protocol_path: str, parent: int, q) -> None:  # pragma: no cover - runs in a child process
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides; it terminates us on Ctrl-C
+    for sig in _PARENT_DECIDES:  # the parent decides; it terminates us on Ctrl-C or a hang-up
+        signal.signal(sig, signal.SIG_IGN)
     threading.Thread(target=_orphan_watch, args=(parent,), daemon=True).start()
     last = [0.0]
 
@@ -61,20 +63,37 @@ def _child(task: str, out: str, protocol_path: str, parent: int, q) -> None:  # 
     q.put(("done", task))
 
 
-def _start_ignoring_sigint(p: mp.process.BaseProcess) -> None:
-    """Start `p` with SIGINT ignored, so a Ctrl-C while it boots (before `_child` runs) cannot
-    break its start-up; the parent's own handler is back before it returns."""
+_PARENT_DECIDES = tuple(s for s in (signal.SIGINT, getattr(signal, "SIGHUP", None)) if s is not None)
+"""The signals a pretraining child ignores, as the terminal sends them to the whole job (Ctrl-C,
+a hang-up): the parent stops the children (SIGTERM) and cleans up."""
+
+
+def _start_ignoring_interrupts(p: mp.process.BaseProcess) -> None:
+    """Start `p` with SIGINT and SIGHUP ignored, so a Ctrl-C or hang-up while it boots (before
+    `_child` runs) cannot break its start-up; the parent's own handlers are back before it returns."""
     main = threading.current_thread() is threading.main_thread()
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+    old = {sig: signal.signal(sig, signal.SIG_IGN) for sig in _PARENT_DECIDES} if main else {}
     try:
         p.start()
     finally:
-        if main:
-            signal.signal(signal.SIGINT, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+_outputs: tuple[int, ...] = ()
+_stopping = False
 
 
 def _term_as_interrupt(signum, frame) -> None:
-    raise KeyboardInterrupt  # SIGTERM stops the children and cleans up like Ctrl-C
+    """SIGTERM or SIGHUP stops the children and cleans up like Ctrl-C, once (a second signal must
+    not cut the clean-up short). On SIGHUP the output is taken off the dead terminal first, so that
+    the last message does not fail (`study.signals.detach_from_terminal`)."""
+    global _stopping
+    if is_hangup(signum):
+        detach_from_terminal(_outputs)
+    if not _stopping:
+        _stopping = True
+        raise KeyboardInterrupt
 
 
 def pretrain_base_models(protocol_path: str | Path, todo: list[tuple[str, Path]], jobs: int = 2,
@@ -83,21 +102,24 @@ def pretrain_base_models(protocol_path: str | Path, todo: list[tuple[str, Path]]
     `protocol_path`, up to `jobs` at a time; each checkpoint is written atomically to its `out`.
 
     With `jobs == 1` or one task, in this process. Otherwise one spawned process per task; the first
-    error raised in a child is raised here once every child has stopped. Either way a SIGTERM
-    arriving meanwhile (in the main thread) is raised as `KeyboardInterrupt`.
+    error raised in a child is raised here once every child has stopped. Either way a SIGTERM or
+    SIGHUP (unless ignored: `nohup`) arriving meanwhile is raised as `KeyboardInterrupt`.
     """
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
+    global _outputs, _stopping
+    _outputs, _stopping = tty_outputs(), False
     main = threading.current_thread() is threading.main_thread()
-    old_term = signal.signal(signal.SIGTERM, _term_as_interrupt) if main else None
+    stops = [sig for sig in interrupt_signals() if sig != signal.SIGINT]  # SIGTERM, SIGHUP unless ignored
+    old = {sig: signal.signal(sig, _term_as_interrupt) for sig in stops} if main else {}
     try:
         if jobs == 1 or len(todo) <= 1:
             _in_process(protocol_path, todo, progress)
         else:
             _in_children(protocol_path, todo, jobs, progress)
     finally:
-        if main:
-            signal.signal(signal.SIGTERM, old_term)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
 
 
 def _in_process(protocol_path: str | Path, todo: list[tuple[str, Path]], progress: TaskProgress | None) -> None:
@@ -123,7 +145,7 @@ def _in_children(protocol_path: str | Path, todo: list[tuple[str, Path]], jobs: 
             while pending and len(running) < jobs:
                 task, out = pending.pop(0)
                 p = ctx.Process(target=_child, args=(task, str(out), str(protocol_path), os.getpid(), q), daemon=True)
-                _start_ignoring_sigint(p)
+                _start_ignoring_interrupts(p)
                 running[task] = p
             try:
                 msg = q.get(timeout=0.1)

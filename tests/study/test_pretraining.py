@@ -4,6 +4,7 @@ weights as one at a time, errors and signals handled in the parent, no child lef
 from __future__ import annotations
 
 import multiprocessing
+import os
 import signal
 import subprocess
 import sys
@@ -77,7 +78,8 @@ def test_an_error_in_a_child_is_raised_in_the_parent_as_itself(tmp_path):
 def _start_init(tmp_path: Path, study: Path, jobs: int = 2) -> subprocess.Popen:
     proto = two_task_protocol(tmp_path, steps=500_000)  # far longer than the test waits
     proc = subprocess.Popen([sys.executable, "-m", "study.cli", "init", str(study), "--protocol", str(proto),
-                             "--jobs", str(jobs)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             "--jobs", str(jobs)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)  # its own process group, as a shell's job
     deadline = time.monotonic() + 60
     if jobs == 1:  # pretraining in the process itself: it has begun once the model folder exists
         while not (study / "models" / "base").is_dir() and time.monotonic() < deadline:
@@ -89,12 +91,18 @@ def _start_init(tmp_path: Path, study: Path, jobs: int = 2) -> subprocess.Popen:
 
 
 @pytest.mark.parametrize("jobs", [1, 2])
-def test_sigterm_during_pretraining_stops_the_children_and_leaves_no_half_made_study(tmp_path, jobs):
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGHUP", "SIGHUP to the job"])
+def test_sigterm_during_pretraining_stops_the_children_and_leaves_no_half_made_study(tmp_path, jobs, how):
+    # SIGHUP: the terminal of `init` hung up (a dropped ssh connection); "to the job": as the shell
+    # relays it, to the parent and its children at once (the children leave it to the parent)
     study = tmp_path / "s"
     proc = _start_init(tmp_path, study, jobs)
     kids = children_of(proc.pid)
     assert len(kids) == (3 if jobs > 1 else 0)
-    proc.send_signal(signal.SIGTERM)
+    if how == "SIGHUP to the job":
+        os.killpg(proc.pid, signal.SIGHUP)
+    else:
+        proc.send_signal(getattr(signal, how))
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert "Traceback" not in err
