@@ -20,8 +20,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from study.signals import (detach_from_terminal, interrupt_signals, is_hangup, start_resource_tracker_deaf_to_hangups,
-                           tty_outputs)
+from study.signals import start_resource_tracker_deaf_to_hangups, stops_raised_once
 
 TaskProgress = Callable[[str, int, int, float], None]
 """progress(task, step, total_steps, loss)."""
@@ -80,22 +79,6 @@ def _start_ignoring_interrupts(p: mp.process.BaseProcess) -> None:
             signal.signal(sig, handler)
 
 
-_outputs: tuple[int, ...] = ()
-_stopping = False
-
-
-def _term_as_interrupt(signum, frame) -> None:
-    """SIGTERM or SIGHUP stops the children and cleans up like Ctrl-C, once (a second signal must
-    not cut the clean-up short). On SIGHUP the output is taken off the dead terminal first, so that
-    the last message does not fail (`study.signals.detach_from_terminal`)."""
-    global _stopping
-    if is_hangup(signum):
-        detach_from_terminal(_outputs)
-    if not _stopping:
-        _stopping = True
-        raise KeyboardInterrupt
-
-
 def pretrain_base_models(protocol_path: str | Path, todo: list[tuple[str, Path]], jobs: int = 2,
                          progress: TaskProgress | None = None) -> None:
     """Pretrain the base model of every `(task, out)` in `todo` with the protocol at
@@ -107,19 +90,11 @@ def pretrain_base_models(protocol_path: str | Path, todo: list[tuple[str, Path]]
     """
     if jobs < 1:
         raise ValueError(f"jobs must be >= 1, got {jobs}")
-    global _outputs, _stopping
-    _outputs, _stopping = tty_outputs(), False
-    main = threading.current_thread() is threading.main_thread()
-    stops = [sig for sig in interrupt_signals() if sig != signal.SIGINT]  # SIGTERM, SIGHUP unless ignored
-    old = {sig: signal.signal(sig, _term_as_interrupt) for sig in stops} if main else {}
-    try:
+    with stops_raised_once():  # the children are stopped in `_in_children`'s clean-up
         if jobs == 1 or len(todo) <= 1:
             _in_process(protocol_path, todo, progress)
         else:
             _in_children(protocol_path, todo, jobs, progress)
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
 
 
 def _in_process(protocol_path: str | Path, todo: list[tuple[str, Path]], progress: TaskProgress | None) -> None:

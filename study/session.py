@@ -396,8 +396,8 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
     # session was started to ignore (`nohup`: SIGHUP) stays ignored. All are latched
     # (`_interrupted`), so an interrupt that some library code catches and drops still stops the
     # session at the next control step or between trials
-    global _interrupted, _interrupt_cause, _terminal_outputs, _hung_up, _raised, _latched
-    _interrupted, _interrupt_cause, _hung_up, _raised, _latched = False, None, False, False, None
+    global _interrupted, _interrupt_cause, _terminal_outputs, _hung_up, _raised
+    _interrupted, _interrupt_cause, _hung_up, _raised = False, None, False, False
     _terminal_outputs = tty_outputs()
     main = threading.current_thread() is threading.main_thread()
     old_handlers = {sig: signal.signal(sig, _raise_interrupt) for sig in interrupt_signals()} if main else {}
@@ -446,8 +446,7 @@ def _run_session(study: Any, pid: str, opts: SessionOptions) -> dict:
         raise
     except OperatorError as e:  # the input device failed in a trial (a gamepad unplugged)
         with _interrupts_deferred():
-            audit.append(EventType.SESSION_END, {"participant": pid, "status": "interrupted",
-                                                 "cause": f"operator failed: {e}"})
+            audit.append(EventType.SESSION_END, _interrupted_end(pid, f"operator failed: {e}"))
             raise SessionInterrupted(f"{e}; the trial in flight is kept as an aborted attempt; continue with "
                                      f"`ilsa-study session {paths.root} --participant {pid} --resume`",
                                      exit_code=1) from None
@@ -555,27 +554,24 @@ _raised = False
 """True once the handler raised KeyboardInterrupt: a later signal is only latched. The latch makes
 the next control step or trial boundary raise again should some library code drop the first."""
 
-_latched: int | None = None
-"""The first SIGINT or SIGTERM latched without being raised (it came in a deferred block); kept
-for diagnosis (`stop_latched` asks `_interrupted` and `_raised`, which a hang-up sets too)."""
-
 _terminal_outputs: tuple[int, ...] = ()
 """Which of standard output and error were a terminal when the session started (`tty_outputs`)."""
 
 
 def stop_latched() -> bool:
-    """Whether a Ctrl-C or SIGTERM came as the last session run in this process finished and was
-    only latched (it came in a deferred block, and the session completed): a caller running
+    """Whether a stop (Ctrl-C, SIGTERM, a hang-up) came as the last session run in this process
+    finished and was only latched (it came in a deferred block, and the session completed): a caller running
     sessions one after another (`simulate`) starts no next one."""
     return _interrupted and not _raised
 
 
-def _interrupted_end(pid: str) -> dict:
-    """The `session_end` payload of an interrupted session, with its cause when a signal or the
-    terminal's loss stopped it."""
+def _interrupted_end(pid: str, cause: str | None = None) -> dict:
+    """The `session_end` payload of an interrupted session, with its cause: `cause`, else the
+    signal or the terminal's loss that stopped it."""
     end = {"participant": pid, "status": "interrupted"}
-    if _interrupt_cause is not None:
-        end["cause"] = _interrupt_cause
+    cause = cause or _interrupt_cause
+    if cause is not None:
+        end["cause"] = cause
     return end
 
 
@@ -589,7 +585,7 @@ def _check_interrupt() -> None:
 
 
 def _raise_interrupt(signum: int, frame: Any) -> None:
-    global _interrupted, _interrupt_cause
+    global _interrupted, _interrupt_cause, _raised
     _interrupted = True
     if _interrupt_cause is None:
         _interrupt_cause = signal.Signals(signum).name
@@ -597,11 +593,8 @@ def _raise_interrupt(signum: int, frame: Any) -> None:
         if _hung_up:  # the terminal already went (its input failed, or this hang-up relayed again by the
             return    # shell and by `simulate`): one stop
         _lost_terminal("SIGHUP")
-    global _raised, _latched
     if _deferred or _raised:  # latched: `_check_interrupt` raises it where the data are safe, or
-        if _latched is None and not is_hangup(signum):  # the stop already under way, whose
-            _latched = signum                           # clean-up a second one must not cut
-        return
+        return                # the stop already under way, whose clean-up a second one must not cut
     _raised = True
     raise KeyboardInterrupt
 

@@ -10,8 +10,11 @@ process pool's helper process is kept alive through a hang-up.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
+import threading
+from collections.abc import Callable, Iterator
 
 
 def interrupt_signals() -> list[int]:
@@ -79,3 +82,38 @@ def start_resource_tracker_deaf_to_hangups() -> None:
         resource_tracker.ensure_running()
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+@contextlib.contextmanager
+def stops_raised_once(pass_on: Callable[[int], None] | None = None) -> Iterator[None]:
+    """In the block, SIGTERM and SIGHUP (unless ignored: `nohup`) stop this process as Ctrl-C does:
+    the first is raised as KeyboardInterrupt, a later one is not, so the clean-up it starts is not
+    cut short. `pass_on(signum)` runs for each (a hang-up relayed twice, by the shell and then
+    again, counts once), before the raise: a parent passes the signal on to its children there.
+    On SIGHUP this process's output is first taken off the dead terminal (`detach_from_terminal`)
+    so that its last message does not fail. SIGINT is left alone: the terminal sends Ctrl-C to the
+    whole job. Off the main thread no handler can be installed, and the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    outputs = tty_outputs()
+    seen = {"stopping": False, "hung_up": False}
+
+    def handler(signum: int, frame: object) -> None:
+        if is_hangup(signum):
+            if seen["hung_up"]:
+                return
+            seen["hung_up"] = True
+            detach_from_terminal(outputs)
+        if pass_on is not None:
+            pass_on(signum)
+        if not seen["stopping"]:
+            seen["stopping"] = True
+            raise KeyboardInterrupt
+
+    old = {sig: signal.signal(sig, handler) for sig in interrupt_signals() if sig != signal.SIGINT}
+    try:
+        yield
+    finally:
+        for sig, previous in old.items():
+            signal.signal(sig, previous)

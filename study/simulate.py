@@ -10,9 +10,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
-import signal
 import sys
-import threading
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -23,8 +21,7 @@ from ilsa.exceptions import ConfigError
 from study.audit import EventType, withdrawal_of
 from study.management import enroll, enrolled_ids, open_study, participant_states
 from study.session import SessionInterrupted
-from study.signals import (detach_from_terminal, interrupt_signals, is_hangup,
-                           start_resource_tracker_deaf_to_hangups, tty_outputs)
+from study.signals import start_resource_tracker_deaf_to_hangups, stops_raised_once
 
 SIM_STAFF = "SIM"
 """Staff initials recorded for simulated enrolments."""
@@ -132,72 +129,49 @@ def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, 
                 break
     else:
         ctx = mp.get_context("spawn")
-        main = threading.current_thread() is threading.main_thread()
-        # installed before the first session process exists: a SIGTERM or SIGHUP at any moment is
-        # passed on (SIGINT, Ctrl-C, reaches the session processes from the terminal itself)
-        global _outputs, _hung_up, _stopping
-        _outputs, _hung_up, _stopping = tty_outputs(), False, False
-        stops = [sig for sig in interrupt_signals() if sig != signal.SIGINT]
-        old_handlers = {sig: signal.signal(sig, _signal_stops_sessions) for sig in stops} if main else {}
         ex: ProcessPoolExecutor | None = None
         futures: dict[str, Future] = {}
-        try:
-            start_resource_tracker_deaf_to_hangups()
-            ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
-            for pid, resume in todo:
-                futures[pid] = ex.submit(_run_one, str(root), pid, resume, rerun)
-            by_future = {f: pid for pid, f in futures.items()}
-            for f in as_completed(by_future):  # a stop in any session is seen as it ends
-                pid = by_future[f]
-                try:
-                    stop = f.result()
-                except (SessionInterrupted, BrokenProcessPool):
-                    stopped.append(pid)
-                    raise KeyboardInterrupt from None  # the others stop too
-                if stop:  # a signal came as it completed: the others stop
-                    raise KeyboardInterrupt
-        except KeyboardInterrupt:  # Ctrl-C (the workers got it too): running sessions end, queued ones never start
-            if ex is not None:
-                ex.shutdown(wait=True, cancel_futures=True)
-            stopped += [pid for pid, _ in todo if pid not in stopped and (
-                pid not in futures or futures[pid].cancelled() or futures[pid].exception() is not None)]
-        finally:
-            if ex is not None:
-                ex.shutdown(wait=True, cancel_futures=True)
-            for sig, old in old_handlers.items():
-                signal.signal(sig, old)
+        # installed before the first session process exists: a SIGTERM or SIGHUP at any moment is
+        # passed on (SIGINT, Ctrl-C, reaches the session processes from the terminal itself)
+        with stops_raised_once(pass_on=_pass_on_to_sessions):
+            try:
+                start_resource_tracker_deaf_to_hangups()
+                ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+                for pid, resume in todo:
+                    futures[pid] = ex.submit(_run_one, str(root), pid, resume, rerun)
+                by_future = {f: pid for pid, f in futures.items()}
+                for f in as_completed(by_future):  # a stop in any session is seen as it ends
+                    pid = by_future[f]
+                    try:
+                        stop = f.result()
+                    except (SessionInterrupted, BrokenProcessPool):
+                        stopped.append(pid)
+                        raise KeyboardInterrupt from None  # the others stop too
+                    if stop:  # a signal came as it completed: the others stop
+                        raise KeyboardInterrupt
+            except KeyboardInterrupt:  # Ctrl-C (the workers got it too): running sessions end, queued ones never start
+                if ex is not None:
+                    ex.shutdown(wait=True, cancel_futures=True)
+                stopped += [pid for pid, _ in todo if pid not in stopped and (
+                    pid not in futures or futures[pid].cancelled() or futures[pid].exception() is not None)]
+            finally:
+                if ex is not None:
+                    ex.shutdown(wait=True, cancel_futures=True)
     if stopped:
         raise SessionInterrupted(f"{len(stopped)} of {len(todo)} sessions did not finish "
                                  f"({', '.join(sorted(set(stopped)))}); finish them with "
                                  f"`ilsa-study simulate {root} --participants 0 --jobs {jobs}`")
 
 
-_outputs: tuple[int, ...] = ()
-_hung_up = False
-_stopping = False
-
-
-def _signal_stops_sessions(signum, frame) -> None:
-    """SIGTERM or SIGHUP to the process running sessions in parallel (`simulate`, `ablation`, `demo`
-    with --jobs > 1): passed on to the session processes (each closes its trial and stops as on
-    Ctrl-C, recording the signal as the cause), then raised here as a Ctrl-C. Without it the parent
-    died at once and its session processes were left behind, never ending. On SIGHUP (the terminal
-    hung up) this process's output is detached from the terminal first, as a session's is, so that
-    its last message does not fail. A hang-up relayed twice (by the shell, then again) is passed on
-    once, and a signal after the first is passed on but not raised, so the pool's shut-down, which
-    waits for the sessions to close their trials, is not cut short."""
-    global _hung_up, _stopping
-    if is_hangup(signum):
-        if _hung_up:
-            return
-        _hung_up = True
-        detach_from_terminal(_outputs)
+def _pass_on_to_sessions(signum: int) -> None:
+    """A SIGTERM or SIGHUP to the process running sessions in parallel (`simulate`, `ablation`,
+    `demo` with --jobs > 1), passed on to the session processes: each closes its trial and stops
+    as on Ctrl-C, recording the signal as its cause (`study.signals.stops_raised_once` then stops
+    this process once). Without it the parent died at once and its session processes were left
+    behind, never ending."""
     for p in mp.active_children():
         try:
             os.kill(p.pid, signum)
         except OSError:  # it ended meanwhile
             pass
-    if not _stopping:
-        _stopping = True
-        raise KeyboardInterrupt
 

@@ -102,7 +102,7 @@ def _fresh_session_signal_state():
     from study import simulate as sim
 
     def reset():
-        S._interrupted, S._interrupt_cause, S._raised, S._latched, S._hung_up = False, None, False, None, False
+        S._interrupted, S._interrupt_cause, S._raised, S._hung_up = False, None, False, False
         S._deferred, sim._stopped_here = 0, False
 
     reset()

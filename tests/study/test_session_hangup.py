@@ -171,14 +171,14 @@ def test_under_nohup_a_hangup_does_not_stop_the_session(tmp_path):
 def test_the_first_signal_is_the_one_recorded():
     from study import session as S
 
-    S._interrupted, S._interrupt_cause, S._raised, S._latched = False, None, False, None
+    S._interrupted, S._interrupt_cause, S._raised = False, None, False
     try:
         with pytest.raises(KeyboardInterrupt):
             S._raise_interrupt(signal.SIGTERM, None)
         S._raise_interrupt(signal.SIGINT, None)  # latched, not raised again
         assert S._interrupted_end("P") == {"participant": "P", "status": "interrupted", "cause": "SIGTERM"}
     finally:
-        S._interrupted, S._interrupt_cause, S._raised, S._latched = False, None, False, None
+        S._interrupted, S._interrupt_cause, S._raised = False, None, False
     assert S._interrupted_end("P") == {"participant": "P", "status": "interrupted"}  # a stop without a signal
     assert signal.SIGHUP in S.interrupt_signals()
     old = signal.signal(signal.SIGHUP, signal.SIG_IGN)
@@ -326,7 +326,7 @@ def test_a_signal_as_the_trial_log_is_created_leaves_a_closed_aborted_log_not_a_
 def test_a_second_signal_is_latched_not_raised_and_a_deferred_one_waits_for_the_check():
     from study import session as S
 
-    S._interrupted, S._interrupt_cause, S._raised, S._latched = False, None, False, None
+    S._interrupted, S._interrupt_cause, S._raised = False, None, False
     try:
         with S._interrupts_deferred():
             S._raise_interrupt(signal.SIGTERM, None)  # latched only
@@ -335,13 +335,13 @@ def test_a_second_signal_is_latched_not_raised_and_a_deferred_one_waits_for_the_
             S._check_interrupt()  # the stop is raised here
         S._raise_interrupt(signal.SIGINT, None)  # a second signal: the stop's clean-up is not cut short
         assert S._interrupt_cause == "SIGTERM"
-        S._interrupted, S._interrupt_cause, S._raised, S._latched = False, None, False, None
+        S._interrupted, S._interrupt_cause, S._raised = False, None, False
         with pytest.raises(KeyboardInterrupt):
             S._raise_interrupt(signal.SIGINT, None)  # the first, outside a deferred block: raised
         S._raise_interrupt(signal.SIGTERM, None)  # the next: latched only
         assert S._interrupt_cause == "SIGINT"
     finally:
-        S._interrupted, S._interrupt_cause, S._raised, S._latched = False, None, False, None
+        S._interrupted, S._interrupt_cause, S._raised = False, None, False
 
 
 def test_end_of_input_at_the_prompt_of_a_hung_up_terminal_is_a_hang_up_not_no_input(monkeypatch):
