@@ -8,7 +8,9 @@ to the library. Every error is one line on stderr (`main`): a usage error or an 
 from __future__ import annotations
 
 import inspect
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Annotated
 
@@ -107,6 +109,15 @@ def usage_line(e: Exception, argv: list[str]) -> str:
     return f"error: {e.format_message()}{where}"  # type: ignore[attr-defined]
 
 
+def _exit_interrupted() -> None:
+    """Exit 130 once the command has stopped on an interrupt. A Ctrl-C pressed again now (the
+    terminal sends each to the whole job) is ignored: it would turn the exit into a death by SIGINT
+    after the command had said what was kept and how to go on."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    sys.exit(130)
+
+
 def main() -> None:
     """Console-script entry point: every error is one line on stderr (usage errors and
     `IlsaError` exit 2, file-system refusals 1, an interrupt 130)."""
@@ -114,12 +125,14 @@ def main() -> None:
     _interrupt_said = False
     try:
         rv = app(prog_name="ilsa-study", standalone_mode=False)
-        if rv == 130 and not _interrupt_said:  # Typer's exit for a Ctrl-C the command did not report
-            print("interrupted", file=sys.stderr)
+        if rv == 130:
+            if not _interrupt_said:  # Typer's exit for a Ctrl-C the command did not report
+                print("interrupted", file=sys.stderr)
+            _exit_interrupted()
         sys.exit(rv if isinstance(rv, int) else 0)
     except typer.Abort:
         print("interrupted", file=sys.stderr)
-        sys.exit(130)
+        _exit_interrupted()
     except typer.TyperException as e:  # Click's usage errors (bad option, value, missing argument)
         if type(e).__name__ == "NoArgsIsHelpError":  # `ilsa-study` alone: the help, as Typer shows it
             e.show()  # type: ignore[attr-defined]
@@ -133,7 +146,7 @@ def main() -> None:
         sys.exit(2)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        sys.exit(130)
+        _exit_interrupted()
     except OSError as e:  # the file system refused (permissions, a file where a folder belongs): one line
         where = f"{e.filename}: " if e.filename else ""
         print(f"error: {where}{e.strerror or e}", file=sys.stderr)

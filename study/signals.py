@@ -86,13 +86,15 @@ def start_resource_tracker_deaf_to_hangups() -> None:
 
 @contextlib.contextmanager
 def stops_raised_once(pass_on: Callable[[int], None] | None = None) -> Iterator[None]:
-    """In the block, SIGTERM and SIGHUP (unless ignored: `nohup`) stop this process as Ctrl-C does:
-    the first is raised as KeyboardInterrupt, a later one is not, so the clean-up it starts is not
-    cut short. `pass_on(signum)` runs for each (a hang-up relayed twice, by the shell and then
-    again, counts once), before the raise: a parent passes the signal on to its children there.
-    On SIGHUP this process's output is first taken off the dead terminal (`detach_from_terminal`)
-    so that its last message does not fail. SIGINT is left alone: the terminal sends Ctrl-C to the
-    whole job. Off the main thread no handler can be installed, and the block runs as it is."""
+    """In the block, Ctrl-C (SIGINT), SIGTERM and SIGHUP (unless ignored: `nohup`) stop this process
+    alike: the first is raised as KeyboardInterrupt, a later one is not, so the clean-up it starts
+    (waiting for the children to close their work) is not cut short by a second Ctrl-C.
+    `pass_on(signum)` runs for each (a hang-up relayed twice, by the shell and then again, counts
+    once), before the raise: a parent passes the signal on to its children there, so that a signal
+    sent to the parent alone (`kill -INT`) reaches them as the terminal's Ctrl-C does. On SIGHUP
+    this process's output is first taken off the dead terminal (`detach_from_terminal`) so that its
+    last message does not fail. Off the main thread no handler can be installed, and the block runs
+    as it is."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -111,7 +113,7 @@ def stops_raised_once(pass_on: Callable[[int], None] | None = None) -> Iterator[
             seen["stopping"] = True
             raise KeyboardInterrupt
 
-    old = {sig: signal.signal(sig, handler) for sig in interrupt_signals() if sig != signal.SIGINT}
+    old = {sig: signal.signal(sig, handler) for sig in interrupt_signals()}
     try:
         yield
     finally:

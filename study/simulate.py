@@ -8,8 +8,10 @@ and the enrolment index); each session's randomness comes from the participant's
 
 from __future__ import annotations
 
+import functools
 import multiprocessing as mp
 import os
+import signal
 import sys
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -21,7 +23,8 @@ from ilsa.exceptions import ConfigError
 from study.audit import EventType, withdrawal_of
 from study.management import enroll, enrolled_ids, open_study, participant_states
 from study.session import SessionInterrupted
-from study.signals import start_resource_tracker_deaf_to_hangups, stops_raised_once
+from study.signals import (detach_from_terminal, interrupt_signals, is_hangup, start_resource_tracker_deaf_to_hangups,
+                           stops_raised_once, tty_outputs)
 
 SIM_STAFF = "SIM"
 """Staff initials recorded for simulated enrolments."""
@@ -29,28 +32,55 @@ SEED_DOMAIN_IDS = 37
 
 
 _stopped_here = False
-"""Set in a process once a session run there was stopped (or a stop came as it completed): the
-process starts no further session. A pool's worker may hold a session handed to it in advance,
-which `cancel_futures` cannot cancel; it is refused instead of run to its end."""
+"""Set in a process once a session run there was stopped (or a stop came as it completed, or while
+it waited for one): the process starts no further session. A pool's worker may hold a session
+handed to it in advance, which `cancel_futures` cannot cancel; it is refused instead of run to its
+end."""
+
+_in_session = False
+"""True in a pool worker while `_run_one` runs; between sessions the worker is idle."""
+
+
+def _worker_start() -> None:  # pragma: no cover - runs in a pool worker
+    """A pool worker's first step: a stop signal (the terminal's Ctrl-C or hang-up, a SIGTERM the
+    parent passes on) that finds the worker idle between sessions is noted, not raised. Raised
+    there, it killed the worker with a KeyboardInterrupt traceback, and the pool, taking the dead
+    worker for a broken pool, then terminated the workers still closing their sessions' trials.
+    Within a session the session's own handlers take over (`study.session.run_session`)."""
+    outputs = tty_outputs()
+    for sig in interrupt_signals():
+        signal.signal(sig, functools.partial(_worker_signal, outputs))
+
+
+def _worker_signal(outputs: tuple[int, ...], signum: int, frame: object) -> None:
+    global _stopped_here
+    _stopped_here = True
+    if is_hangup(signum):
+        detach_from_terminal(outputs)
+    if _in_session:  # before the session's handlers are in place, or after they are gone
+        raise KeyboardInterrupt
 
 
 def _run_one(root: str, pid: str, resume: bool, rerun: bool | None) -> bool:
     """Run one simulated session to its end; True if a stop signal came as it finished (it was
     kept and completed: no other session should start)."""
-    global _stopped_here
+    global _stopped_here, _in_session
     import torch
 
     from study.session import SessionOptions, run_session, stop_latched
 
-    if _stopped_here:
-        raise SessionInterrupted(f"session of {pid} not started: a stop came before it")
-    torch.set_num_threads(1)
+    _in_session = True  # first: a stop from here on is raised, or seen by the check below
     try:
+        if _stopped_here:
+            raise SessionInterrupted(f"session of {pid} not started: a stop came before it")
+        torch.set_num_threads(1)
         run_session(root, pid, SessionOptions(operator="sim", resume=resume, rerun=rerun, quiet=True))
     except BaseException:
         _stopped_here = True
         raise
-    _stopped_here = stop_latched()
+    finally:
+        _in_session = False
+    _stopped_here = _stopped_here or stop_latched()
     return _stopped_here
 
 
@@ -131,12 +161,12 @@ def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, 
         ctx = mp.get_context("spawn")
         ex: ProcessPoolExecutor | None = None
         futures: dict[str, Future] = {}
-        # installed before the first session process exists: a SIGTERM or SIGHUP at any moment is
-        # passed on (SIGINT, Ctrl-C, reaches the session processes from the terminal itself)
+        # installed before the first session process exists: a stop signal at any moment is passed
+        # on (a Ctrl-C or hang-up from the terminal reaches them too: they stop once all the same)
         with stops_raised_once(pass_on=_pass_on_to_sessions):
             try:
                 start_resource_tracker_deaf_to_hangups()
-                ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx)
+                ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_worker_start)
                 for pid, resume in todo:
                     futures[pid] = ex.submit(_run_one, str(root), pid, resume, rerun)
                 by_future = {f: pid for pid, f in futures.items()}
@@ -164,10 +194,12 @@ def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, 
 
 
 def _pass_on_to_sessions(signum: int) -> None:
-    """A SIGTERM or SIGHUP to the process running sessions in parallel (`simulate`, `ablation`,
-    `demo` with --jobs > 1), passed on to the session processes: each closes its trial and stops
-    as on Ctrl-C, recording the signal as its cause (`study.signals.stops_raised_once` then stops
-    this process once). Without it the parent died at once and its session processes were left
+    """A stop signal (SIGINT, SIGTERM, SIGHUP) to the process running sessions in parallel
+    (`simulate`, `ablation`, `demo` with --jobs > 1), passed on to the session processes: each
+    closes its trial and stops as on Ctrl-C, recording the signal as its cause; one that came from
+    the terminal too stops a session once (`study.session`), and an idle worker only notes it
+    (`_worker_start`). `study.signals.stops_raised_once` then stops this process once. Without it a
+    SIGTERM or SIGHUP killed the parent at once and its session processes were left
     behind, never ending."""
     for p in mp.active_children():
         try:

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 import numpy as np
+
 import pytest
 
 from ilsa.records import Executed, StepRecord, TrialSummary
@@ -104,6 +106,8 @@ def _fresh_session_signal_state():
     def reset():
         S._interrupted, S._interrupt_cause, S._raised, S._hung_up = False, None, False, False
         S._deferred, sim._stopped_here = 0, False
+        if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:  # `study.cli.main` exited 130 in this process
+            signal.signal(signal.SIGINT, signal.default_int_handler)
 
     reset()
     yield
