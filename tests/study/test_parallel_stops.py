@@ -8,7 +8,6 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import signal
-import subprocess
 import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -18,8 +17,7 @@ import pytest
 from ilsa.exceptions import DataError
 from study import simulate as sim
 from study.signals import stops_raised_once
-from tests.study.test_commands import init_teleop_study
-from tests.study.test_session_hangup import CLI, ROOT, _events
+from tests.study.test_session_hangup import _events, parallel_simulate_under_way
 
 STOPS = [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
 
@@ -78,16 +76,9 @@ def test_ctrl_c_pressed_again_while_a_parallel_simulate_stops_still_ends_with_ho
     # Before, the second cut the parent's wait for its sessions short, and the line saying how to
     # finish them was lost
     from study.logs.mcap_log import iter_trial_logs, read_trial
-    from tests.study.test_pretraining import all_gone, children_of
-    from tests.study.test_resume import _wait_for as _wait_for_proc
+    from tests.study.test_pretraining import all_gone
 
-    d = init_teleop_study(tmp_path, timeout=30.0)
-    proc = subprocess.Popen([*CLI, "simulate", str(d), "--participants", "3", "--jobs", "2"], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
-                            start_new_session=True)
-    _wait_for_proc(lambda: sum(p.stat().st_size > 5_000 for p in d.glob("participants/*/trials/**/*.mcap")) >= 2,
-                   120, proc)
-    kids = children_of(proc.pid)
+    d, proc, kids = parallel_simulate_under_way(tmp_path, participants=3)
     for _ in range(3):
         os.killpg(proc.pid, signal.SIGINT)
         time.sleep(0.05)

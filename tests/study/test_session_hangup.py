@@ -217,6 +217,21 @@ def test_a_keyboard_whose_terminal_closes_mid_trial_raises_terminal_hung_up():
         os.close(s)
 
 
+def parallel_simulate_under_way(tmp: Path, participants: int) -> tuple[Path, subprocess.Popen, list[int]]:
+    """`simulate --jobs 2` of a new teleoperation study, in its own process group, once two of its
+    sessions are writing trials: (study, the process, its child processes)."""
+    from tests.study.test_pretraining import children_of
+    from tests.study.test_resume import _wait_for as _wait_for_proc
+
+    d = init_teleop_study(tmp, timeout=30.0)
+    proc = subprocess.Popen([*CLI, "simulate", str(d), "--participants", str(participants), "--jobs", "2"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
+                            start_new_session=True)
+    _wait_for_proc(lambda: sum(p.stat().st_size > 5_000 for p in d.glob("participants/*/trials/**/*.mcap")) >= 2,
+                   120, proc)
+    return d, proc, children_of(proc.pid)
+
+
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("to_group", [False, True], ids=["parent", "process-group"])
 def test_a_hangup_stops_a_parallel_simulate_and_each_session_records_it(tmp_path, to_group):
@@ -224,16 +239,9 @@ def test_a_hangup_stops_a_parallel_simulate_and_each_session_records_it(tmp_path
     # or, relayed by the shell, the whole job (the parent and its session processes), and the parent
     # passes it on as well: each session stops once, closes its trial and records SIGHUP
     from study.logs.mcap_log import iter_trial_logs
-    from tests.study.test_pretraining import all_gone, children_of
-    from tests.study.test_resume import _wait_for as _wait_for_proc
+    from tests.study.test_pretraining import all_gone
 
-    d = init_teleop_study(tmp_path, timeout=30.0)
-    proc = subprocess.Popen([*CLI, "simulate", str(d), "--participants", "2", "--jobs", "2"], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, text=True,
-                            start_new_session=True)
-    _wait_for_proc(lambda: sum(p.stat().st_size > 5_000 for p in d.glob("participants/*/trials/**/*.mcap")) >= 2,
-                   120, proc)
-    kids = children_of(proc.pid)
+    d, proc, kids = parallel_simulate_under_way(tmp_path, participants=2)
     if to_group:
         os.killpg(proc.pid, signal.SIGHUP)
     else:
