@@ -13,6 +13,8 @@ import multiprocessing as mp
 import os
 import signal
 import sys
+import threading
+import time
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -50,6 +52,25 @@ def _worker_start() -> None:  # pragma: no cover - runs in a pool worker
     outputs = tty_outputs()
     for sig in interrupt_signals():
         signal.signal(sig, functools.partial(_worker_signal, outputs))
+    threading.Thread(target=_orphan_watch, args=(os.getppid(),), daemon=True, name="orphan-watch").start()
+
+
+ORPHAN_POLL_S = 0.5
+"""[s] how often a pool worker checks that the process that started it is still there."""
+
+
+def _orphan_watch(parent: int) -> None:  # pragma: no cover - runs in a pool worker
+    """End this pool worker once its parent is gone (killed with SIGKILL, or out of memory, so it
+    could not stop the sessions): a session under way is stopped as by SIGTERM (its trial closed as
+    an aborted attempt, its end recorded), then the worker exits. Before, an orphaned worker ran
+    its session to the end and then waited forever for the next one."""
+    while os.getppid() == parent:
+        time.sleep(ORPHAN_POLL_S)
+    if _in_session:
+        os.kill(os.getpid(), signal.SIGTERM)
+        while _in_session:
+            time.sleep(ORPHAN_POLL_S / 5)
+    os._exit(1)
 
 
 def _worker_signal(outputs: tuple[int, ...], signum: int, frame: object) -> None:

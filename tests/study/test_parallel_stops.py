@@ -22,6 +22,19 @@ from tests.study.test_session_hangup import _events, parallel_simulate_under_way
 STOPS = [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
 
 
+def _assert_every_log_closed(d) -> None:
+    """Every trial log kept in study `d` is closed: finished, or aborted with the stop."""
+    from study.logs.mcap_log import iter_trial_logs, read_trial
+
+    for p in iter_trial_logs(d):
+        try:
+            log = read_trial(p, recover=True)
+        except DataError as e:  # the stop came as the file was made: no step was in it yet
+            assert "before its first complete chunk" in str(e)
+            continue
+        assert log.summary is not None or log.aborted, p
+
+
 def _worker_ignores(pid: int, sig: int) -> bool:
     """Whether /proc says process `pid` has a handler (or SIG_IGN) for `sig`, not the default."""
     with open(f"/proc/{pid}/status") as f:
@@ -75,7 +88,6 @@ def test_ctrl_c_pressed_again_while_a_parallel_simulate_stops_still_ends_with_ho
     # An impatient coordinator presses Ctrl-C three times: the terminal sends each to the whole job.
     # Before, the second cut the parent's wait for its sessions short, and the line saying how to
     # finish them was lost
-    from study.logs.mcap_log import iter_trial_logs, read_trial
     from tests.study.test_pretraining import all_gone
 
     d, proc, kids = parallel_simulate_under_way(tmp_path, participants=3)
@@ -89,10 +101,19 @@ def test_ctrl_c_pressed_again_while_a_parallel_simulate_stops_still_ends_with_ho
     assert all_gone(kids, within_s=30)
     ends = [e["data"] for e in _events(d) if e["type"] == "session_end"]
     assert len(ends) == 2 and all(e == {**e, "status": "interrupted", "cause": "SIGINT"} for e in ends), ends
-    for p in iter_trial_logs(d):  # every log kept is closed: finished, or aborted with the stop
-        try:
-            log = read_trial(p, recover=True)
-        except DataError as e:  # the stop came as the file was made: no step was in it yet
-            assert "before its first complete chunk" in str(e)
-            continue
-        assert log.summary is not None or log.aborted
+    _assert_every_log_closed(d)
+
+
+@pytest.mark.timeout(300)
+def test_sessions_whose_parallel_simulate_was_killed_stop_and_their_workers_end(tmp_path):
+    # `kill -9` (or the out-of-memory killer) on the parent leaves it no time to stop anything.
+    # Before, its pool workers ran their sessions to the end and then waited forever for the next
+    from tests.study.test_pretraining import all_gone
+
+    d, proc, kids = parallel_simulate_under_way(tmp_path, participants=3)
+    proc.kill()
+    proc.communicate(timeout=30)
+    assert all_gone(kids, within_s=30), "pool workers outlived their killed parent"
+    ends = [e["data"] for e in _events(d) if e["type"] == "session_end"]
+    assert len(ends) == 2 and all(e == {**e, "status": "interrupted", "cause": "SIGTERM"} for e in ends), ends
+    _assert_every_log_closed(d)
