@@ -43,33 +43,48 @@ _in_session = False
 """True in a pool worker while `_run_one` runs; between sessions the worker is idle."""
 
 
-def _worker_start() -> None:  # pragma: no cover - runs in a pool worker
+def _worker_start(stopped_idle_exit_s: float = 2.0) -> None:  # pragma: no cover - runs in a pool worker
     """A pool worker's first step: a stop signal (the terminal's Ctrl-C or hang-up, a SIGTERM the
     parent passes on) that finds the worker idle between sessions is noted, not raised. Raised
     there, it killed the worker with a KeyboardInterrupt traceback, and the pool, taking the dead
     worker for a broken pool, then terminated the workers still closing their sessions' trials.
-    Within a session the session's own handlers take over (`study.session.run_session`)."""
+    Within a session the session's own handlers take over (`study.session.run_session`). A thread
+    ends the worker where nothing else would (`_watch`)."""
     outputs = tty_outputs()
     for sig in interrupt_signals():
         signal.signal(sig, functools.partial(_worker_signal, outputs))
-    threading.Thread(target=_orphan_watch, args=(os.getppid(),), daemon=True, name="orphan-watch").start()
+    threading.Thread(target=_watch, args=(os.getppid(), stopped_idle_exit_s), daemon=True,
+                     name="worker-watch").start()
 
 
-ORPHAN_POLL_S = 0.5
-"""[s] how often a pool worker checks that the process that started it is still there."""
+WATCH_POLL_S = 0.1
+"""[s] how often a pool worker checks on itself (`_watch`)."""
 
 
-def _orphan_watch(parent: int) -> None:  # pragma: no cover - runs in a pool worker
-    """End this pool worker once its parent is gone (killed with SIGKILL, or out of memory, so it
-    could not stop the sessions): a session under way is stopped as by SIGTERM (its trial closed as
-    an aborted attempt, its end recorded), then the worker exits. Before, an orphaned worker ran
-    its session to the end and then waited forever for the next one."""
+def _watch(parent: int, stopped_idle_exit_s: float) -> None:  # pragma: no cover - runs in a pool worker
+    """End this pool worker where nothing else would:
+
+    - its parent is gone (killed with SIGKILL, or out of memory, so it could not stop the
+      sessions): a session under way is stopped as by SIGTERM (its trial closed as an aborted
+      attempt, its end recorded), then the worker exits. Before, an orphaned worker ran its session
+      to the end and then waited forever for the next one;
+    - it saw a stop and has sat idle for `stopped_idle_exit_s` (it would refuse any further
+      session): normally the pool's shut-down ends it first, but a pool that took itself for broken
+      (a worker killed) terminates its workers and then waits for them, and a worker waiting for its
+      next session on the queue's lock, which the killed one may hold, would never end."""
+    idle_stopped_since = None
     while os.getppid() == parent:
-        time.sleep(ORPHAN_POLL_S)
+        time.sleep(WATCH_POLL_S)
+        if _stopped_here and not _in_session:
+            idle_stopped_since = idle_stopped_since or time.monotonic()
+            if time.monotonic() - idle_stopped_since >= stopped_idle_exit_s:
+                os._exit(1)
+        else:
+            idle_stopped_since = None
     if _in_session:
         os.kill(os.getpid(), signal.SIGTERM)
         while _in_session:
-            time.sleep(ORPHAN_POLL_S / 5)
+            time.sleep(WATCH_POLL_S)
     os._exit(1)
 
 
@@ -101,7 +116,8 @@ def _run_one(root: str, pid: str, resume: bool, rerun: bool | None) -> bool:
         raise
     finally:
         _in_session = False
-    _stopped_here = _stopped_here or stop_latched()
+    if stop_latched():  # not `_stopped_here or stop_latched()`: a signal handled in that call sets the flag
+        _stopped_here = True
     return _stopped_here
 
 

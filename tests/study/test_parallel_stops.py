@@ -8,15 +8,18 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import signal
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
 
 import pytest
 
 from ilsa.exceptions import DataError
 from study import simulate as sim
 from study.signals import stops_raised_once
+from tests.study.test_pretraining import all_gone
 from tests.study.test_session_hangup import _events, parallel_simulate_under_way
 
 STOPS = [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
@@ -46,10 +49,13 @@ def _worker_ignores(pid: int, sig: int) -> bool:
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("sig", STOPS, ids=lambda s: signal.Signals(s).name)
 def test_an_idle_pool_worker_notes_a_stop_and_refuses_its_next_session(tmp_path, capfd, sig):
+    if signal.getsignal(sig) is signal.SIG_IGN:  # under `nohup`: the worker ignores SIGHUP as it should
+        pytest.skip(f"{signal.Signals(sig).name} is ignored in this process")
     # Before, a Ctrl-C that found a worker idle (its sessions done, the others still closing theirs)
     # killed it with a KeyboardInterrupt traceback, and the pool then took itself for broken and
     # terminated the workers still closing their sessions' trials
-    ex = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"), initializer=sim._worker_start)
+    ex = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("spawn"), initializer=sim._worker_start,
+                             initargs=(60.0,))  # it would end itself after a minute idle (tested below)
     try:
         worker = ex.submit(os.getpid).result(timeout=60)
         assert _worker_ignores(worker, sig)  # the initializer ran: the signal cannot kill it
@@ -63,6 +69,32 @@ def test_an_idle_pool_worker_notes_a_stop_and_refuses_its_next_session(tmp_path,
     finally:
         ex.shutdown(wait=True)
     assert "Traceback" not in capfd.readouterr().err
+
+
+@pytest.mark.timeout(120)
+def test_a_pool_broken_by_a_killed_worker_ends_its_idle_workers_and_shuts_down(capfd):
+    # A worker killed with SIGKILL (the out-of-memory killer) breaks the pool, which then terminates
+    # the other workers (SIGTERM) and waits for them. An idle one only notes the stop, and waits on
+    # the queue's lock, which the killed one held as it waited for the next session on the queue's
+    # pipe: it ends itself once it has sat idle after a stop
+    ex = ProcessPoolExecutor(max_workers=2, mp_context=mp.get_context("spawn"), initializer=sim._worker_start,
+                             initargs=(0.5,))
+    done = threading.Event()
+    try:
+        [f.result(timeout=60) for f in [ex.submit(time.sleep, 0.5), ex.submit(time.sleep, 0.5)]]
+        workers = [p.pid for p in ex._processes.values()]
+        assert len(workers) == 2
+        time.sleep(0.5)  # both wait for work: one reads the pipe, holding the lock the other waits on
+        reader = [w for w in workers if "pipe" in Path(f"/proc/{w}/wchan").read_text()]
+        os.kill((reader or workers)[0], signal.SIGKILL)
+        t0 = time.monotonic()
+        while not ex._broken and time.monotonic() - t0 < 30:  # the pool saw it and terminated the rest
+            time.sleep(0.05)
+        assert ex._broken
+    finally:
+        threading.Thread(target=lambda: (ex.shutdown(wait=True), done.set()), daemon=True).start()
+    assert done.wait(30), "the pool's shut-down hung on its idle worker"
+    assert all_gone(workers, within_s=10)
 
 
 def test_a_stop_raises_once_in_the_block_and_every_signal_is_passed_on():
@@ -88,7 +120,6 @@ def test_ctrl_c_pressed_again_while_a_parallel_simulate_stops_still_ends_with_ho
     # An impatient coordinator presses Ctrl-C three times: the terminal sends each to the whole job.
     # Before, the second cut the parent's wait for its sessions short, and the line saying how to
     # finish them was lost
-    from tests.study.test_pretraining import all_gone
 
     d, proc, kids = parallel_simulate_under_way(tmp_path, participants=3)
     for _ in range(3):
@@ -108,7 +139,6 @@ def test_ctrl_c_pressed_again_while_a_parallel_simulate_stops_still_ends_with_ho
 def test_sessions_whose_parallel_simulate_was_killed_stop_and_their_workers_end(tmp_path):
     # `kill -9` (or the out-of-memory killer) on the parent leaves it no time to stop anything.
     # Before, its pool workers ran their sessions to the end and then waited forever for the next
-    from tests.study.test_pretraining import all_gone
 
     d, proc, kids = parallel_simulate_under_way(tmp_path, participants=3)
     proc.kill()
