@@ -139,12 +139,21 @@ def simulate_study(root: str | Path, participants: int, jobs: int = 1, rerun: bo
         rng = np.random.default_rng(np.random.SeedSequence([study.seed, SEED_DOMAIN_IDS, before + i]))
         new_ids.append(enroll(root, staff=SIM_STAFF, id_rng=rng, simulated=True)["participant"])
     trail = study.audit.events()
-    unfinished = [s for s in participant_states(open_study(root))
+    states = participant_states(open_study(root))
+    unfinished = [s for s in states
                   if s["status"] != "completed" and (s["participant"] in new_ids or s.get("simulated"))]
     withdrawn = [s["participant"] for s in unfinished if withdrawal_of(trail, s["participant"]) is not None]
     if withdrawn:  # no session runs for one who withdrew
         print(f"left out (withdrawn): {', '.join(withdrawn)}", file=sys.stderr)
+    people = [s["participant"] for s in states if s["status"] == "in_progress" and not s.get("simulated")
+              and s["participant"] not in new_ids and withdrawal_of(trail, s["participant"]) is None]
+    if people:  # enrolled with `enroll`: a coordinator's session, which `simulate` never takes over
+        print(f"left out (not enrolled by simulate; finish with `ilsa-study session {root} --participant ID "
+              f"--resume`): {', '.join(people)}", file=sys.stderr)
     todo = [(s["participant"], s["status"] == "in_progress") for s in unfinished if s["participant"] not in withdrawn]
+    resumed = [pid for pid, _ in todo if pid not in new_ids]
+    if resumed:
+        print(f"finishing the unfinished sessions of: {', '.join(resumed)}", file=sys.stderr)
     run_sessions(root, todo, jobs, rerun)
     return new_ids
 

@@ -290,7 +290,7 @@ def replay(
 @app.command()
 def simulate(
     directory: Annotated[Path, typer.Argument(parser=nonempty_path, help="study directory (initialised with `init`)")],
-    participants: Annotated[int, typer.Option(help="number of simulated participants to enrol and run; 0: only finish the unfinished sessions (after a kill or Ctrl-C)")],
+    participants: Annotated[int, typer.Option(help="number of simulated participants to enrol and run; 0: only finish the unfinished sessions of simulated participants (after a kill or Ctrl-C)")],
     jobs: Annotated[int, typer.Option(help="sessions run in parallel processes", min=1)] = 1,
     rerun: Annotated[Optional[bool], typer.Option("--rerun/--no-rerun", help="write Rerun recordings (default: protocol)")] = None,
 ) -> None:

@@ -20,7 +20,8 @@ def test_more_participants_than_slots_is_refused_before_anyone_is_enrolled(tmp_p
     assert participant_states(open_study(d)) == []
 
 
-def test_an_interrupted_simulation_names_every_unfinished_session_and_participants_0_finishes_it(tmp_path, monkeypatch):
+def test_an_interrupted_simulation_names_every_unfinished_session_and_participants_0_finishes_it(tmp_path, monkeypatch,
+                                                                                             capsys):
     d = init_teleop_study(tmp_path)
     real, calls = sim._run_one, []
 
@@ -36,7 +37,9 @@ def test_an_interrupted_simulation_names_every_unfinished_session_and_participan
         sim.simulate_study(d, 3)
     assert len(calls) == 2  # the third never started
     monkeypatch.setattr(sim, "_run_one", real)
+    capsys.readouterr()
     assert sim.simulate_study(d, 0) == []
+    assert "finishing the unfinished sessions of: P" in capsys.readouterr().err  # not "0 participants" alone
     states = participant_states(open_study(d))
     assert len(states) == 3 and all(s["status"] == "completed" for s in states)
 
@@ -101,3 +104,19 @@ def test_sigterm_to_a_parallel_simulate_stops_its_sessions_too_and_participants_
     assert r.returncode == 0, r.stderr
     logs = [read_trial(p) for p in iter_trial_logs(d)]
     assert len({log.metadata["participant"] for log in logs}) == 2 and all(log.summary for log in logs)
+
+
+def test_participants_0_says_it_leaves_a_coordinators_unfinished_session_alone(tmp_path):
+    # a participant enrolled with `enroll` is a coordinator's: `simulate` never runs their session,
+    # and says so instead of finishing nothing without a word
+    from .test_commands import invoke
+
+    d = init_teleop_study(tmp_path)
+    r = invoke("enroll", d, "--staff", "AB")
+    pid = r.output.strip().splitlines()[-1]
+    assert invoke("session", d, "--participant", pid, "--operator", "sim", "--max-trials", "1").exit_code == 0
+    r = invoke("simulate", d, "--participants", "0")
+    assert r.exit_code == 0, r.output
+    assert (f"left out (not enrolled by simulate; finish with `ilsa-study session {d} --participant ID --resume`): "
+            f"{pid}") in r.output
+    assert next(s for s in participant_states(open_study(d)) if s["participant"] == pid)["status"] == "in_progress"
