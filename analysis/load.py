@@ -524,7 +524,10 @@ def _read_one(path: str) -> tuple[str, dict | None, str | None]:
                     if not _summary_crc_ok(f):  # footer present but the index is damaged: rebuilt too
                         log.recovered = True
     except DataError as e:
-        return path, None, f"unreadable: {_without_path(str(e), path)}"
+        message = _without_path(str(e), path)
+        if message.startswith("the file is damaged: "):  # the recovering reader found its steps spliced
+            return path, None, f"damaged: {message.removeprefix('the file is damaged: ')}; excluded"
+        return path, None, f"unreadable: {message}"
     except Exception as e:  # a damaged file must never stop the analysis; the reason is reported
         return path, None, f"unreadable ({type(e).__name__}): {_without_path(str(e), path)}"
     try:

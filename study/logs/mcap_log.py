@@ -697,6 +697,8 @@ def read_trial(path: str | Path, recover: bool = True) -> TrialLog:
     events: list[tuple[float, str]] = []
     start_ns = None
     for topic, m, t_ns in msgs:
+        if (topic == "/trial/metadata" and meta is not None) or (topic == "/trial/summary" and summary is not None):
+            raise DataError(f"trial log {path} is damaged: it holds its {topic} message twice (a chunk repeated)")
         if topic == "/trial/metadata":
             meta = metadata_from_message(m)
             start_ns = t_ns
@@ -708,9 +710,39 @@ def read_trial(path: str | Path, recover: bool = True) -> TrialLog:
             events.append(((t_ns - (start_ns or t_ns)) / 1e9, m.message))
     if meta is None:
         raise DataError(f"trial log {path} has no /trial/metadata message")
+    _check_steps(path, steps, summary)
     aborted = summary is None or bool(summary.get("aborted")) or ".aborted" in path.name
     return TrialLog(path=path, metadata=meta, summary=summary, steps=steps, events=events,
                     recovered=incomplete, aborted=aborted)
+
+
+STEP_GAP_FACTOR = 10.0
+"""A gap between consecutive control steps longer than this many typical steps (their median) is
+steps missing from the log, not a slow step."""
+
+
+def _check_steps(path: Path, steps: list[dict], summary: dict | None) -> None:
+    """Raise DataError when the control steps read are not the trial's: a chunk lost, repeated or
+    put out of place. Every chunk can pass its own CRC check then (a file spliced from whole
+    chunks, or one written without CRCs), so the steps themselves are checked: their times must
+    rise step by step without a gap, and a finished trial's summary must count as many."""
+    t = np.array([s["t"] for s in steps], dtype=float)
+    if len(t) > 1:
+        dt = np.diff(t)
+        back = np.flatnonzero(~(dt > 0))
+        if back.size:
+            i = int(back[0]) + 1
+            raise DataError(f"trial log {path} is damaged: its control steps go back in time at step {i + 1} "
+                            f"(t {t[i]:.2f} s after {t[i - 1]:.2f} s; a chunk repeated or out of place)")
+        gap = np.flatnonzero(dt > STEP_GAP_FACTOR * np.median(dt))
+        if gap.size:
+            i = int(gap[0])
+            raise DataError(f"trial log {path} is damaged: control steps are missing between t {t[i]:.2f} s and "
+                            f"{t[i + 1]:.2f} s (a chunk lost)")
+    recorded = None if summary is None else summary.get("steps")
+    if isinstance(recorded, int) and recorded != len(steps):
+        raise DataError(f"trial log {path} is damaged: it holds {len(steps)} control steps where its summary "
+                        f"records {recorded} (chunks lost or repeated)")
 
 
 def iter_trial_logs(study_dir: str | Path, include_aborted: bool = False) -> Iterator[Path]:

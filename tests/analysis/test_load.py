@@ -124,7 +124,7 @@ def _rewrite_in_chunks(p: Path, n_steps: int = 30, flush_every: int = 10) -> Non
                                gripper=0.0, rotation_mode=False, phase=0, ee_pos=[0.4, 0.0, 0.3], ee_rpy=[0.0, 0.0, 0.0]))
         if (k + 1) % flush_every == 0:
             log.flush()
-    log.finish(old.summary)
+    log.finish({**old.summary, "steps": n_steps})
 
 
 def test_log_damaged_in_a_middle_chunk_is_excluded_even_though_its_summary_survives(study):
@@ -140,6 +140,20 @@ def test_log_damaged_in_a_middle_chunk_is_excluded_even_though_its_summary_survi
     [exc] = load_study(study).exclusions
     assert exc.reason.startswith(f"damaged: chunk at byte {mid.chunk_start_offset} ")
     assert "complete steps precede the damage" in exc.reason
+
+
+def test_log_that_lost_a_whole_chunk_is_excluded_as_damaged_not_recovered(study):
+    # every chunk left passes its CRC check; the steps' times and the summary's count tell
+    p = _trial(study, task="pill", k=2)
+    _rewrite_in_chunks(p)
+    with open(p, "rb") as f:
+        mid = make_reader(f).get_summary().chunk_indexes[2]  # steps 11-20 (the first step chunk defines the channels)
+    data = p.read_bytes()
+    p.write_bytes(data[:mid.chunk_start_offset] + data[mid.chunk_start_offset + mid.chunk_length:])
+    loaded = load_study(study)
+    [exc] = loaded.exclusions
+    assert exc.reason.startswith("damaged: control steps are missing between t ") and exc.reason.endswith("; excluded")
+    assert not loaded.recovered
 
 
 def test_garbage_file_is_excluded_as_unreadable(study):
@@ -338,7 +352,7 @@ def test_a_log_whose_json_field_does_not_parse_is_excluded_naming_the_field(stud
     monkeypatch.setattr(ml, "summary_message", bad(make_summary))
     p.unlink()
     log = TrialLogger(p, old.metadata)
-    log.finish(old.summary)
+    log.finish({**old.summary, "steps": 0})  # written without its steps: the summary must count none
     monkeypatch.undo()
     assert read_trial(p).metadata.get("unreadable_fields", []) + read_trial(p).summary.get("unreadable_fields", []) == [field]
     loaded = load_study(study)

@@ -284,3 +284,72 @@ def test_replay_of_an_interrupted_trial_says_it_was_interrupted_not_damaged(tmp_
     rebuild_rrd(p, tmp_path / "trial1.rrd", warn=said.append)
     assert len(said) == 1 and "is an interrupted attempt (trial aborted: interrupted (Ctrl-C))" in said[0], said
     assert "cut or damaged" not in said[0] and "holds its 10 readable steps and no summary" in said[0]
+
+
+def _chunked(path: Path, records, parts: int = 4, summary: bool = True) -> list[tuple[int, int]]:
+    """Write `records` in `parts` flushed chunks (and a summary); the (start, end) byte range of
+    every chunk of the file, from its index."""
+    from mcap.reader import make_reader
+
+    lg = TrialLogger(path, trial_metadata(), flush_interval_s=1e9, threaded=False)
+    for part in np.array_split(np.arange(len(records)), parts):
+        for i in part:
+            lg(records[i], None, None)
+        lg.flush()
+    if not summary:  # an aborted log has no index: its chunks are found by their opcode
+        lg.close_aborted("test")
+        return []
+    lg.finish(synth_summary(records))
+    with open(path, "rb") as f:
+        idx = make_reader(f).get_summary().chunk_indexes
+    return [(c.chunk_start_offset, c.chunk_start_offset + c.chunk_length) for c in idx]
+
+
+def _spliced(path: Path, out: Path, ranges: list[tuple[int, int]]) -> Path:
+    data = path.read_bytes()
+    out.write_bytes(b"".join(data[a:b] for a, b in ranges))
+    return out
+
+
+@pytest.mark.parametrize("splice, error", [
+    ("lose a middle chunk", "control steps are missing between t"),
+    ("repeat a chunk", "control steps go back in time"),
+    ("lose the last steps", "it holds 30 control steps where its summary records 40"),
+    ("repeat the first chunk", "message twice"),
+])
+def test_a_log_spliced_from_whole_chunks_is_damaged_not_a_trial(tmp_path, records, splice, error):
+    # Every chunk passes its own CRC check, and the reader stops only at the data section's CRC,
+    # which a cut file lacks too: before, such a file was read as a recovered trial with its
+    # summary, whatever steps it held
+    path = tmp_path / "trial1.mcap"
+    c = _chunked(path, records[:40])  # metadata, 4 x 10 steps, summary: in 4 or more chunks
+    end, last = path.stat().st_size, len(c) - 2  # the last chunk holds the summary, the one before steps
+    assert len(c) >= 5
+    keep = {"lose a middle chunk": [(0, c[2][0]), (c[2][1], end)],
+            "repeat a chunk": [(0, c[2][1]), c[1], (c[2][1], end)],
+            "lose the last steps": [(0, c[last][0]), (c[last][1], end)],
+            "repeat the first chunk": [(0, c[0][1]), c[0], (c[0][1], end)]}[splice]
+    bad = _spliced(path, tmp_path / "bad.mcap", keep)
+    assert read_trial(path).steps and not read_trial(path).recovered  # the original reads whole
+    with pytest.raises(DataError, match=error):
+        read_trial(bad, recover=True)
+
+
+def test_an_aborted_log_that_lost_a_middle_chunk_is_damaged(tmp_path, records):
+    # no summary to count the steps against: the gap in their times tells
+    path = tmp_path / "trial1.aborted1.mcap"
+    _chunked(path, records[:40], summary=False)
+    data = path.read_bytes()
+    ranges, pos = [], len(b"\x89MCAP0\r\n")  # every record: opcode (1 byte), length (8), content
+    while pos + 9 <= len(data):
+        op, n = data[pos], int.from_bytes(data[pos + 1:pos + 9], "little")
+        if op == 0x06:  # a Chunk
+            ranges.append((pos, pos + 9 + n))
+        pos += 9 + n
+    assert len(ranges) >= 4
+    a, b = ranges[2]
+    bad = tmp_path / "bad.aborted1.mcap"
+    bad.write_bytes(data[:a] + data[b:])
+    assert read_trial(path).aborted and len(read_trial(path).steps) == 40
+    with pytest.raises(DataError, match="control steps are missing between t"):
+        read_trial(bad, recover=True)
