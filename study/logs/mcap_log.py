@@ -718,7 +718,8 @@ def read_trial(path: str | Path, recover: bool = True) -> TrialLog:
 
 STEP_GAP_FACTOR = 10.0
 """A gap between consecutive control steps longer than this many typical steps (their median) is
-steps missing from the log, not a slow step."""
+steps missing from the log, not a slow step. Where the steps are regular (the simulated robot's
+fixed step: 90 % of them within 1 % of the median) 1.5 steps already are."""
 
 
 def _check_steps(path: Path, steps: list[dict], summary: dict | None) -> None:
@@ -734,7 +735,9 @@ def _check_steps(path: Path, steps: list[dict], summary: dict | None) -> None:
             i = int(back[0]) + 1
             raise DataError(f"trial log {path} is damaged: its control steps go back in time at step {i + 1} "
                             f"(t {t[i]:.2f} s after {t[i - 1]:.2f} s; a chunk repeated or out of place)")
-        gap = np.flatnonzero(dt > STEP_GAP_FACTOR * np.median(dt))
+        typical = np.median(dt)
+        regular = np.mean(np.abs(dt - typical) <= 0.01 * typical) >= 0.9
+        gap = np.flatnonzero(dt > (1.5 if regular else STEP_GAP_FACTOR) * typical)
         if gap.size:
             i = int(gap[0])
             raise DataError(f"trial log {path} is damaged: control steps are missing between t {t[i]:.2f} s and "

@@ -353,3 +353,21 @@ def test_an_aborted_log_that_lost_a_middle_chunk_is_damaged(tmp_path, records):
     assert read_trial(path).aborted and len(read_trial(path).steps) == 40
     with pytest.raises(DataError, match="control steps are missing between t"):
         read_trial(bad, recover=True)
+
+
+def test_irregular_steps_of_a_real_time_robot_are_not_taken_for_a_lost_chunk(tmp_path, records):
+    # a real arm's control steps come at uneven times, and a hiccup of a few steps is no lost chunk;
+    # on the simulator's fixed step one missing step is
+    import dataclasses
+
+    rng = np.random.default_rng(0)
+    t = np.cumsum(rng.uniform(0.03, 0.07, size=40))
+    t[20:] += 0.3  # a 0.3 s hiccup
+    uneven = [dataclasses.replace(r, t=float(x)) for r, x in zip(records[:40], t)]
+    path = tmp_path / "trial1.mcap"
+    _write(path, uneven)
+    assert len(read_trial(path).steps) == 40
+    path = tmp_path / "trial2.mcap"
+    _write(path, records[:20] + records[21:40])
+    with pytest.raises(DataError, match="control steps are missing between t"):
+        read_trial(path)
