@@ -45,6 +45,7 @@ from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+from google.protobuf.message import DecodeError
 from mcap.exceptions import EndOfFile
 from mcap.records import Footer, Message, Schema, Channel
 from mcap.stream_reader import StreamReader
@@ -664,9 +665,15 @@ def _scan(path: Path, recover: bool, kind: str = "trial log") -> tuple[list[tupl
                     topic, sname = channels.get(rec.channel_id, ("", ""))
                     cls = _DECODERS.get(sname)
                     if cls is not None:
-                        out.append((topic, cls.FromString(rec.data), rec.log_time))
+                        try:
+                            out.append((topic, cls.FromString(rec.data), rec.log_time))
+                        except DecodeError:  # its chunk passed its CRC check: written so, or it has none
+                            raise DataError(f"{kind} {path} is damaged or not a platform log: a {topic} message "
+                                            f"does not decode as {sname}") from None
                 elif isinstance(rec, Footer):
                     complete = _ends_with_magic(f)  # a footer whose closing magic was cut off: not as written
+        except DataError:
+            raise
         except Exception as e:  # noqa: BLE001 - a cut or damaged tail raises many kinds (McapError, EOF, struct)
             size = _cut_short(f, e)
             if not recover:

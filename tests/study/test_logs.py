@@ -371,3 +371,20 @@ def test_irregular_steps_of_a_real_time_robot_are_not_taken_for_a_lost_chunk(tmp
     _write(path, records[:20] + records[21:40])
     with pytest.raises(DataError, match="control steps are missing between t"):
         read_trial(path)
+
+
+def test_a_file_with_the_platforms_topics_but_other_bodies_is_named_as_not_decoding(tmp_path):
+    # a valid MCAP file from another tool that uses the same topic and schema names: before, it
+    # was said to lack its metadata message, which it has
+    from mcap.writer import Writer
+
+    path = tmp_path / "trial1.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema(name="ilsa_study.TrialMetadata", encoding="jsonschema", data=b"{}")
+        cid = w.register_channel(topic="/trial/metadata", message_encoding="json", schema_id=sid)
+        w.add_message(cid, log_time=0, publish_time=0, data=b'{"participant": "P000000", "trial": 1}')
+        w.finish()
+    with pytest.raises(DataError, match="a /trial/metadata message does not decode as ilsa_study.TrialMetadata"):
+        read_trial(path)
