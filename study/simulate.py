@@ -222,9 +222,10 @@ def run_sessions(root: str | Path, todo: list[tuple[str, bool]], jobs: int = 1, 
                         stop = f.result()
                     except (SessionInterrupted, BrokenProcessPool):
                         stopped.append(pid)
-                        raise KeyboardInterrupt from None  # the others stop too
-                    if stop:  # a signal came as it completed: the others stop
-                        raise KeyboardInterrupt
+                        stop = True
+                    if stop:  # a session stopped, or a signal came as it completed: the others stop too
+                        _pass_on_to_sessions(signal.SIGTERM)  # they may not have had it (`kill` of one of them)
+                        raise KeyboardInterrupt from None
             except KeyboardInterrupt:  # Ctrl-C (the workers got it too): running sessions end, queued ones never start
                 if ex is not None:
                     ex.shutdown(wait=True, cancel_futures=True)

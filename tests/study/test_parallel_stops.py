@@ -147,3 +147,20 @@ def test_sessions_whose_parallel_simulate_was_killed_stop_and_their_workers_end(
     ends = [e["data"] for e in _events(d) if e["type"] == "session_end"]
     assert len(ends) == 2 and all(e == {**e, "status": "interrupted", "cause": "SIGTERM"} for e in ends), ends
     _assert_every_log_closed(d)
+
+
+@pytest.mark.timeout(300)
+def test_a_stop_of_one_session_process_stops_the_others_too(tmp_path):
+    # `kill PID` of one of the session processes (found with ps): before, only that session
+    # stopped, and the parent waited for the others to run to their end before it said so
+    d, proc, kids = parallel_simulate_under_way(tmp_path, participants=2)
+    sessions = [k for k in kids if "resource_tracker" not in Path(f"/proc/{k}/cmdline").read_text()]
+    assert len(sessions) == 2
+    os.kill(sessions[0], signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert err.strip().splitlines()[-1].startswith("interrupted: 2 of 2 sessions did not finish"), err
+    assert all_gone(kids, within_s=30)
+    ends = [e["data"] for e in _events(d) if e["type"] == "session_end"]
+    assert len(ends) == 2 and all(e == {**e, "status": "interrupted", "cause": "SIGTERM"} for e in ends), ends
+    _assert_every_log_closed(d)
