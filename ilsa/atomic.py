@@ -5,9 +5,11 @@ old file or the new one, never a half-written one."""
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import os
+import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -41,6 +43,17 @@ def fsync_dir(path: str | os.PathLike) -> None:
         os.close(fd)
 
 
+def _refuse_special(path: Path) -> None:
+    """Refuse to replace anything but a regular file (or nothing): the rename would put a regular
+    file in place of a device such as /dev/null, a pipe or a socket, which for root is allowed."""
+    try:
+        st = os.stat(path)
+    except (FileNotFoundError, NotADirectoryError):
+        return
+    if not stat.S_ISREG(st.st_mode) and not stat.S_ISDIR(st.st_mode):  # a folder fails at the rename itself
+        raise OSError(errno.EINVAL, "not a regular file (a device, pipe or socket); give a file path", str(path))
+
+
 @contextlib.contextmanager
 def atomic_open(path: str | os.PathLike, mode: int | None = None) -> Iterator[IO[bytes]]:
     """Open a binary file that replaces `path` atomically when the `with` block ends without error
@@ -49,6 +62,7 @@ def atomic_open(path: str | os.PathLike, mode: int | None = None) -> Iterator[IO
     `mode`: optional permission bits for the new file (e.g. 0o600), set before the rename.
     """
     path = Path(path)
+    _refuse_special(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
@@ -92,6 +106,7 @@ def write_json_atomic(path: str | os.PathLike, obj: Any, mode: int | None = None
 def replace_atomic(src: str | os.PathLike, dst: str | os.PathLike) -> Path:
     """fsync `src`, rename it to `dst` (same file system), fsync the directory."""
     src, dst = Path(src), Path(dst)
+    _refuse_special(dst)
     with open(src, "rb+") as f:
         os.fsync(f.fileno())
     os.replace(src, dst)

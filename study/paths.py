@@ -187,4 +187,7 @@ def check_output_file(path: Path, flag: str, example: str = "out.file") -> None:
     """`check_output_folder`, and an existing folder at `path` itself is refused too."""
     if Path(path).is_dir():
         raise ConfigError(f"{flag} {path} is a folder; give a file path (e.g. {Path(path) / example})")
+    if Path(path).exists() and not Path(path).is_file():  # written by a rename, which would replace it
+        raise ConfigError(f"{flag} {path} is not a regular file (a device, pipe or socket); give a file path "
+                          f"(e.g. {example})")
     check_output_folder(path, flag)
