@@ -34,8 +34,9 @@ from pathlib import Path
 
 from ilsa.exceptions import ConfigError, StudyError
 
-PARTICIPANT_ID_RE = re.compile(r"^P[0-9A-HJ-NP-Z]{6}$")
-"""Pseudonymous IDs: "P" + 6 characters of an unambiguous alphabet (no I, O)."""
+PARTICIPANT_ID_RE = re.compile(r"\AP[0-9A-HJ-NP-Z]{6}\Z")
+"""Pseudonymous IDs: "P" + 6 characters of an unambiguous alphabet (no I, O). `\Z`, not `$`,
+which would let a trailing newline through (`--id $'P3KX7QF\n'` made a second folder)."""
 
 
 @dataclass(frozen=True)

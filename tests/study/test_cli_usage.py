@@ -72,3 +72,17 @@ def test_version_option_prints_the_installed_version_and_exits_0():
 
     r = subprocess.run([sys.executable, "-m", "study.cli", "--version"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and r.stdout.strip() == f"ilsa-study {software_version()}", (r.stdout, r.stderr)
+
+
+def test_a_participant_id_with_a_trailing_newline_is_refused_not_given_a_folder(tmp_path):
+    # `--id $'P3KX7QF\n'` (a pasted line): a `$`-anchored pattern let the newline through, and the
+    # participant got a second folder that status, sessions and analyze took for another one
+    from tests.study.test_commands import init_teleop_study, invoke
+
+    from ilsa.exceptions import StudyError
+
+    d = init_teleop_study(tmp_path)
+    with pytest.raises(StudyError, match=r"participant ID 'P3KX7QF\\n' is not of the form P \+ 6 characters"):
+        invoke("enroll", d, "--staff", "AB", "--id", "P3KX7QF\n")  # `main` makes it one line, exit 2
+    assert not (d / "participants").exists() or not any((d / "participants").iterdir())
+    assert invoke("enroll", d, "--staff", "AB", "--id", "P3KX7QF").exit_code == 0
