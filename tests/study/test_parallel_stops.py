@@ -25,6 +25,15 @@ from tests.study.test_session_hangup import _events, parallel_simulate_under_way
 STOPS = [signal.SIGINT, signal.SIGTERM, signal.SIGHUP]
 
 
+def _assert_both_sessions_stopped(d, kids: list[int], cause: str) -> None:
+    """The run's processes are gone, both sessions under way recorded an interrupted end with
+    `cause`, and every trial log kept is closed."""
+    assert all_gone(kids, within_s=30), "session processes outlived the run"
+    ends = [e["data"] for e in _events(d) if e["type"] == "session_end"]
+    assert len(ends) == 2 and all(e == {**e, "status": "interrupted", "cause": cause} for e in ends), ends
+    _assert_every_log_closed(d)
+
+
 def _assert_every_log_closed(d) -> None:
     """Every trial log kept in study `d` is closed: finished, or aborted with the stop."""
     from study.logs.mcap_log import iter_trial_logs, read_trial
@@ -120,7 +129,6 @@ def test_ctrl_c_pressed_again_while_a_parallel_simulate_stops_still_ends_with_ho
     # An impatient coordinator presses Ctrl-C three times: the terminal sends each to the whole job.
     # Before, the second cut the parent's wait for its sessions short, and the line saying how to
     # finish them was lost
-
     d, proc, kids = parallel_simulate_under_way(tmp_path, participants=3)
     for _ in range(3):
         os.killpg(proc.pid, signal.SIGINT)
@@ -129,24 +137,17 @@ def test_ctrl_c_pressed_again_while_a_parallel_simulate_stops_still_ends_with_ho
     assert proc.returncode == 130 and "Traceback" not in err, err
     last = err.strip().splitlines()[-1]
     assert last.startswith("interrupted: 3 of 3 sessions did not finish") and "--participants 0" in last, err
-    assert all_gone(kids, within_s=30)
-    ends = [e["data"] for e in _events(d) if e["type"] == "session_end"]
-    assert len(ends) == 2 and all(e == {**e, "status": "interrupted", "cause": "SIGINT"} for e in ends), ends
-    _assert_every_log_closed(d)
+    _assert_both_sessions_stopped(d, kids, "SIGINT")
 
 
 @pytest.mark.timeout(300)
 def test_sessions_whose_parallel_simulate_was_killed_stop_and_their_workers_end(tmp_path):
     # `kill -9` (or the out-of-memory killer) on the parent leaves it no time to stop anything.
     # Before, its pool workers ran their sessions to the end and then waited forever for the next
-
     d, proc, kids = parallel_simulate_under_way(tmp_path, participants=3)
     proc.kill()
     proc.communicate(timeout=30)
-    assert all_gone(kids, within_s=30), "pool workers outlived their killed parent"
-    ends = [e["data"] for e in _events(d) if e["type"] == "session_end"]
-    assert len(ends) == 2 and all(e == {**e, "status": "interrupted", "cause": "SIGTERM"} for e in ends), ends
-    _assert_every_log_closed(d)
+    _assert_both_sessions_stopped(d, kids, "SIGTERM")
 
 
 @pytest.mark.timeout(300)
@@ -160,7 +161,4 @@ def test_a_stop_of_one_session_process_stops_the_others_too(tmp_path):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "Traceback" not in err, err
     assert err.strip().splitlines()[-1].startswith("interrupted: 2 of 2 sessions did not finish"), err
-    assert all_gone(kids, within_s=30)
-    ends = [e["data"] for e in _events(d) if e["type"] == "session_end"]
-    assert len(ends) == 2 and all(e == {**e, "status": "interrupted", "cause": "SIGTERM"} for e in ends), ends
-    _assert_every_log_closed(d)
+    _assert_both_sessions_stopped(d, kids, "SIGTERM")
