@@ -147,7 +147,11 @@ def test_sessions_whose_parallel_simulate_was_killed_stop_and_their_workers_end(
     d, proc, kids = parallel_simulate_under_way(tmp_path, participants=3)
     proc.kill()
     proc.communicate(timeout=30)
-    _assert_both_sessions_stopped(d, kids, "SIGTERM")
+    assert all_gone(kids, within_s=30), "pool workers outlived their killed parent"
+    ends = [e["data"] for e in _events(d) if e["type"] == "session_end"]
+    stopped = [e for e in ends if e["status"] != "completed"]  # a fast session may have completed first
+    assert stopped and all(e == {**e, "status": "interrupted", "cause": "SIGTERM"} for e in stopped), ends
+    _assert_every_log_closed(d)
 
 
 @pytest.mark.timeout(300)
